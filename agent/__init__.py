@@ -1,0 +1,1 @@
+"""The robot firmware: GBP shared reference frame + behaviours. Imports protocol/ only."""

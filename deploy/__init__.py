@@ -1,0 +1,1 @@
+"""Puts the pieces together: CLI, launcher, in-process runner, experiments."""

@@ -1,0 +1,70 @@
+"""`dsa`: the command line of the DSA swarm emulator.
+
+Each subcommand lives in its own module of deploy/ and exposes ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``. Heavy imports happen inside ``run`` so
+``dsa --help`` stays fast. Conventions: results on stdout (a summary table, or exactly one
+JSON object with --json), progress and logs on stderr; exit 0 on success, non-zero with a
+one-line reason otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from protocol.errors import SettingsError
+
+# name -> module; the order is the order of `dsa --help`.
+COMMANDS: dict[str, str] = {
+    "run": "deploy.run_cli",
+    "sim": "deploy.sim_cli",
+    "world": "deploy.world_cli",
+    "agent": "deploy.agent_cli",
+    "bench": "deploy.bench_cli",
+    "experiment": "deploy.experiment_cli",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dsa",
+        description=(
+            "Distributed Spatial Awareness swarm emulator. Start with `dsa run` (10 robot "
+            "processes over Zenoh, converging on a shared reference frame) or `dsa sim` "
+            "(the same firmware in one process, for fast sweeps)."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, modname in COMMANDS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name != modname:
+                raise
+            continue  # subcommand not built yet
+        p = sub.add_parser(name, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP),
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except SettingsError as exc:
+        print(f"dsa {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dsa {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,276 @@
+"""The paper's naive wire protocol, byte for byte (DESIGN.md section 4). Sans-IO.
+
+Every message is a 12-byte little-endian header followed by fixed-size items:
+
+    header  <B B H H H H H>  = type, version, src, dst, count_a, count_b, seq      (12 bytes)
+
+    GBP_REQUEST         count_a timesteps, u32 each                         12 + 4k
+    GBP_RESPONSE        count_a beliefs then count_b factor-to-variable     12 + 16m
+                        messages, each item <I f f f>:
+                        u32 timestep (bit 31 set = invalid, the variable is gone),
+                        eta_x, eta_y, lam as float32
+    KNOWLEDGE_REQUEST   count_a carriers' t_observed, f32 each (0 = never)  12 + 4n
+    KNOWLEDGE_RESPONSE  count_a entries <I f f f f>: carrier id,            12 + 20n
+                        t_observed, mean_x, mean_y, variance
+
+The first two are exactly the paper's accounting (12-byte overhead, 4 bytes per
+outward-facing factor, 16 bytes per returned belief or message). The knowledge messages of
+DSA-KE are our own, sized the same naive way, and counted in their own bandwidth column.
+
+Rule: decoding is strict. Wrong length, unknown type or version, counts that disagree with
+the length, non-finite floats, lam <= 0 on a valid item, or non-zero numbers on an invalid
+item all raise ProtocolError (and nothing else), so receivers count and drop the packet.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+VERSION = 1
+HEADER = struct.Struct("<BBHHHHH")
+HEADER_SIZE = HEADER.size  # 12
+TIMESTEP_SIZE = 4
+ITEM_SIZE = 16
+KNOWLEDGE_TIME_SIZE = 4
+KNOWLEDGE_ENTRY_SIZE = 20
+INVALID_FLAG = 0x8000_0000
+MAX_TIMESTEP = INVALID_FLAG - 1
+MAX_ID = 0xFFFF
+MAX_COUNT = 0xFFFF
+
+_ITEM = struct.Struct("<Ifff")
+_ENTRY = struct.Struct("<Iffff")
+
+
+class ProtocolError(ValueError):
+    """A byte string is not a valid message of the naive wire protocol."""
+
+
+class MessageType(IntEnum):
+    GBP_REQUEST = 1
+    GBP_RESPONSE = 2
+    KNOWLEDGE_REQUEST = 3
+    KNOWLEDGE_RESPONSE = 4
+
+
+@dataclass(frozen=True, slots=True)
+class WireItem:
+    """A Gaussian for one timestep's variable, in information form, or an invalid marker."""
+
+    ts: int
+    """Timestep of the variable this belief is of, or this message is for."""
+    eta: tuple[float, float]
+    """Information vector [1/m], float32 on the wire."""
+    lam: float
+    """Isotropic precision [1/m^2], > 0 when valid."""
+    valid: bool = True
+    """False: the variable no longer exists on the sender (eta and lam are then zero)."""
+
+    @staticmethod
+    def invalid(ts: int) -> "WireItem":
+        return WireItem(ts, (0.0, 0.0), 0.0, False)
+
+
+@dataclass(frozen=True, slots=True)
+class GbpRequest:
+    """'Send me what I need for my outward factors that point at you' (paper, Methods)."""
+
+    src: int
+    dst: int
+    seq: int
+    timesteps: tuple[int, ...]
+    """Timesteps of all the requester's outward factors that point at dst."""
+
+
+@dataclass(frozen=True, slots=True)
+class GbpResponse:
+    """Beliefs asked for, then messages from the responder's outward factors to our variables."""
+
+    src: int
+    dst: int
+    seq: int
+    """Echoes the request's seq."""
+    beliefs: tuple[WireItem, ...]
+    messages: tuple[WireItem, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class KnowledgeRequest:
+    """DSA-KE: the requester's t_observed per carrier (index = carrier id, 0.0 = never)."""
+
+    src: int
+    dst: int
+    seq: int
+    t_observed: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class KnowledgeEntry:
+    """DSA-KE: one carrier observation, newer than the requester's."""
+
+    carrier: int
+    t_observed: float
+    mean: tuple[float, float]
+    """Carrier position [m; the sender's swarm frame]."""
+    variance: float
+    """Isotropic variance [m^2], > 0."""
+
+
+@dataclass(frozen=True, slots=True)
+class KnowledgeResponse:
+    src: int
+    dst: int
+    seq: int
+    entries: tuple[KnowledgeEntry, ...]
+
+
+Message = GbpRequest | GbpResponse | KnowledgeRequest | KnowledgeResponse
+
+
+# --- sizes ------------------------------------------------------------------------------
+
+
+def request_size(n_timesteps: int) -> int:
+    return HEADER_SIZE + TIMESTEP_SIZE * n_timesteps
+
+
+def response_size(n_items: int) -> int:
+    return HEADER_SIZE + ITEM_SIZE * n_items
+
+
+# --- encoding ---------------------------------------------------------------------------
+
+
+def _check_header(src: int, dst: int, seq: int, *counts: int) -> None:
+    for name, v, hi in (("src", src, MAX_ID), ("dst", dst, MAX_ID), ("seq", seq, MAX_COUNT)):
+        if not 0 <= v <= hi:
+            raise ProtocolError(f"{name}={v} does not fit the u16 header field")
+    for c in counts:
+        if c > MAX_COUNT:
+            raise ProtocolError(f"{c} items do not fit one message (max {MAX_COUNT})")
+
+
+def _check_ts(ts: int) -> None:
+    if not 0 <= ts <= MAX_TIMESTEP:
+        raise ProtocolError(f"timestep {ts} out of range 0..{MAX_TIMESTEP}")
+
+
+def _pack_item(item: WireItem) -> bytes:
+    _check_ts(item.ts)
+    if not item.valid:
+        return _ITEM.pack(item.ts | INVALID_FLAG, 0.0, 0.0, 0.0)
+    ex, ey = item.eta
+    if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(item.lam)) or item.lam <= 0:
+        raise ProtocolError(f"cannot encode item for ts {item.ts}: non-finite or lam <= 0")
+    return _ITEM.pack(item.ts, ex, ey, item.lam)
+
+
+def encode(msg: Message) -> bytes:
+    """Encode one message; raises ProtocolError if it cannot be represented."""
+    if isinstance(msg, GbpRequest):
+        _check_header(msg.src, msg.dst, msg.seq, len(msg.timesteps))
+        for ts in msg.timesteps:
+            _check_ts(ts)
+        head = HEADER.pack(MessageType.GBP_REQUEST, VERSION, msg.src, msg.dst, len(msg.timesteps), 0, msg.seq)
+        return head + struct.pack(f"<{len(msg.timesteps)}I", *msg.timesteps)
+    if isinstance(msg, GbpResponse):
+        _check_header(msg.src, msg.dst, msg.seq, len(msg.beliefs), len(msg.messages))
+        head = HEADER.pack(
+            MessageType.GBP_RESPONSE, VERSION, msg.src, msg.dst, len(msg.beliefs), len(msg.messages), msg.seq
+        )
+        return head + b"".join(_pack_item(i) for i in msg.beliefs + msg.messages)
+    if isinstance(msg, KnowledgeRequest):
+        _check_header(msg.src, msg.dst, msg.seq, len(msg.t_observed))
+        for t in msg.t_observed:
+            if not math.isfinite(t) or t < 0:
+                raise ProtocolError(f"t_observed {t} must be finite and >= 0")
+        head = HEADER.pack(MessageType.KNOWLEDGE_REQUEST, VERSION, msg.src, msg.dst, len(msg.t_observed), 0, msg.seq)
+        return head + struct.pack(f"<{len(msg.t_observed)}f", *msg.t_observed)
+    if isinstance(msg, KnowledgeResponse):
+        _check_header(msg.src, msg.dst, msg.seq, len(msg.entries))
+        head = HEADER.pack(MessageType.KNOWLEDGE_RESPONSE, VERSION, msg.src, msg.dst, len(msg.entries), 0, msg.seq)
+        parts = [head]
+        for e in msg.entries:
+            vals = (e.t_observed, e.mean[0], e.mean[1], e.variance)
+            if not all(math.isfinite(v) for v in vals) or e.variance <= 0 or e.t_observed < 0:
+                raise ProtocolError(f"cannot encode knowledge of carrier {e.carrier}: bad numbers")
+            if not 0 <= e.carrier <= MAX_ID:
+                raise ProtocolError(f"carrier id {e.carrier} out of range")
+            parts.append(_ENTRY.pack(e.carrier, *vals))
+        return b"".join(parts)
+    raise ProtocolError(f"not a wire message: {type(msg).__name__}")
+
+
+# --- decoding ---------------------------------------------------------------------------
+
+
+def peek_type(payload: bytes) -> MessageType:
+    """The message type from the first byte, for byte accounting; strict like decode."""
+    if len(payload) < HEADER_SIZE:
+        raise ProtocolError(f"{len(payload)} bytes is shorter than the {HEADER_SIZE}-byte header")
+    try:
+        return MessageType(payload[0])
+    except ValueError:
+        raise ProtocolError(f"unknown message type {payload[0]}") from None
+
+
+def _expect_len(payload: bytes, want: int, what: str) -> None:
+    if len(payload) != want:
+        raise ProtocolError(f"{what}: header says {want} bytes, got {len(payload)}")
+
+
+def _unpack_item(raw: tuple[int, float, float, float]) -> WireItem:
+    tsf, ex, ey, lam = raw
+    ts = tsf & ~INVALID_FLAG
+    if tsf & INVALID_FLAG:
+        if ex != 0.0 or ey != 0.0 or lam != 0.0:
+            raise ProtocolError(f"invalid item for ts {ts} carries non-zero numbers")
+        return WireItem(ts, (0.0, 0.0), 0.0, False)
+    if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(lam)):
+        raise ProtocolError(f"non-finite number in item for ts {ts}")
+    if lam <= 0.0:
+        raise ProtocolError(f"precision {lam} <= 0 in item for ts {ts}")
+    return WireItem(ts, (ex, ey), lam, True)
+
+
+def decode(payload: bytes) -> Message:
+    """Decode one message; raises ProtocolError (only) on anything malformed."""
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise ProtocolError(f"payload must be bytes, not {type(payload).__name__}")
+    payload = bytes(payload)
+    kind = peek_type(payload)
+    _, version, src, dst, na, nb, seq = HEADER.unpack_from(payload)
+    if version != VERSION:
+        raise ProtocolError(f"unsupported protocol version {version} (this is {VERSION})")
+    body = memoryview(payload)[HEADER_SIZE:]
+    if kind is MessageType.GBP_REQUEST:
+        if nb:
+            raise ProtocolError("request with a non-zero second count")
+        _expect_len(payload, request_size(na), "request")
+        return GbpRequest(src, dst, seq, struct.unpack(f"<{na}I", body))
+    if kind is MessageType.GBP_RESPONSE:
+        _expect_len(payload, response_size(na + nb), "response")
+        items = tuple(_unpack_item(r) for r in _ITEM.iter_unpack(body))
+        return GbpResponse(src, dst, seq, items[:na], items[na:])
+    if kind is MessageType.KNOWLEDGE_REQUEST:
+        if nb:
+            raise ProtocolError("knowledge request with a non-zero second count")
+        _expect_len(payload, HEADER_SIZE + KNOWLEDGE_TIME_SIZE * na, "knowledge request")
+        times = struct.unpack(f"<{na}f", body)
+        for t in times:
+            if not math.isfinite(t) or t < 0:
+                raise ProtocolError(f"bad t_observed {t}")
+        return KnowledgeRequest(src, dst, seq, times)
+    # KNOWLEDGE_RESPONSE
+    if nb:
+        raise ProtocolError("knowledge response with a non-zero second count")
+    _expect_len(payload, HEADER_SIZE + KNOWLEDGE_ENTRY_SIZE * na, "knowledge response")
+    entries = []
+    for cid, t, mx, my, var in _ENTRY.iter_unpack(body):
+        if not all(math.isfinite(v) for v in (t, mx, my, var)) or var <= 0 or t < 0 or cid > MAX_ID:
+            raise ProtocolError(f"bad knowledge entry for carrier {cid}")
+        entries.append(KnowledgeEntry(cid, t, (mx, my), var))
+    return KnowledgeResponse(src, dst, seq, tuple(entries))

@@ -1,0 +1,1 @@
+"""The world: physics, sensors, radio gating, byte accounting, metrics. Imports protocol/ only."""
