@@ -1,0 +1,147 @@
+"""Controllers: DSA-RW, DSA-SF, DSA-KE (paper, Methods and Algorithms 1-2), picked by name.
+
+A behaviour turns this tick's senses into a commanded velocity. It sees only what the
+robot knows (its estimate p_robot in the swarm frame, its neighbours, its carrier table),
+never ground truth; its randomness is the firmware's generator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from protocol import shapes
+from protocol.errors import SettingsError
+
+from .knowledge import KnowledgeTable
+from .params import FirmwareParams
+
+
+@dataclass(frozen=True, slots=True)
+class Senses:
+    """What a behaviour may use this tick (the paper's Table 1)."""
+
+    t: float
+    """Shared time [s]."""
+    p_robot: tuple[float, float]
+    """Own position estimate [m; swarm frame]."""
+    converged: bool
+    neighbours: tuple[tuple[float, float], ...]
+    """Relative positions of robots in range [m; world-aligned axes]."""
+    carriers_in_view: frozenset[int]
+    knowledge: KnowledgeTable
+
+
+class RandomWalk:
+    """DSA-RW: a random direction for max(0.1, N(2, 1)) s, then a new one; ballistic collisions."""
+
+    def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
+        self.p = p
+        self.rng = rng
+        self.heading = 0.0
+        self.leg_end = -math.inf
+
+    def direction(self, t: float) -> tuple[float, float]:
+        if t >= self.leg_end:
+            self.heading = float(self.rng.uniform(-math.pi, math.pi))
+            dur = max(self.p.rw_duration_min, float(self.rng.normal(self.p.rw_duration_mean, self.p.rw_duration_sd)))
+            self.leg_end = t + dur
+        return math.cos(self.heading), math.sin(self.heading)
+
+
+class Behaviour:
+    name = "base"
+
+    def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
+        self.p = p
+        self.rng = rng
+        self.walk = RandomWalk(p, rng)
+        self.state = "walk"
+
+    def command(self, s: Senses) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def _walk(self, s: Senses, speed: float) -> tuple[float, float]:
+        dx, dy = self.walk.direction(s.t)
+        return speed * dx, speed * dy
+
+
+class DsaRW(Behaviour):
+    """Baseline: random walk at v_fast, always."""
+
+    name = "rw"
+
+    def command(self, s: Senses) -> tuple[float, float]:
+        self.state = "converged" if s.converged else "walk"
+        return self._walk(s, self.p.v_fast)
+
+
+class DsaSF(Behaviour):
+    """Shape formation (Algorithm 1): outside the shape walk at v_fast; inside, v_slow towards
+    the neighbours' mean direction (with a little heading noise), or walk at v_slow alone.
+    Only after `converged`: before that p_robot means nothing shared."""
+
+    name = "sf"
+
+    def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
+        super().__init__(p, rng)
+        self.schedule = shapes.schedule_or_default(p.shapes)
+        self.fns = [shapes.shape_function(n, dict(kv)) for n, kv in self.schedule]
+
+    def command(self, s: Senses) -> tuple[float, float]:
+        if not s.converged:
+            self.state = "walk"
+            return self._walk(s, self.p.v_fast)
+        fn = self.fns[shapes.shape_at(self.schedule, self.p.shape_interval, s.t)]
+        if not bool(fn(s.p_robot[0], s.p_robot[1])):
+            self.state = "converged"
+            return self._walk(s, self.p.v_fast)
+        self.state = "in_shape"
+        if s.neighbours:
+            mx = sum(n[0] for n in s.neighbours) / len(s.neighbours)
+            my = sum(n[1] for n in s.neighbours) / len(s.neighbours)
+            heading = math.atan2(my, mx) + float(self.rng.normal(0.0, self.p.shape_heading_noise))
+            return self.p.v_slow * math.cos(heading), self.p.v_slow * math.sin(heading)
+        return self._walk(s, self.p.v_slow)
+
+
+class DsaKE(Behaviour):
+    """Knowledge enhancement (Algorithm 2): walk until every carrier is known, then head at
+    v_fast for the carrier whose knowledge is oldest. Only after `converged`."""
+
+    name = "ke"
+    ARRIVED = 0.1
+    """Within this distance [m] of a target we cannot see, walk instead: it has moved."""
+
+    def command(self, s: Senses) -> tuple[float, float]:
+        target = s.knowledge.oldest() if s.converged else None
+        if target is None:
+            self.state = "converged" if s.converged else "walk"
+            return self._walk(s, self.p.v_fast)
+        e = s.knowledge.entries[target]
+        assert e is not None
+        dx, dy = e.mean[0] - s.p_robot[0], e.mean[1] - s.p_robot[1]
+        d = math.hypot(dx, dy)
+        if d < self.ARRIVED and target not in s.carriers_in_view:
+            self.state = "search"
+            return self._walk(s, self.p.v_fast)
+        self.state = "seek"
+        return self.p.v_fast * dx / d, self.p.v_fast * dy / d
+
+
+BEHAVIOURS: dict[str, Callable[[FirmwareParams, np.random.Generator], Behaviour]] = {
+    "rw": DsaRW,
+    "sf": DsaSF,
+    "ke": DsaKE,
+}
+
+
+def make_behaviour(p: FirmwareParams, rng: np.random.Generator) -> Behaviour:
+    try:
+        cls = BEHAVIOURS[p.behaviour]
+    except KeyError:
+        raise SettingsError(f"unknown behaviour '{p.behaviour}': choose from {', '.join(BEHAVIOURS)}") from None
+    return cls(p, rng)

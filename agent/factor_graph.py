@@ -1,0 +1,407 @@
+"""A robot's local factor graph: a sliding window of variables, and its factors.
+
+Names follow GTSAM: the anchor is a PriorFactor; odometry and observations are
+BetweenFactors with measurement model h(x_a, x_b) = x_b - x_a. A robot's graph is its own
+fragment of the swarm's graph: an *outward-facing* ObservationFactor links one of our
+variables to a variable that lives on another robot, identified by (robot id, timestep).
+
+Rules of this module (DESIGN.md section 3):
+1. Every number is float32 (agent/gaussian.py).
+2. belief(x) = sum of every factor-to-variable message into x: local factors and the
+   messages other robots' outward factors sent us (`Variable.remote`).
+3. Variable-to-factor messages are never stored: the factor computes belief - (the last
+   message it delivered to that variable), the paper's shortcut.
+4. Factor-to-variable messages are damped, new = (1-d)*computed + d*previous, except a
+   factor's first message.
+5. A belief, message or variable-to-factor message that is non-finite or whose precision is
+   below the guard is never used (float32 rounding of b - m leaves tiny positive precisions).
+6. At most n_window variables; pruning re-anchors the new oldest (docs/decisions.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from protocol import paper
+
+from . import gaussian as G
+from .gaussian import F32, Gaussian
+from .params import FirmwareParams
+
+
+@dataclass
+class OpCounter:
+    """Computation in the paper's accounting (DESIGN.md section 3)."""
+
+    flops: int = 0
+    """Belief updates (3 per attached factor) + between-factor messages (13 per factor update)."""
+    damping_ops: int = 0
+    """Damping, 9 per damped message, counted apart from the paper's figure."""
+
+
+class Variable:
+    """x_ts: the robot's position at the start of timestep ts [m; swarm frame]."""
+
+    __slots__ = ("ts", "belief", "factors", "remote")
+
+    def __init__(self, ts: int) -> None:
+        self.ts = ts
+        self.belief: Gaussian = G.ZERO
+        self.factors: list[Factor] = []
+        self.remote: dict[int, Gaussian] = {}
+        """robot id -> last message from that robot's outward factor (robot, ts) to us."""
+
+    def mean(self) -> tuple[float, float]:
+        return G.mean(self.belief)
+
+
+class PriorFactor:
+    """Anchor: unary factor, z = (mu, sigma). Its message is the factor itself."""
+
+    kind = "prior"
+    __slots__ = ("var", "g")
+
+    def __init__(self, var: Variable, g: Gaussian) -> None:
+        self.var = var
+        self.g = g
+
+    def variables(self) -> tuple[Variable, ...]:
+        return (self.var,)
+
+    def message_to(self, v: Variable) -> Gaussian | None:
+        return self.g
+
+
+class BetweenFactor:
+    """h(x_a, x_b) = x_b - x_a, measurement z with isotropic precision lam_f."""
+
+    __slots__ = ("z3", "lam_f")
+
+    def __init__(self, z: tuple[float, float], sigma: float) -> None:
+        self.z3 = np.array([z[0], z[1], 0.0], dtype=F32)
+        s = F32(sigma)
+        self.lam_f = F32(1.0) / (s * s)
+
+    @property
+    def z(self) -> tuple[float, float]:
+        return float(self.z3[0]), float(self.z3[1])
+
+    @property
+    def sigma(self) -> float:
+        return float(F32(1.0) / np.sqrt(self.lam_f))
+
+    def to_b(self, inc_a: Gaussian) -> Gaussian:
+        """Message to x_b given the message from x_a: mean mu_a + z, precision alpha*lam_a."""
+        alpha = self.lam_f / (self.lam_f + inc_a[2])
+        return alpha * (inc_a + inc_a[2] * self.z3)
+
+    def to_a(self, inc_b: Gaussian) -> Gaussian:
+        """Message to x_a given the message from x_b: mean mu_b - z, precision alpha*lam_b."""
+        alpha = self.lam_f / (self.lam_f + inc_b[2])
+        return alpha * (inc_b - inc_b[2] * self.z3)
+
+
+class OdometryFactor(BetweenFactor):
+    """x_b - x_a = p_odom over timestep a, sigma = sigma_velocity * distance travelled (floored)."""
+
+    kind = "odometry"
+    __slots__ = ("a", "b", "msg_a", "msg_b")
+
+    def __init__(self, a: Variable, b: Variable, z: tuple[float, float], sigma: float) -> None:
+        super().__init__(z, sigma)
+        self.a = a
+        self.b = b
+        self.msg_a: Gaussian | None = None
+        self.msg_b: Gaussian | None = None
+
+    def variables(self) -> tuple[Variable, ...]:
+        return (self.a, self.b)
+
+    def message_to(self, v: Variable) -> Gaussian | None:
+        return self.msg_a if v is self.a else self.msg_b
+
+
+class ObservationFactor(BetweenFactor):
+    """Outward-facing: x_peer,ts - x_own,ts = sensed relative position of peer, sigma_position.
+
+    Lives on the observer, identified by (peer, ts). The remote end is not a variable of
+    ours: we hold the peer's last belief of it (`remote_belief`, or a weak stand-in until it
+    arrives) and the message we last computed for it and last *delivered* to it. The
+    variable-to-factor message from the remote end is remote_belief - delivered: the message
+    the peer actually received and folded into that belief, not the last one we computed.
+    """
+
+    kind = "observation"
+    __slots__ = ("a", "peer", "ts", "msg_a", "remote_belief", "remote_computed", "remote_delivered")
+
+    def __init__(self, a: Variable, peer: int, z: tuple[float, float], sigma: float) -> None:
+        super().__init__(z, sigma)
+        self.a = a
+        self.peer = peer
+        self.ts = a.ts
+        self.msg_a: Gaussian | None = None
+        self.remote_belief: Gaussian | None = None
+        self.remote_computed: Gaussian | None = None
+        self.remote_delivered: Gaussian | None = None
+
+    def variables(self) -> tuple[Variable, ...]:
+        return (self.a,)
+
+    def message_to(self, v: Variable) -> Gaussian | None:
+        return self.msg_a
+
+
+Factor = PriorFactor | OdometryFactor | ObservationFactor
+
+
+class LocalGraph:
+    """The window of variables and every factor attached to them, with the GBP operations."""
+
+    def __init__(self, params: FirmwareParams) -> None:
+        self.p = params
+        self.variables: dict[int, Variable] = {}
+        """ts -> variable, oldest first (insertion order = ts order)."""
+        self.factors: list[Factor] = []
+        """Every local factor, in creation order (the random pick indexes this list)."""
+        self.outward: dict[tuple[int, int], ObservationFactor] = {}
+        """(peer, ts) -> outward factor."""
+        self.ops = OpCounter()
+        self._damp = F32(params.r_damp)
+        self._keep = F32(1.0) - self._damp
+        self._eps = params.lambda_epsilon
+        self._rel = params.lambda_relative_epsilon
+        s = F32(params.sigma_standin)
+        self._lam_standin = F32(1.0) / (s * s)
+
+    # --- queries --------------------------------------------------------------------
+
+    @property
+    def newest(self) -> Variable | None:
+        return self.variables[next(reversed(self.variables))] if self.variables else None
+
+    @property
+    def oldest(self) -> Variable | None:
+        return self.variables[next(iter(self.variables))] if self.variables else None
+
+    def outward_to(self, peer: int) -> Iterator[ObservationFactor]:
+        for (p, _), f in self.outward.items():
+            if p == peer:
+                yield f
+
+    # --- beliefs and messages -----------------------------------------------------------
+
+    def update_belief(self, v: Variable) -> None:
+        """belief = sum of every incoming factor-to-variable message (3 ops per message)."""
+        acc = np.zeros(3, dtype=F32)
+        n = 0
+        for f in v.factors:
+            m = f.message_to(v)
+            if m is not None:
+                acc += m
+                n += 1
+        for m in v.remote.values():
+            acc += m
+            n += 1
+        self.ops.flops += paper.OPS_BELIEF_PER_FACTOR * n
+        if G.is_usable(acc, self._eps):
+            v.belief = acc
+
+    def _incoming(self, v: Variable, delivered: Gaussian | None) -> Gaussian | None:
+        """Variable-to-factor message by the shortcut b - m, or None where it carries nothing."""
+        inc = v.belief if delivered is None else v.belief - delivered
+        ok = G.is_usable(inc, self._eps, float(v.belief[2]), self._rel)
+        return inc if ok else None
+
+    def _remote_incoming(self, f: ObservationFactor) -> Gaussian | None:
+        if f.remote_belief is None:
+            # Weak stand-in until the peer's belief arrives: own belief + z, sigma_standin.
+            mx, my = f.a.mean()
+            lam = self._lam_standin
+            return np.array([lam * (F32(mx) + f.z3[0]), lam * (F32(my) + f.z3[1]), lam], dtype=F32)
+        inc = f.remote_belief if f.remote_delivered is None else f.remote_belief - f.remote_delivered
+        ok = G.is_usable(inc, self._eps, float(f.remote_belief[2]), self._rel)
+        return inc if ok else None
+
+    def _damped(self, new: Gaussian, prev: Gaussian | None) -> Gaussian | None:
+        if not G.is_usable(new, self._eps):
+            return None
+        if prev is None:
+            return new  # a factor's first message is not damped
+        self.ops.damping_ops += paper.OPS_DAMPING_PER_MESSAGE
+        return self._keep * new + self._damp * prev
+
+    def fire(self, f: Factor) -> None:
+        """Send a factor's messages to each connected variable and update their beliefs."""
+        if isinstance(f, PriorFactor):
+            self.update_belief(f.var)
+            return
+        self.ops.flops += paper.OPS_BETWEEN_FACTOR
+        if isinstance(f, OdometryFactor):
+            inc_a = self._incoming(f.a, f.msg_a)
+            inc_b = self._incoming(f.b, f.msg_b)
+            if inc_a is not None:
+                m = self._damped(f.to_b(inc_a), f.msg_b)
+                if m is not None:
+                    f.msg_b = m
+            if inc_b is not None:
+                m = self._damped(f.to_a(inc_b), f.msg_a)
+                if m is not None:
+                    f.msg_a = m
+            self.update_belief(f.a)
+            self.update_belief(f.b)
+            return
+        # outward-facing observation factor: x_a is ours, the other end is the peer's
+        inc_a = self._incoming(f.a, f.msg_a)
+        inc_b = self._remote_incoming(f)
+        if inc_b is not None:
+            m = self._damped(f.to_a(inc_b), f.msg_a)
+            if m is not None:
+                f.msg_a = m
+        if inc_a is not None:
+            m = self._damped(f.to_b(inc_a), f.remote_computed)
+            if m is not None:
+                f.remote_computed = m
+        self.update_belief(f.a)
+
+    # --- building the graph -------------------------------------------------------------
+
+    def add_first_variable(self, ts: int) -> Variable:
+        """The first variable ever: a weak prior at (0, 0), sigma_prior."""
+        v = Variable(ts)
+        self.variables[ts] = v
+        self._add_factor(PriorFactor(v, G.from_moments(0.0, 0.0, self.p.sigma_prior)))
+        self.update_belief(v)
+        return v
+
+    def add_variable(self, ts: int, odom: tuple[float, float], odom_sigma: float) -> Variable:
+        """x_ts with its odometry factor from the newest variable; it gets the factor's first
+        (undamped) message at once, so x_ts has a belief from its first tick."""
+        prev = self.newest
+        assert prev is not None and ts > prev.ts
+        v = Variable(ts)
+        self.variables[ts] = v
+        f = OdometryFactor(prev, v, odom, odom_sigma)
+        self._add_factor(f)
+        inc = self._incoming(prev, None)
+        if inc is not None:
+            self.ops.flops += (paper.OPS_BETWEEN_FACTOR + 1) // 2  # one of the factor's two messages
+            f.msg_b = self._damped(f.to_b(inc), None)
+        self.update_belief(v)
+        while len(self.variables) > self.p.n_window:
+            self._prune_oldest()
+        return v
+
+    def add_observation(self, peer: int, z: tuple[float, float]) -> ObservationFactor | None:
+        """Outward factor from our newest variable to the peer's variable of the same ts."""
+        v = self.newest
+        if v is None or (peer, v.ts) in self.outward:
+            return None
+        f = ObservationFactor(v, peer, z, self.p.sigma_position)
+        self._add_factor(f)
+        self.outward[(peer, v.ts)] = f
+        return f
+
+    def _add_factor(self, f: Factor) -> None:
+        self.factors.append(f)
+        for v in f.variables():
+            v.factors.append(f)
+
+    def remove_factor(self, f: Factor) -> None:
+        """Remove a factor and its messages from the beliefs of its remaining variables."""
+        self.factors.remove(f)
+        if isinstance(f, ObservationFactor):
+            self.outward.pop((f.peer, f.ts), None)
+        for v in f.variables():
+            if v.ts in self.variables:
+                v.factors.remove(f)
+                self.update_belief(v)
+
+    def set_remote_message(self, ts: int, peer: int, msg: Gaussian | None) -> Variable | None:
+        """Store (or with None, drop) the message peer's outward factor (peer, ts) sent us."""
+        v = self.variables.get(ts)
+        if v is None:
+            return None
+        if msg is None:
+            if v.remote.pop(peer, None) is None:
+                return None
+        elif G.is_usable(msg, self._eps):
+            v.remote[peer] = msg
+        else:
+            return None
+        return v
+
+    # --- the window -----------------------------------------------------------------------
+
+    def _prune_oldest(self) -> None:
+        """Drop the oldest variable and every factor on it; re-anchor the new oldest.
+
+        'marginal' (default): the new oldest variable's anchor is the sum of the messages it
+        received from the dropped factors, i.e. exactly what the dropped part of the window
+        told it. Its belief is unchanged and its remaining edges' stored messages stay
+        consistent with it, so their next b - m is right and nothing is counted twice.
+        'belief': the anchor is the variable's full current belief and the stored messages
+        of its remaining edges are reset (so b - m is the whole belief); see docs/decisions.md.
+        """
+        old_ts = next(iter(self.variables))
+        old = self.variables.pop(old_ts)
+        new_oldest = self.oldest
+        lost = np.zeros(3, dtype=F32)
+        for f in list(old.factors):
+            self.factors.remove(f)
+            if isinstance(f, ObservationFactor):
+                self.outward.pop((f.peer, f.ts), None)
+            for v in f.variables():
+                if v is not old:
+                    m = f.message_to(v)
+                    if m is not None:
+                        lost += m
+                    v.factors.remove(f)
+        if new_oldest is None:
+            return
+        if self.p.reanchor == "marginal":
+            anchor = lost if G.is_usable(lost, self._eps) else new_oldest.belief.copy()
+        else:
+            anchor = new_oldest.belief.copy()
+            for f in new_oldest.factors:
+                if isinstance(f, OdometryFactor) and f.a is new_oldest:
+                    f.msg_a = None
+                elif isinstance(f, ObservationFactor):
+                    f.msg_a = None
+            new_oldest.remote.clear()
+        self._add_factor(PriorFactor(new_oldest, anchor))
+        self.update_belief(new_oldest)
+
+    # --- export ------------------------------------------------------------------------
+
+    def export(self) -> dict:
+        """The graph as plain JSON-able data, so a researcher can check it against a solver."""
+
+        def g(x: Gaussian | None) -> dict | None:
+            if x is None:
+                return None
+            return {"eta": [float(x[0]), float(x[1])], "lam": float(x[2])}
+
+        variables = []
+        for v in self.variables.values():
+            variables.append({
+                "ts": v.ts,
+                "belief": g(v.belief),
+                "mean": list(v.mean()) if v.belief[2] > 0 else None,
+                "remote_messages": [{"robot": r, **g(m)} for r, m in v.remote.items()],
+            })
+        factors = []
+        for f in self.factors:
+            if isinstance(f, PriorFactor):
+                factors.append({"type": "prior", "ts": f.var.ts, "factor": g(f.g)})
+            elif isinstance(f, OdometryFactor):
+                factors.append({"type": "odometry", "ts_a": f.a.ts, "ts_b": f.b.ts, "z": list(f.z),
+                                "sigma": f.sigma, "msg_a": g(f.msg_a), "msg_b": g(f.msg_b)})
+            else:
+                factors.append({"type": "observation", "ts": f.ts, "peer": f.peer, "z": list(f.z),
+                                "sigma": f.sigma, "msg_a": g(f.msg_a), "remote_belief": g(f.remote_belief),
+                                "remote_computed": g(f.remote_computed),
+                                "remote_delivered": g(f.remote_delivered)})
+        return {"variables": variables, "factors": factors}

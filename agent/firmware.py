@@ -1,0 +1,210 @@
+"""The robot firmware: `Firmware.step(frame) -> Command`, the pure core every shell drives.
+
+Rules (Crazyflie's kalman_core, aioquic's handle_timer(now)):
+1. No I/O, no clock, no global state: the result depends only on the firmware's state, the
+   frame, and the firmware's own numpy Generator seeded from (run seed, robot id). The Zenoh
+   agent process, the in-process runner, the DOTS shell and the tests drive this same code.
+2. Time comes in the frame (shared clock). Timesteps are ts = floor(t / t_node).
+3. Radio is bytes in, bytes out, in the naive wire protocol; malformed packets are counted
+   (Telemetry.protocol_errors) and dropped, never raised.
+
+One tick: integrate odometry -> count met robots -> on a timestep boundary create x_ts (and
+outward factors for the robots sensed now) -> answer and apply radio packets -> every
+t_message (own phase): fire one random local factor, then request from one robot in range
+-> behaviour -> Command.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from protocol import wire
+from protocol.frames import Command, ObjectKind, Packet, Telemetry, TickFrame
+
+from . import exchange
+from .behaviours import Senses, make_behaviour
+from .factor_graph import LocalGraph
+from .gaussian import F32
+from .knowledge import KnowledgeTable
+from .params import FirmwareParams
+
+_TS_EPS = 1e-9
+"""floor(t / t_node + eps): t = k / 60 must land on the boundary it means despite rounding."""
+
+
+class Firmware:
+    def __init__(self, robot_id: int, seed: int, params: FirmwareParams | None = None) -> None:
+        self.id = robot_id
+        self.p = params or FirmwareParams()
+        self.rng = np.random.default_rng([int(seed), int(robot_id)])
+        self.graph = LocalGraph(self.p)
+        self.knowledge = KnowledgeTable(self.p.n_carriers)
+        self.behaviour = make_behaviour(self.p, self.rng)
+        self.p_odom = np.zeros(2, dtype=F32)
+        """Odometry since x_ts was created [m; world-aligned axes]."""
+        self.path = F32(0.0)
+        """Distance travelled since x_ts was created [m] (odometry sigma grows with it)."""
+        self.t_start: float | None = None
+        self.next_message = math.inf
+        self.met: set[int] = set()
+        self.t_met_half: float | None = None
+        self.last_request: dict[int, float] = {}
+        self.seq = 0
+        self.protocol_errors = 0
+
+    # --- the core -------------------------------------------------------------------------
+
+    def step(self, frame: TickFrame) -> Command:
+        t = frame.t
+        p = self.p
+        if self.t_start is None:
+            self.t_start = t
+            self.next_message = t + float(self.rng.uniform(0.0, p.t_message))
+
+        # 1. odometry: p_odom = sum of v_sense dt since x_ts was created
+        v = np.array(frame.v_sense, dtype=F32)
+        dt = F32(frame.dt)
+        self.p_odom += v * dt
+        self.path += F32(math.hypot(float(v[0]), float(v[1]))) * dt
+
+        # 2. senses
+        robots = [s for s in frame.sightings if s.kind == ObjectKind.ROBOT and s.id != self.id]
+        for s in robots:
+            if s.id not in self.met:
+                self.met.add(s.id)
+                if self.t_met_half is None and len(self.met) > p.n_robots / 2:
+                    self.t_met_half = t - self.t_start
+
+        # 3. timestep boundary: new variable, odometry factor, outward factors
+        ts = math.floor(t / p.t_node + _TS_EPS)
+        g = self.graph
+        newest = g.newest
+        boundary = False
+        if newest is None:
+            g.add_first_variable(ts)
+            self.p_odom[:] = 0.0
+            self.path = F32(0.0)
+            boundary = t - ts * p.t_node < frame.dt - _TS_EPS  # joined on a boundary tick
+        elif ts > newest.ts:
+            sigma = max(F32(p.sigma_velocity) * self.path, F32(p.sigma_odometry_floor))
+            g.add_variable(ts, (float(self.p_odom[0]), float(self.p_odom[1])), float(sigma))
+            self.p_odom[:] = 0.0
+            self.path = F32(0.0)
+            boundary = True
+        if boundary:
+            for s in robots:
+                g.add_observation(s.id, s.rel)
+
+        # 4. carriers in view (DSA-KE knowledge; s_error needs it for every behaviour)
+        p_robot = self._p_robot()
+        carriers_in_view = set()
+        if len(self.knowledge):
+            var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
+            for s in frame.sightings:
+                if s.kind == ObjectKind.CARRIER:
+                    carriers_in_view.add(s.id)
+                    self.knowledge.observe(s.id, (p_robot[0] + s.rel[0], p_robot[1] + s.rel[1]),
+                                           p.sigma_position ** 2 + var, t)
+
+        # 5. radio in
+        tx: list[Packet] = []
+        for pkt in frame.rx:
+            self._receive(pkt, tx)
+
+        # 6. GBP iteration and exchange, every t_message on this robot's own phase
+        if t >= self.next_message:
+            while self.next_message <= t:
+                self.next_message += p.t_message
+            if g.factors:
+                g.fire(g.factors[int(self.rng.integers(len(g.factors)))])
+            self._request(robots, t, tx)
+
+        # 7. behaviour
+        p_robot = self._p_robot()
+        converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
+        senses = Senses(t, p_robot, converged, tuple(s.rel for s in robots), frozenset(carriers_in_view),
+                        self.knowledge)
+        vx, vy = self.behaviour.command(senses)
+        speed = math.hypot(vx, vy)
+        if speed > p.v_max:
+            vx, vy = vx * p.v_max / speed, vy * p.v_max / speed
+
+        newest = g.newest
+        tel = Telemetry(
+            p_robot=p_robot,
+            sigma=float(F32(1.0) / np.sqrt(newest.belief[2])),
+            converged=converged,
+            n_met=len(self.met),
+            t_met_half=self.t_met_half,
+            flops=g.ops.flops,
+            damping_ops=g.ops.damping_ops,
+            n_variables=len(g.variables),
+            n_factors=len(g.factors),
+            state=self.behaviour.state,
+            protocol_errors=self.protocol_errors,
+            carriers=self.knowledge.estimates() if len(self.knowledge) else (),
+        )
+        return Command(self.id, frame.tick, (vx, vy), tuple(tx), tel)
+
+    # --- helpers --------------------------------------------------------------------------
+
+    def _p_robot(self) -> tuple[float, float]:
+        """p_robot = mu(x_ts) + p_odom [m; swarm frame], float32 arithmetic."""
+        newest = self.graph.newest
+        b = newest.belief
+        mu = b[:2] / b[2]
+        pr = mu + self.p_odom
+        return float(pr[0]), float(pr[1])
+
+    def _next_seq(self) -> int:
+        self.seq = (self.seq + 1) & 0xFFFF
+        return self.seq
+
+    def _request(self, robots, t: float, tx: list[Packet]) -> None:
+        """Pick one robot in range at random (not one asked within comms_dwell) and ask it."""
+        dwell = self.p.comms_dwell
+        candidates = sorted({s.id for s in robots
+                             if dwell <= 0 or t - self.last_request.get(s.id, -math.inf) >= dwell})
+        if not candidates:
+            return
+        peer = candidates[int(self.rng.integers(len(candidates)))]
+        self.last_request[peer] = t
+        seq = self._next_seq()
+        req = exchange.make_request(self.graph, self.id, peer, seq)
+        tx.append(Packet(self.id, peer, wire.encode(req)))
+        if len(self.knowledge):
+            kreq = wire.KnowledgeRequest(self.id, peer, seq, self.knowledge.times())
+            tx.append(Packet(self.id, peer, wire.encode(kreq)))
+
+    def _receive(self, pkt: Packet, tx: list[Packet]) -> None:
+        try:
+            msg = wire.decode(pkt.payload)
+        except wire.ProtocolError:
+            self.protocol_errors += 1
+            return
+        if msg.dst != self.id or msg.src != pkt.src or pkt.dst != self.id:
+            self.protocol_errors += 1  # not for us, or a sender claiming another's id
+            return
+        try:
+            if isinstance(msg, wire.GbpRequest):
+                resp = exchange.answer_request(self.graph, self.id, msg)
+                tx.append(Packet(self.id, msg.src, wire.encode(resp)))
+            elif isinstance(msg, wire.GbpResponse):
+                exchange.apply_response(self.graph, msg, self.p.eager)
+            elif isinstance(msg, wire.KnowledgeRequest):
+                entries = self.knowledge.newer_than(msg.t_observed)
+                if entries:
+                    kresp = wire.KnowledgeResponse(self.id, msg.src, msg.seq, entries)
+                    tx.append(Packet(self.id, msg.src, wire.encode(kresp)))
+            else:
+                self.knowledge.merge(msg.entries)
+        except wire.ProtocolError:
+            self.protocol_errors += 1
+
+    # --- inspection ----------------------------------------------------------------------
+
+    def export_graph(self) -> dict:
+        """This robot's local factor graph as JSON-able data (variables, factors, messages)."""
+        return {"robot": self.id, **self.graph.export()}

@@ -1,0 +1,108 @@
+"""Firmware parameters: one dataclass, the paper's names and units, defaults from protocol/paper.py.
+
+Jones & Hauert, "Distributed Spatial Awareness for Robot Swarms", Table 2; settings the
+paper leaves open are stated here with the reason for the value (DESIGN.md section 3).
+Unknown settings are errors (`FirmwareParams.from_dict`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from protocol import paper
+from protocol.errors import SettingsError
+
+
+@dataclass(frozen=True)
+class FirmwareParams:
+    n_robots: int = paper.DEFAULT_ROBOTS
+    """Swarm size, known to every robot: the proxy convergence counts 'more than half' of it."""
+
+    # --- GBP (Table 2) ---
+    n_window: int = paper.N_WINDOW
+    t_node: float = paper.T_NODE
+    """Variable creation interval [s]; timestep ts = floor(t / t_node) on the shared clock."""
+    t_message: float = paper.T_MESSAGE
+    """GBP iteration + exchange period [s]; each robot runs on its own random phase."""
+    sigma_velocity: float = paper.SIGMA_VELOCITY
+    """Odometry noise [m per m travelled]."""
+    sigma_position: float = paper.SIGMA_POSITION
+    """Observation factor noise [m]."""
+    sigma_prior: float = paper.SIGMA_PRIOR
+    """Weak prior at (0, 0) on the very first variable [m]."""
+    r_damp: float = paper.R_DAMP
+    """Damping of factor-to-variable messages."""
+    beta: float = paper.BETA
+
+    # --- settings the paper leaves open (DESIGN.md section 3) ---
+    sigma_odometry_floor: float = 0.001
+    """Smallest odometry sigma [m]: a resting robot would otherwise give infinite precision.
+    1 mm keeps the precision (1e6) well inside float32 while being below any real drift."""
+    sigma_standin: float = 0.3
+    """Weak stand-in for the remote variable of a new outward factor until its belief arrives [m]."""
+    lambda_epsilon: float = 1e-2
+    """Absolute precision guard [1/m^2] (sigma 10 m): a message or belief below it carries no
+    information worth using."""
+    lambda_relative_epsilon: float = 1e-5
+    """Relative guard: belief - message with precision below this fraction of the belief is
+    float32 rounding (7 significant digits), not information, and is never used."""
+    comms_dwell: float = 0.0
+    """Seconds during which we do not request again from the same robot. 0 = the paper
+    ('a few hundred bytes per second'); the authors' later code uses 1 s."""
+    eager: bool = False
+    """Recompute an outward factor's messages as soon as a reply brings the remote belief.
+    Off in the paper."""
+    reanchor: str = "marginal"
+    """How the new oldest variable is anchored on prune; see docs/decisions.md.
+    'marginal': the anchor is the information the dropped part carried (belief unchanged).
+    'belief': the anchor is the full belief and the remaining edges' messages are reset."""
+
+    # --- behaviour (DSA-RW / DSA-SF / DSA-KE) ---
+    behaviour: str = "rw"
+    """Registered behaviour name: rw, sf, ke (agent/behaviours.py)."""
+    v_fast: float = paper.V_FAST
+    v_slow: float = paper.V_SLOW
+    v_max: float = paper.V_MAX
+    rw_duration_mean: float = paper.RW_DURATION_MEAN
+    rw_duration_sd: float = paper.RW_DURATION_SD
+    rw_duration_min: float = paper.RW_DURATION_MIN
+    n_carriers: int = 0
+    """Carriers in the environment (DSA-KE's table size)."""
+    shapes: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
+    """DSA-SF schedule: ((shape name, ((param, value), ...)), ...); empty = the default schedule."""
+    shape_interval: float = 60.0
+    """DSA-SF: seconds each shape is held before switching to the next [s]."""
+    shape_heading_noise: float = 0.3
+    """DSA-SF in-shape aggregation: heading noise [rad, sd] ('a little heading noise')."""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    """Reserved for behaviour experiments; empty by default."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.n_robots >= 1, "n_robots must be >= 1"),
+            (self.n_window >= 2, "n_window must be >= 2"),
+            (self.t_node > 0, "t_node must be > 0"),
+            (self.t_message > 0, "t_message must be > 0"),
+            (0.0 <= self.r_damp < 1.0, "r_damp must be in [0, 1)"),
+            (self.sigma_velocity > 0 and self.sigma_position > 0 and self.sigma_prior > 0,
+             "sigmas must be > 0"),
+            (self.comms_dwell >= 0, "comms_dwell must be >= 0"),
+            (self.reanchor in ("marginal", "belief"), "reanchor must be 'marginal' or 'belief'"),
+            (self.n_carriers >= 0, "n_carriers must be >= 0"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise SettingsError(msg)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "FirmwareParams":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise SettingsError(f"unknown firmware setting(s) {', '.join(unknown)}: choose from {', '.join(sorted(names))}")
+        return cls(**dict(d))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)

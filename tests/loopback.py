@@ -1,0 +1,62 @@
+"""A null world for firmware tests: robots at scripted positions, a perfect range-free radio.
+
+Style: crazyswarm2's backend/none.py, h11's ConnectionPair. No physics, no noise unless the
+test adds it: a test states the geometry and who sees whom, and routes packets between real
+Firmware instances exactly as the world's radio would (delivered the next tick).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from agent.firmware import Firmware
+from agent.params import FirmwareParams
+from protocol.frames import Command, ObjectKind, Packet, Sighting, TickFrame
+
+HZ = 60
+
+
+@dataclass
+class Loopback:
+    positions: dict[int, tuple[float, float]]
+    """Fixed ground-truth positions [m]."""
+    sees: dict[int, tuple[int, ...]]
+    """Robot -> robots it senses (and can talk to). Talk is allowed both ways along a sighting."""
+    params: FirmwareParams
+    seed: int = 0
+    z_noise: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict)
+    """Offset added to i's sighting of j, to make the graph's measurements inconsistent."""
+
+    def __post_init__(self) -> None:
+        self.fw = {i: Firmware(i, self.seed, self.params) for i in self.positions}
+        self.tick = 0
+        self.inbox: dict[int, list[Packet]] = {i: [] for i in self.positions}
+        self.bytes = 0
+        self.last: dict[int, Command] = {}
+
+    def talk_ok(self, a: int, b: int) -> bool:
+        return b in self.sees.get(a, ()) or a in self.sees.get(b, ())
+
+    def step(self) -> None:
+        t = self.tick / HZ
+        outbox: dict[int, list[Packet]] = {i: [] for i in self.positions}
+        for i, fw in self.fw.items():
+            px, py = self.positions[i]
+            sightings = []
+            for j in self.sees.get(i, ()):
+                qx, qy = self.positions[j]
+                nx, ny = self.z_noise.get((i, j), (0.0, 0.0))
+                sightings.append(Sighting(ObjectKind.ROBOT, j, (qx - px + nx, qy - py + ny)))
+            frame = TickFrame(i, self.tick, t, 1.0 / HZ, (0.0, 0.0), tuple(sightings), tuple(self.inbox[i]))
+            cmd = fw.step(frame)
+            self.last[i] = cmd
+            for pkt in cmd.tx:
+                if self.talk_ok(i, pkt.dst):
+                    self.bytes += len(pkt.payload)
+                    outbox[pkt.dst].append(Packet(i, pkt.dst, pkt.payload))
+        self.inbox = outbox
+        self.tick += 1
+
+    def run(self, seconds: float) -> None:
+        for _ in range(int(round(seconds * HZ))):
+            self.step()
