@@ -42,8 +42,9 @@ class Firmware:
         self.graph = LocalGraph(self.p)
         self.knowledge = KnowledgeTable(self.p.n_carriers)
         self.behaviour = make_behaviour(self.p, self.rng)
-        self.p_odom = np.zeros(2, dtype=F32)
-        """Odometry since x_ts was created [m; world-aligned axes]."""
+        self.odom_x = F32(0.0)
+        self.odom_y = F32(0.0)
+        """p_odom: odometry since x_ts was created [m; world-aligned axes], float32 scalars."""
         self.path = F32(0.0)
         """Distance travelled since x_ts was created [m] (odometry sigma grows with it)."""
         self.t_start: float | None = None
@@ -53,6 +54,9 @@ class Firmware:
         self.last_request: dict[int, float] = {}
         self.seq = 0
         self.protocol_errors = 0
+        self._belief_seen: object = None
+        self._mu = (F32(0.0), F32(0.0))
+        self._sigma = 0.0
 
     # --- the core -------------------------------------------------------------------------
 
@@ -64,10 +68,11 @@ class Firmware:
             self.next_message = t + float(self.rng.uniform(0.0, p.t_message))
 
         # 1. odometry: p_odom = sum of v_sense dt since x_ts was created
-        v = np.array(frame.v_sense, dtype=F32)
+        vx, vy = F32(frame.v_sense[0]), F32(frame.v_sense[1])
         dt = F32(frame.dt)
-        self.p_odom += v * dt
-        self.path += F32(math.hypot(float(v[0]), float(v[1]))) * dt
+        self.odom_x += vx * dt
+        self.odom_y += vy * dt
+        self.path += F32(math.hypot(vx, vy)) * dt
 
         # 2. senses
         robots = [s for s in frame.sightings if s.kind == ObjectKind.ROBOT and s.id != self.id]
@@ -84,23 +89,21 @@ class Firmware:
         boundary = False
         if newest is None:
             g.add_first_variable(ts)
-            self.p_odom[:] = 0.0
-            self.path = F32(0.0)
+            self._reset_odometry()
             boundary = t - ts * p.t_node < frame.dt - _TS_EPS  # joined on a boundary tick
         elif ts > newest.ts:
             sigma = max(F32(p.sigma_velocity) * self.path, F32(p.sigma_odometry_floor))
-            g.add_variable(ts, (float(self.p_odom[0]), float(self.p_odom[1])), float(sigma))
-            self.p_odom[:] = 0.0
-            self.path = F32(0.0)
+            g.add_variable(ts, (float(self.odom_x), float(self.odom_y)), float(sigma))
+            self._reset_odometry()
             boundary = True
         if boundary:
             for s in robots:
                 g.add_observation(s.id, s.rel)
 
         # 4. carriers in view (DSA-KE knowledge; s_error needs it for every behaviour)
-        p_robot = self._p_robot()
         carriers_in_view = set()
         if len(self.knowledge):
+            p_robot = self._p_robot()
             var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
             for s in frame.sightings:
                 if s.kind == ObjectKind.CARRIER:
@@ -131,10 +134,9 @@ class Firmware:
         if speed > p.v_max:
             vx, vy = vx * p.v_max / speed, vy * p.v_max / speed
 
-        newest = g.newest
         tel = Telemetry(
             p_robot=p_robot,
-            sigma=float(F32(1.0) / np.sqrt(newest.belief[2])),
+            sigma=self._sigma,
             converged=converged,
             n_met=len(self.met),
             t_met_half=self.t_met_half,
@@ -150,13 +152,19 @@ class Firmware:
 
     # --- helpers --------------------------------------------------------------------------
 
+    def _reset_odometry(self) -> None:
+        self.odom_x = F32(0.0)
+        self.odom_y = F32(0.0)
+        self.path = F32(0.0)
+
     def _p_robot(self) -> tuple[float, float]:
         """p_robot = mu(x_ts) + p_odom [m; swarm frame], float32 arithmetic."""
-        newest = self.graph.newest
-        b = newest.belief
-        mu = b[:2] / b[2]
-        pr = mu + self.p_odom
-        return float(pr[0]), float(pr[1])
+        b = self.graph.newest.belief
+        if b is not self._belief_seen:  # beliefs are replaced, never mutated: cache mu
+            self._belief_seen = b
+            self._mu = (b[0] / b[2], b[1] / b[2])
+            self._sigma = float(F32(1.0) / np.sqrt(b[2]))
+        return float(self._mu[0] + self.odom_x), float(self._mu[1] + self.odom_y)
 
     def _next_seq(self) -> int:
         self.seq = (self.seq + 1) & 0xFFFF

@@ -1,0 +1,38 @@
+"""`dsa bench ...`: benchmarks that print their figures (speed targets live here, not in tests)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+HELP = "benchmarks: firmware step cost, convergence over seeds, Zenoh scaling"
+DESCRIPTION = (
+    "Benchmarks print medians and spreads measured in one run. This machine is shared and "
+    "noisy: compare ratios from the same run, not absolute times across runs."
+)
+
+BENCHES = {
+    "firmware": ("deploy.bench_firmware", "cost of one Firmware.step (full window, 3 neighbours)"),
+    "convergence": ("deploy.bench_convergence", "t_conv, bandwidth, flops over seeds (in-process)"),
+    "scale": ("deploy.bench_scale", "real-time factor, CPU, memory for N agent processes over Zenoh"),
+    "apps": ("deploy.bench_apps", "shape formation times and logistics s_error (rw vs ke)"),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    for name, (modname, help_) in BENCHES.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name != modname:
+                raise
+            continue
+        bp = sub.add_parser(name, help=help_, description=(mod.__doc__ or help_).strip().splitlines()[0],
+                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        mod.add_arguments(bp)
+        bp.set_defaults(_bench_run=mod.run)
+
+
+def run(args: argparse.Namespace) -> int:
+    return int(args._bench_run(args) or 0)

@@ -1,0 +1,68 @@
+"""`dsa bench firmware`: the cost of one Firmware.step, full window, three neighbours.
+
+Four robots in mutual range on the null world (deploy/loopback.py), so each has a full
+window of n_window variables, an outward factor per neighbour per timestep and an exchange
+every t_message. After a warm-up we time robot 0's step alone, tick by tick, and report
+medians: over every tick, over the ticks that run the GBP iteration and exchange, and over
+the timestep-boundary ticks that create a variable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+from agent.params import FirmwareParams
+
+from .loopback import HZ, Loopback
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds to time after warm-up")
+    p.add_argument("--warmup", type=float, default=10.0, help="simulated seconds before timing (fills the window)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
+
+def run(args: argparse.Namespace) -> int:
+    pos = {0: (0.0, 0.0), 1: (0.35, 0.0), 2: (0.0, 0.35), 3: (-0.3, -0.2)}
+    sees = {i: tuple(j for j in pos if j != i) for i in pos}
+    lb = Loopback(pos, sees, FirmwareParams(n_robots=4), seed=1)
+    lb.run(args.warmup)
+    fw0 = lb.fw[0]
+    timed: list[tuple[int, str]] = []
+    original = fw0.step
+
+    def timed_step(frame):
+        t0 = time.perf_counter_ns()
+        cmd = original(frame)
+        dt = time.perf_counter_ns() - t0
+        kind = "boundary" if frame.tick % int(HZ * fw0.p.t_node) == 0 else (
+            "iteration" if cmd.tx else "plain")
+        timed.append((dt, kind))
+        return cmd
+
+    fw0.step = timed_step  # type: ignore[method-assign]
+    lb.run(args.seconds)
+    us = lambda xs: statistics.median(xs) / 1000 if xs else None  # noqa: E731
+    res = {
+        "variables": len(fw0.graph.variables),
+        "factors": len(fw0.graph.factors),
+        "neighbours": 3,
+        "ticks": len(timed),
+        "median_step_us": us([d for d, _ in timed]),
+        "median_plain_tick_us": us([d for d, k in timed if k == "plain"]),
+        "median_iteration_tick_us": us([d for d, k in timed if k == "iteration"]),
+        "median_boundary_tick_us": us([d for d, k in timed if k == "boundary"]),
+    }
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"Firmware.step, robot with {res['variables']} variables, {res['factors']} factors, 3 neighbours "
+              f"({res['ticks']} ticks)")
+        for k in ("median_step_us", "median_plain_tick_us", "median_iteration_tick_us", "median_boundary_tick_us"):
+            print(f"  {k:28s} {res[k]:8.1f}")
+    print("done", file=sys.stderr)
+    return 0
