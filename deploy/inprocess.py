@@ -1,0 +1,57 @@
+"""The in-process runner: the world core and N firmware instances in one Python process.
+
+Same firmware, same world, same frames as the Zenoh path, no network: for fast
+deterministic sweeps and for the bit-identity test against `dsa run --clock lockstep`.
+Each robot's Firmware gets exactly the TickFrame dataclass the network path would decode,
+and its Command goes back to the world as is.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from agent.firmware import Firmware
+from world.core import World
+
+from .settings import RunSettings
+
+Progress = Callable[[World], None]
+
+
+@dataclass
+class RunResult:
+    settings: RunSettings
+    world: World
+    firmware: dict[int, Firmware] | None
+    """The robots' firmware (in-process only; None when they ran in other processes)."""
+    wall_s: float
+    extra: dict
+
+    def summary(self) -> dict:
+        """The result object of --json: settings, world metrics, wall clock."""
+        out = dict(self.settings.header())
+        res = self.world.results()
+        for k in ("seed", "n_robots", "arena_m", "duration_s", "params"):
+            res.pop(k, None)
+        out.update(res)
+        sim_s = self.world.t
+        out["simulated_s"] = sim_s
+        out["wall_s"] = self.wall_s
+        out["rtf"] = sim_s / self.wall_s if self.wall_s > 0 else None
+        out.update(self.extra)
+        return out
+
+
+def run_inprocess(settings: RunSettings, progress: Progress | None = None, progress_every: int = 60) -> RunResult:
+    """Run a whole scenario; `progress(world)` is called every `progress_every` ticks."""
+    world = World(settings.world, settings.seed)
+    fws = {i: Firmware(i, settings.seed, settings.firmware) for i in world.robot_ids}
+    t0 = time.perf_counter()
+    for k in range(settings.n_ticks):
+        world.step({f.robot_id: fws[f.robot_id].step(f) for f in world.frames()})
+        if progress is not None and k % progress_every == 0:
+            progress(world)
+    wall = time.perf_counter() - t0
+    return RunResult(settings, world, fws, wall, {"backend": "inprocess"})

@@ -1,0 +1,140 @@
+"""One run's settings, built once from the CLI and handed, unchanged, to every backend.
+
+`dsa sim` (in-process) and `dsa run` (Zenoh) take the same options through
+`add_run_arguments`, and a RunSettings travels to the world and agent processes as JSON
+(`to_dict` / `from_dict`), so a sweep, a lockstep run over Zenoh and the in-process runner
+of the same seed are configured identically. Impossible settings fail here, at start, with
+one line that says what to change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from agent.params import FirmwareParams
+from protocol import paper, shapes
+from protocol.errors import SettingsError
+from world.params import WorldParams
+from world.scenario import get_scenario, scenario_names
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    scenario: str
+    seed: int
+    duration: float
+    """Simulated seconds to run."""
+    world: WorldParams
+    firmware: FirmwareParams
+
+    @property
+    def n_ticks(self) -> int:
+        return int(round(self.duration * self.world.physics_hz))
+
+    def header(self) -> dict[str, Any]:
+        """The settings every result reports, in the --json field names."""
+        f, w = self.firmware, self.world
+        return {
+            "scenario": self.scenario,
+            "behaviour": f.behaviour,
+            "robots": w.n_robots,
+            "arena_m": w.arena,
+            "duration_s": self.duration,
+            "seed": self.seed,
+            "t_message_s": f.t_message,
+            "comms_dwell_s": f.comms_dwell,
+            "eager": f.eager,
+            "reanchor": f.reanchor,
+            "carriers": w.n_carriers,
+            "carrier_v_agg_m_s": w.carrier_v_agg,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "seed": self.seed, "duration": self.duration,
+                "world": self.world.to_dict(), "firmware": _jsonable(self.firmware.to_dict())}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RunSettings":
+        fw = dict(d["firmware"])
+        fw["shapes"] = tuple((n, tuple((k, v) for k, v in kv)) for n, kv in fw.get("shapes", ()))
+        return cls(d["scenario"], int(d["seed"]), float(d["duration"]),
+                   WorldParams.from_dict(d["world"]), FirmwareParams.from_dict(fw))
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    return x
+
+
+def add_run_arguments(p: argparse.ArgumentParser, *, duration: float) -> None:
+    """The options shared by `dsa sim` and `dsa run`."""
+    g = p.add_argument_group("swarm and scenario")
+    g.add_argument("--scenario", default="convergence", help=f"one of: {', '.join(scenario_names())}")
+    g.add_argument("--robots", type=int, default=paper.DEFAULT_ROBOTS, help="number of robots")
+    g.add_argument("--arena", type=float, default=paper.DEFAULT_ARENA, help="arena side [m]")
+    g.add_argument("--duration", type=float, default=duration, help="simulated seconds")
+    g.add_argument("--seed", type=int, default=1, help="run seed (world and every robot derive theirs from it)")
+    g.add_argument("--behaviour", choices=("rw", "sf", "ke"), default=None,
+                   help="robot behaviour (default: the scenario's: convergence rw, shapes sf, logistics ke)")
+    g = p.add_argument_group("GBP (paper Table 2 defaults)")
+    g.add_argument("--t-message", type=float, default=paper.T_MESSAGE, help="GBP update and exchange period [s]")
+    g.add_argument("--t-node", type=float, default=paper.T_NODE, help="variable creation interval [s]")
+    g.add_argument("--n-window", type=int, default=paper.N_WINDOW, help="variables kept per robot")
+    g.add_argument("--comms-dwell", type=float, default=0.0,
+                   help="seconds before asking the same robot again (paper: 0; authors' later code: 1)")
+    g.add_argument("--eager", action="store_true", help="recompute outward messages as soon as a reply arrives")
+    g.add_argument("--reanchor", choices=("marginal", "belief"), default="marginal",
+                   help="anchor of the new oldest variable on prune (docs/decisions.md)")
+    g = p.add_argument_group("applications")
+    g.add_argument("--carriers", type=int, default=None, help="carriers (logistics; default 5 there, 0 elsewhere)")
+    g.add_argument("--v-agg", type=float, default=0.0, help="aggregate mean carrier speed [m/s]")
+    g.add_argument("--shapes", default="", help="DSA-SF schedule, e.g. 'circle,horizontal_bar,wavy:k=3' "
+                   f"(default: {','.join(shapes.DEFAULT_SCHEDULE)})")
+    g.add_argument("--shape-interval", type=float, default=60.0, help="seconds each shape is held")
+
+
+def settings_from_args(args: argparse.Namespace) -> RunSettings:
+    scen = get_scenario(args.scenario)
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        raise SettingsError(f"--duration must be a positive number of seconds, not {args.duration}")
+    if args.robots < 1:
+        raise SettingsError(f"--robots must be at least 1, not {args.robots}")
+    if args.seed < 0:
+        raise SettingsError(f"--seed must be >= 0, not {args.seed}")
+    overrides: dict[str, Any] = {"n_robots": args.robots, "arena": args.arena, "carrier_v_agg": args.v_agg}
+    if args.carriers is not None:
+        overrides["n_carriers"] = args.carriers
+    world = scen.params(overrides)
+    behaviour = args.behaviour or scen.behaviour
+    firmware = FirmwareParams(
+        n_robots=args.robots, t_message=args.t_message, t_node=args.t_node, n_window=args.n_window,
+        comms_dwell=args.comms_dwell, eager=args.eager, reanchor=args.reanchor, behaviour=behaviour,
+        n_carriers=world.n_carriers, shapes=shapes.parse_schedule(args.shapes),
+        shape_interval=args.shape_interval,
+    )
+    return RunSettings(args.scenario, args.seed, float(args.duration), world, firmware)
+
+
+def make_settings(scenario: str = "convergence", seed: int = 1, duration: float = 60.0,
+                  **kw: Any) -> RunSettings:
+    """Settings from keyword arguments named like the CLI options (for tests and sweeps)."""
+    parser = argparse.ArgumentParser()
+    add_run_arguments(parser, duration=duration)
+    ns = parser.parse_args([])
+    ns.scenario, ns.seed, ns.duration = scenario, seed, duration
+    for k, v in kw.items():
+        if not hasattr(ns, k):
+            raise SettingsError(f"unknown setting '{k}'")
+        setattr(ns, k, v)
+    return settings_from_args(ns)
+
+
+def replace_firmware(s: RunSettings, **kw: Any) -> RunSettings:
+    return dataclasses.replace(s, firmware=dataclasses.replace(s.firmware, **kw))

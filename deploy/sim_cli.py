@@ -1,0 +1,46 @@
+"""`dsa sim`: the whole swarm in one process (the same firmware and world, no network)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .settings import add_run_arguments, settings_from_args
+
+HELP = "run the swarm in one process: same firmware and world as `dsa run`, no network, fast"
+DESCRIPTION = (
+    "Runs the world core and every robot's unchanged firmware in one process. Bit-identical to "
+    "`dsa run --clock lockstep` for the same seed and settings; use it for fast sweeps. Prints a "
+    "summary table (or one JSON object with --json); --out DIR writes metrics.json, "
+    "timeseries.csv and robots.csv."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_run_arguments(p, duration=120.0)
+    g = p.add_argument_group("output")
+    g.add_argument("--out", metavar="DIR", help="write metrics.json, timeseries.csv, robots.csv here")
+    g.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    g.add_argument("--export-graph", metavar="FILE", help="write every robot's final local factor graph as JSON")
+    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .inprocess import run_inprocess
+    from .progress import RunProgress
+    from .report import print_result, write_graphs, write_outputs
+
+    settings = settings_from_args(args)
+    with RunProgress(settings.duration, args.progress) as bar:
+        def progress(world):
+            rs = world.r_error_series()
+            bar.update(world.t, float(rs[-1]) if len(rs) else None)
+        result = run_inprocess(settings, progress=progress)
+        bar.update(result.world.t, None)
+    summary = result.summary()
+    if args.out:
+        write_outputs(args.out, summary, result.world.timeseries(), result.world.robot_rows())
+    if args.export_graph:
+        write_graphs(args.export_graph, [fw.export_graph() for fw in result.firmware.values()])
+    print_result(summary, args.json)
+    return 0
