@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Mapping
 
 from agent.firmware import Firmware
+from protocol.frames import Command
 from world.core import World
 
 from .settings import RunSettings
 
 Progress = Callable[[World], None]
+OnTick = Callable[[World, Mapping[int, Command]], None]
+"""Called once per tick after the robots answered and before the world steps: the world is
+still at tick k and `commands` are the robots' tick-k commands (views and recorders)."""
 
 
 @dataclass
@@ -44,13 +48,17 @@ class RunResult:
         return out
 
 
-def run_inprocess(settings: RunSettings, progress: Progress | None = None, progress_every: int = 60) -> RunResult:
+def run_inprocess(settings: RunSettings, progress: Progress | None = None, progress_every: int = 60,
+                  on_tick: OnTick | None = None) -> RunResult:
     """Run a whole scenario; `progress(world)` is called every `progress_every` ticks."""
     world = World(settings.world, settings.seed)
     fws = {i: Firmware(i, settings.seed, settings.firmware) for i in world.robot_ids}
     t0 = time.perf_counter()
     for k in range(settings.n_ticks):
-        world.step({f.robot_id: fws[f.robot_id].step(f) for f in world.frames()})
+        commands = {f.robot_id: fws[f.robot_id].step(f) for f in world.frames()}
+        if on_tick is not None:
+            on_tick(world, commands)
+        world.step(commands)
         if progress is not None and k % progress_every == 0:
             progress(world)
     wall = time.perf_counter() - t0
