@@ -1,0 +1,129 @@
+"""Physics: commanded speed reached, stop, clamp, walls, collisions, placement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.errors import SettingsError
+from protocol.frames import Command
+from world.arena import Arena, place_robots
+from world.core import World
+from world.params import WorldParams
+
+
+def drive(world: World, cmd: dict[int, tuple[float, float]], ticks: int) -> None:
+    for _ in range(ticks):
+        world.frames()
+        world.step({i: Command(i, world.tick, v) for i, v in cmd.items()})
+
+
+def one_robot(arena: float = 20.0) -> World:
+    w = World(WorldParams(n_robots=1, arena=arena), 0)
+    w.teleport([[-8.0, 0.0]])
+    return w
+
+
+@pytest.mark.parametrize("v", [(0.5, 0.0), (0.05, 0.0), (0.3, -0.4), (0.0, 1.0)])
+def test_reaches_commanded_velocity(v):
+    w = one_robot()
+    drive(w, {0: v}, 60)  # 1 s: the controller's time constant is 0.1 s
+    vel = w.ground_truth()["velocities"][0]
+    assert vel == pytest.approx(v, rel=0.02, abs=1e-3)
+    drive(w, {0: v}, 60)
+    assert w.ground_truth()["velocities"][0] == pytest.approx(v, rel=1e-3, abs=1e-4)
+
+
+def test_stops_when_commanded_zero():
+    w = one_robot()
+    drive(w, {0: (1.0, 0.0)}, 60)
+    drive(w, {0: (0.0, 0.0)}, 30)  # friction 4.9 m/s^2 plus the controller: < 0.2 s from 1 m/s
+    gt = w.ground_truth()
+    assert np.abs(gt["velocities"][0]).max() < 1e-9
+    x = gt["positions"][0, 0]
+    drive(w, {0: (0.0, 0.0)}, 60)
+    assert w.ground_truth()["positions"][0, 0] == x
+
+
+def test_missing_command_keeps_last_cmd_vel():
+    w = one_robot()
+    drive(w, {0: (0.4, 0.0)}, 60)
+    for _ in range(30):
+        w.frames()
+        w.step({})
+    assert w.ground_truth()["velocities"][0] == pytest.approx((0.4, 0.0), rel=1e-3)
+
+
+@pytest.mark.parametrize("v", [(2.0, 0.0), (3.0, 4.0), (1e200, -1e200), (float("inf"), 0.0), (float("nan"), 0.1)])
+def test_speed_is_clamped_to_v_max(v):
+    w = one_robot()
+    drive(w, {0: v}, 90)
+    speed = float(np.hypot(*w.ground_truth()["velocities"][0]))
+    if np.isfinite(v).all():
+        assert speed == pytest.approx(1.0, rel=1e-3)
+        direction = np.array(v) / np.hypot(*v)
+        assert w.ground_truth()["velocities"][0] / speed == pytest.approx(direction, abs=1e-6)
+    else:
+        assert speed == 0.0  # a non-finite command is treated as 0
+
+
+def test_walls_contain_robots():
+    p = WorldParams(n_robots=30, arena=3.0)
+    w = World(p, 5)
+    rng = np.random.default_rng(0)
+    r = p.robot_radius
+    lim = p.arena / 2 - r + 0.03  # a crowd pushing at full force presses in a little, never through
+    for leg in range(8):  # full speed in random directions, long enough to pile into walls
+        v = rng.uniform(-1, 1, (p.n_robots, 2))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        drive(w, {i: tuple(v[i]) for i in range(p.n_robots)}, 90)
+        pos = w.ground_truth()["positions"]
+        assert np.abs(pos).max() <= lim
+
+
+def test_robots_collide_and_do_not_overlap():
+    p = WorldParams(n_robots=2, arena=6.0)
+    w = World(p, 0)
+    w.teleport([[-1.0, 0.0], [1.0, 0.0]])
+    min_d = np.inf
+    for _ in range(240):
+        w.frames()
+        w.step({0: Command(0, w.tick, (1.0, 0.0)), 1: Command(1, w.tick, (-1.0, 0.0))})
+        pos = w.ground_truth()["positions"]
+        min_d = min(min_d, float(np.hypot(*(pos[0] - pos[1]))))
+    assert min_d >= p.robot_diameter - 0.02  # slop of a few mm, a little penetration at 1 m/s
+    assert min_d < p.robot_diameter + 0.01  # they did meet
+
+
+def test_placement_has_gaps_and_is_seeded():
+    p = WorldParams(n_robots=150, arena=7.5)
+    a = place_robots(p, np.random.default_rng(1))
+    b = place_robots(p, np.random.default_rng(1))
+    c = place_robots(p, np.random.default_rng(2))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    d = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= p.robot_diameter + p.placement_gap
+    assert np.abs(a).max() <= p.arena / 2 - p.robot_radius - p.placement_gap
+
+
+def test_too_small_arena_is_one_line_settings_error():
+    with pytest.raises(SettingsError) as e:
+        World(WorldParams(n_robots=150, arena=2.0), 0)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg.startswith("150 robots do not fit a 2 m arena: use --arena ")
+    assert msg.endswith(" or more, or fewer --robots")
+    suggested = float(msg.split("--arena ")[1].split()[0])
+    World(WorldParams(n_robots=150, arena=suggested), 0)  # the suggestion works
+
+
+def test_arena_batch_state_matches_bodies():
+    p = WorldParams(n_robots=12, arena=5.0)
+    a = Arena(p, np.random.default_rng(3))
+    a.set_command(4, 0.5, 0.0)
+    for _ in range(10):
+        a.step()
+    for i, b in enumerate(a.bodies):
+        assert tuple(a.pos[i]) == tuple(b.position)
+        assert tuple(a.vel[i]) == tuple(b.velocity)

@@ -1,0 +1,289 @@
+"""The physical arena: pymunk bodies for robots and walls, plus the kinematic carriers.
+
+Rules:
+1. pymunk is stepped single-threaded, once per tick, with fixed dt: bit-identical for the
+   same inputs (DESIGN.md section 8). All per-robot state goes through the batch API and
+   numpy arrays in robot-id order; there is no per-body Python loop on the hot path.
+2. Top-down friction (DESIGN.md section 8): each robot has a PivotJoint and a GearJoint to
+   the static body with max_bias 0 and max_force at the friction limit (mu m g, and
+   mu m g r for spin). The drive is a proportional velocity controller with a feed-forward
+   term equal to the friction limit along the commanded direction, so a robot settles at
+   exactly the commanded velocity, and stops (friction plus controller) when commanded 0.
+3. Carriers are NOT pymunk bodies: they are sensor-only axis-aligned squares kept in numpy,
+   moved kinematically by the carrier model of DESIGN.md section 3. Robots pass through them.
+4. World coordinates: the arena is the square [-arena/2, arena/2]^2, y up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from protocol.errors import SettingsError
+from world.params import GRAVITY, WorldParams
+
+_PLACE_BATCH = 64
+_PLACE_BATCHES_PER_ROBOT = 200
+_WALL_RADIUS = 0.05
+_POS_VEL = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+_FORCE = pb.BodyFields.FORCE
+
+
+def _fit_message(p: WorldParams) -> str:
+    """One line that says what to change when the robots cannot be placed."""
+    r_eff = p.robot_radius + 0.5 * p.placement_gap
+    need = math.sqrt(p.n_robots * math.pi * r_eff**2 / p.packing_fraction) + 2 * p.placement_gap
+    need = max(need, p.robot_diameter + 2 * p.placement_gap + 0.1, p.arena + 0.1)
+    need = math.ceil(need * 10) / 10
+    return (f"{p.n_robots} robots do not fit a {p.arena:g} m arena: use --arena {need:.1f} or more, "
+            f"or fewer --robots")
+
+
+def place_robots(p: WorldParams, rng: np.random.Generator) -> np.ndarray:
+    """Random non-overlapping start positions (n, 2) [m], at least placement_gap apart and from walls.
+
+    Random sequential placement in batches of candidates; raises SettingsError (one line) when
+    the robots cover more than packing_fraction of the arena, or cannot be placed in a bounded
+    number of attempts.
+    """
+    n, r, gap = p.n_robots, p.robot_radius, p.placement_gap
+    half = 0.5 * p.arena - r - gap
+    r_eff = r + 0.5 * gap
+    if half <= 0 or n * math.pi * r_eff**2 > p.packing_fraction * p.arena**2:
+        raise SettingsError(_fit_message(p))
+    min_d2 = (2 * r + gap) ** 2
+    pts = np.empty((n, 2))
+    for i in range(n):
+        for _ in range(_PLACE_BATCHES_PER_ROBOT):
+            cand = rng.uniform(-half, half, size=(_PLACE_BATCH, 2))
+            if i == 0:
+                pts[0] = cand[0]
+                break
+            dx = cand[:, 0, None] - pts[None, :i, 0]
+            dy = cand[:, 1, None] - pts[None, :i, 1]
+            ok = np.flatnonzero(((dx * dx + dy * dy) >= min_d2).all(axis=1))
+            if ok.size:
+                pts[i] = cand[ok[0]]
+                break
+        else:
+            raise SettingsError(_fit_message(p))
+    return pts
+
+
+class Arena:
+    """pymunk space with walls and n robot disks; state as numpy arrays in robot-id order."""
+
+    def __init__(self, p: WorldParams, rng: np.random.Generator) -> None:
+        self.p = p
+        n = p.n_robots
+        space = pymunk.Space(threaded=False)
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.iterations = p.solver_iterations
+        space.collision_slop = p.collision_slop
+        self.space = space
+        static = space.static_body
+
+        h = 0.5 * p.arena + _WALL_RADIUS  # inner face of each wall exactly at +-arena/2
+        corners = [(-h, -h), (h, -h), (h, h), (-h, h)]
+        for a, b in zip(corners, corners[1:] + corners[:1]):
+            wall = pymunk.Segment(static, a, b, _WALL_RADIUS)
+            wall.elasticity = 0.0
+            wall.friction = 0.0
+            space.add(wall)
+
+        start = place_robots(p, rng)
+        r = p.robot_radius
+        f_lim = p.friction * p.robot_mass * GRAVITY
+        self.friction_limit = f_lim
+        self.bodies: list[pymunk.Body] = []
+        for i in range(n):
+            body = pymunk.Body(p.robot_mass, pymunk.moment_for_circle(p.robot_mass, 0.0, r))
+            body.position = (float(start[i, 0]), float(start[i, 1]))
+            shape = pymunk.Circle(body, r)
+            shape.elasticity = 0.0
+            shape.friction = 0.0
+            pivot = pymunk.PivotJoint(static, body, (0.0, 0.0), (0.0, 0.0))
+            pivot.max_bias = 0.0
+            pivot.max_force = f_lim
+            gear = pymunk.GearJoint(static, body, 0.0, 1.0)
+            gear.max_bias = 0.0
+            gear.max_force = f_lim * r
+            space.add(body, shape, pivot, gear)
+            self.bodies.append(body)
+
+        # The batch API lists bodies in native order: the robots in insertion order, then the
+        # static body. We rely on that (checked here) to move whole arrays without permuting.
+        buf = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, buf)
+        ids = list(memoryview(buf.int_buf()).cast("P"))
+        if ids[:n] != [b.id for b in self.bodies]:
+            raise RuntimeError("pymunk batch API does not list the robots first, in order")
+        self._n_native = len(ids)
+        self._get_buf = pb.Buffer()
+        self._force_native = np.zeros((self._n_native, 2))  # shared with pymunk (no copy)
+        self._set_buf = pb.Buffer()
+        self._set_buf.set_float_buf(self._force_native.reshape(-1))
+        self._force_c = self._force_native[:n].view(np.complex128)[:, 0]
+        self._mk = p.robot_mass * p.k_velocity
+        # |v_cmd - v| up to this keeps |m k dv + ff| within max_drive_force: no clamp needed.
+        self._dv_free = max(0.0, (p.max_drive_force - f_lim) / self._mk)
+        self._pv = np.empty((n, 4))
+        self._pv_flat = self._pv.reshape(-1)
+        self.pos = self._pv[:, 0:2]
+        """Robot centres (n, 2) [m; world frame], robot-id order (a live view: copy to keep)."""
+        self.vel = self._pv[:, 2:4]
+        """Robot velocities (n, 2) [m/s; world frame] (a live view: copy to keep)."""
+        self.pos_c = self.pos.view(np.complex128)[:, 0]
+        """Robot centres as x + iy (a live view)."""
+        self._vel_c = self.vel.view(np.complex128)[:, 0]
+        self.cmd = np.zeros((n, 2))
+        """Commanded velocities (n, 2) [m/s], already clamped: set with set_command."""
+        self._cmd_c = self.cmd.view(np.complex128)[:, 0]
+        self._ff = np.zeros((n, 2))
+        self._ff_c = self._ff.view(np.complex128)[:, 0]
+        self._last: list[tuple[float, float]] = [(0.0, 0.0)] * n
+        self._v_max = p.v_max
+        self._read()
+
+    def set_command(self, rid: int, vx: float, vy: float) -> None:
+        """Commanded velocity of one robot, clamped to v_max; non-finite becomes 0."""
+        s2 = vx * vx + vy * vy
+        vm = self._v_max
+        if not s2 <= vm * vm:  # also true for NaN
+            if math.isfinite(vx) and math.isfinite(vy):
+                k = vm / math.hypot(vx, vy)
+                vx, vy = vx * k, vy * k
+                s2 = vx * vx + vy * vy
+            else:
+                vx = vy = 0.0
+                s2 = 0.0
+        if self._last[rid] == (vx, vy):
+            return
+        self._last[rid] = (vx, vy)
+        self.cmd[rid] = (vx, vy)
+        # Feed-forward: the friction limit along the commanded direction.
+        k = self.friction_limit / math.sqrt(s2) if s2 > 0.0 else 0.0
+        self._ff[rid] = (vx * k, vy * k)
+
+    def teleport(self, pos: np.ndarray, vel: np.ndarray | None = None) -> None:
+        """Put the robots at pos (n, 2) with velocities vel (default 0): for tests and scripts."""
+        pos = np.asarray(pos, dtype=np.float64).reshape(len(self.bodies), 2)
+        vel = np.zeros_like(pos) if vel is None else np.asarray(vel, dtype=np.float64).reshape(pos.shape)
+        for body, (x, y), (vx, vy) in zip(self.bodies, pos.tolist(), vel.tolist()):
+            body.position = (x, y)
+            body.velocity = (vx, vy)
+            body.angle = 0.0
+            body.angular_velocity = 0.0
+            self.space.reindex_shapes_for_body(body)
+        self._read()
+
+    def _read(self) -> None:
+        buf = self._get_buf
+        buf.clear()
+        pb.get_space_bodies(self.space, _POS_VEL, buf)
+        self._pv_flat[:] = np.frombuffer(buf.float_buf(), dtype=np.float64)[: len(self._pv_flat)]
+
+    def forces(self) -> np.ndarray:
+        """Drive force (n, 2) [N]: m k (v_cmd - v) + feed-forward, limited to max_drive_force."""
+        f = self._force_c
+        np.subtract(self._cmd_c, self._vel_c, out=f)
+        if np.abs(f).max() > self._dv_free:
+            f *= self._mk
+            f += self._ff_c
+            mag = np.abs(f)
+            over = mag > self.p.max_drive_force
+            f[over] *= self.p.max_drive_force / mag[over]
+        else:
+            f *= self._mk
+            f += self._ff_c
+        return self._force_native[: len(f)]
+
+    def step(self) -> None:
+        """Apply the drive for the current commands and advance one tick; refresh pos and vel."""
+        self.forces()  # written straight into the buffer pymunk reads
+        pb.set_space_bodies(self.space, _FORCE, self._set_buf)
+        self.space.step(self.p.dt)
+        self._read()
+
+
+class Carriers:
+    """Sensor-only square carriers and their motion model (DESIGN.md section 3).
+
+    With aggregate mean speed v_agg and n carriers, one randomly picked carrier at a time moves
+    in a straight line to a target carrier_move_distance away in a random direction (kept
+    inside the arena), at speed v_agg * n; when it arrives the next one is picked (it may be
+    the same carrier again). The mean speed over all carriers is therefore v_agg. v_agg = 0:
+    static carriers.
+    """
+
+    def __init__(self, p: WorldParams, place_rng: np.random.Generator, move_rng: np.random.Generator) -> None:
+        self.p = p
+        self.n = p.n_carriers
+        self.half_size = 0.5 * p.carrier_size
+        self.bound = 0.5 * p.arena - self.half_size  # centre stays within [-bound, bound]^2
+        self.speed = p.carrier_v_agg * self.n
+        self._rng = move_rng
+        self.pos = self._place(place_rng)
+        self.moving: int = -1
+        """Index of the carrier now moving, -1 if none."""
+        self.target = np.zeros(2)
+        self.moves_completed = 0
+        if self.n and self.speed > 0:
+            self._pick()
+
+    def _place(self, rng: np.random.Generator) -> np.ndarray:
+        n, b = self.n, self.bound
+        pts = np.empty((n, 2))
+        sep = self.p.carrier_size + 0.05  # axis-aligned squares then never overlap at start
+        for i in range(n):
+            for _ in range(_PLACE_BATCHES_PER_ROBOT):
+                cand = rng.uniform(-b, b, size=(_PLACE_BATCH, 2))
+                if i == 0:
+                    pts[0] = cand[0]
+                    break
+                cheb = np.maximum(np.abs(cand[:, 0, None] - pts[None, :i, 0]),
+                                  np.abs(cand[:, 1, None] - pts[None, :i, 1]))
+                ok = np.flatnonzero((cheb >= sep).all(axis=1))
+                if ok.size:
+                    pts[i] = cand[ok[0]]
+                    break
+            else:
+                raise SettingsError(
+                    f"{n} carriers of {self.p.carrier_size:g} m do not fit a {self.p.arena:g} m arena: "
+                    f"use a larger --arena or fewer --carriers")
+        return pts
+
+    def _pick(self) -> None:
+        i = int(self._rng.integers(self.n))
+        d = self.p.carrier_move_distance
+        start = self.pos[i]
+        for _ in range(100):
+            a = self._rng.uniform(0.0, 2.0 * math.pi)
+            tgt = start + d * np.array([math.cos(a), math.sin(a)])
+            if np.all(np.abs(tgt) <= self.bound):
+                break
+        else:
+            # Towards the farthest corner of the allowed square: always has a point d away.
+            corner = np.where(start >= 0, -self.bound, self.bound)
+            u = corner - start
+            tgt = start + d * u / math.hypot(*u)
+        self.moving = i
+        self.target = tgt
+
+    def step(self, dt: float) -> None:
+        if self.moving < 0:
+            return
+        i = self.moving
+        delta = self.target - self.pos[i]
+        dist = math.hypot(delta[0], delta[1])
+        stride = self.speed * dt
+        if dist <= stride * (1.0 + 1e-9):  # arrive without a rounding-error extra tick
+            self.pos[i] = self.target
+            self.moves_completed += 1
+            self._pick()
+        else:
+            self.pos[i] = self.pos[i] + delta * (stride / dist)

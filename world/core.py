@@ -1,0 +1,219 @@
+"""World: the transport-free world core (docs/architecture.md, "The world API").
+
+One tick, lockstep:
+
+    frames()        TickFrames of tick k: sensing at tick-k positions, packets sent at k-1
+    step(commands)  tick-k commands: cmd_vel applied; tx gated by tick-k range, counted and
+                    queued for tick k+1; metrics recorded with tick-k ground truth and the
+                    commands' telemetry; physics and carriers advance -> tick k+1
+
+Rules:
+1. Deterministic: randomness only from three Generators spawned from SeedSequence(seed)
+   (placement, sensing, carriers); pymunk single-threaded; iteration by robot id. The sensing
+   noise of tick k is drawn when the world reaches tick k, whether or not frames() is called.
+2. A robot missing from `commands` keeps its last cmd_vel (and sends nothing that tick).
+   cmd_vel is clamped to v_max (a non-finite one becomes 0). A command's tick must be k.
+3. A dead robot (mark_dead) is commanded 0, stays a physical (and sensed) obstacle, gets no
+   frames, receives no packets, and is left out of r_error from then on.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from protocol.frames import Command, ObjectKind, Sighting, TickFrame
+from protocol.errors import SettingsError
+from world.arena import Arena, Carriers
+from world.metrics import Metrics
+from world.params import WorldParams
+from world.radio import Radio
+from world.sensors import Sensors
+
+_ROBOT = ObjectKind.ROBOT
+_CARRIER = ObjectKind.CARRIER
+
+
+class World:
+    """Physics, sensors, radio and metrics for one run. Transport-free."""
+
+    def __init__(self, params: WorldParams, seed: int) -> None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise SettingsError(f"seed must be an integer >= 0, not {seed!r}")
+        self.params = params
+        self.seed = int(seed)
+        ss_place, ss_sense, ss_carrier = np.random.SeedSequence(self.seed).spawn(3)
+        place_rng = np.random.default_rng(ss_place)
+        self._arena = Arena(params, place_rng)
+        self._carriers = Carriers(params, place_rng, np.random.default_rng(ss_carrier))
+        self._sensors = Sensors(params, ss_sense)
+        n = params.n_robots
+        self._n = n
+        self._ids = list(range(n))
+        self._radio = Radio(n)
+        self._metrics = Metrics(params, params.n_carriers)
+        self._alive = np.ones(n, dtype=bool)
+        self._alive_list = [True] * n
+        self._dead: list[dict[str, Any]] = []
+        self._tick = 0
+        self._dt = params.dt
+        self._hz = params.physics_hz
+        self._frames: dict[int, TickFrame] | None = None
+        self._sense()
+
+    # --- clock and ids ----------------------------------------------------------------
+
+    @property
+    def robot_ids(self) -> list[int]:
+        """All robot ids, 0..n-1 (dead ones included)."""
+        return list(self._ids)
+
+    @property
+    def alive_ids(self) -> list[int]:
+        return [i for i in self._ids if self._alive_list[i]]
+
+    @property
+    def tick(self) -> int:
+        return self._tick
+
+    @property
+    def t(self) -> float:
+        """Time of the current tick [s] = tick / physics_hz (correctly rounded)."""
+        return self._tick / self._hz
+
+    # --- the tick -----------------------------------------------------------------------
+
+    def _sense(self) -> None:
+        a = self._arena
+        self._s = self._sensors.sense(a.pos, a.vel, self._carriers.pos)
+        self._frames = None
+
+    def frames(self) -> list[TickFrame]:
+        """What every live robot senses at the current tick, by robot id (cached per tick)."""
+        if self._frames is None:
+            self._frames = self._build_frames()
+        alive = self._alive_list
+        return [f for rid, f in self._frames.items() if alive[rid]]
+
+    def _build_frames(self) -> dict[int, TickFrame]:
+        s = self._s
+        tick, t, dt = self._tick, self._tick / self._hz, self._dt
+        vs = s.v_sense.tolist()
+        rs = s.r_start.tolist()
+        robots = [Sighting(_ROBOT, j, (z.real, z.imag)) for j, z in zip(s.r_tgt.tolist(), s.r_rel.tolist())]
+        if len(s.c_id):
+            cs = s.c_start.tolist()
+            carriers = [Sighting(_CARRIER, j, (z.real, z.imag)) for j, z in zip(s.c_id.tolist(), s.c_rel.tolist())]
+        take = self._radio.take
+        alive = self._alive_list
+        out: dict[int, TickFrame] = {}
+        for rid in self._ids:
+            if not alive[rid]:
+                continue
+            a, b = rs[rid], rs[rid + 1]
+            sights = tuple(robots[a:b]) if a != b else ()
+            if len(s.c_id) and cs[rid] != cs[rid + 1]:
+                sights += tuple(carriers[cs[rid]:cs[rid + 1]])
+            out[rid] = TickFrame(rid, tick, t, dt, (vs[2 * rid], vs[2 * rid + 1]), sights, take(rid))
+        return out
+
+    def step(self, commands: Mapping[int, Command]) -> None:
+        """Apply the tick-k commands, count and queue their tx, record metrics, advance to k+1."""
+        tick = self._tick
+        alive = self._alive_list
+        link = self._s.link
+        radio, metrics, arena = self._radio, self._metrics, self._arena
+        n = self._n
+        for rid in sorted(commands):
+            c = commands[rid]
+            if not (isinstance(rid, int) and 0 <= rid < n):
+                raise ValueError(f"command for unknown robot {rid!r}")
+            if c.tick != tick:
+                raise ValueError(f"robot {rid}: command for tick {c.tick} at tick {tick}")
+            if not alive[rid]:
+                continue
+            vx, vy = c.cmd_vel
+            arena.set_command(rid, vx, vy)
+            if c.tx:
+                radio.send(rid, c.tx, link, alive)
+            if c.telemetry is not None:
+                metrics.telemetry_in(rid, c.telemetry)
+        metrics.record(tick, arena.pos, arena.pos_c, self._alive, radio, self._carriers.pos)
+        radio.advance()
+        arena.step()
+        self._carriers.step(self._dt)
+        self._tick = tick + 1
+        self._sense()
+
+    def mark_dead(self, robot_id: int) -> None:
+        """Robot stops for good: commanded 0, stays an obstacle, no more frames or packets."""
+        if not 0 <= robot_id < self._n:
+            raise ValueError(f"unknown robot {robot_id!r}")
+        if not self._alive_list[robot_id]:
+            return
+        self._alive[robot_id] = False
+        self._alive_list[robot_id] = False
+        self._arena.set_command(robot_id, 0.0, 0.0)
+        self._metrics.alive_changed(self._alive)
+        self._radio.kill(robot_id)
+        self._dead.append({"id": int(robot_id), "tick": self._tick, "t_s": self.t})
+
+    def teleport(self, positions: Any, velocities: Any = None) -> None:
+        """Move every robot (ground truth) to positions (n, 2) [m], velocities (n, 2) or 0.
+
+        For tests and scripted set-ups only: the current tick is sensed again (fresh noise
+        draws) so frames() reflects the new positions.
+        """
+        self._arena.teleport(np.asarray(positions, dtype=np.float64),
+                             None if velocities is None else np.asarray(velocities, dtype=np.float64))
+        self._sense()
+
+    # --- outputs ------------------------------------------------------------------------
+
+    def results(self) -> dict[str, Any]:
+        """JSON-able summary of the run so far (ground-truth side)."""
+        p = self.params
+        elapsed = self.t
+        out: dict[str, Any] = {
+            "seed": self.seed,
+            "n_robots": p.n_robots,
+            "arena_m": p.arena,
+            "n_carriers": p.n_carriers,
+            "ticks": self._tick,
+            "duration_s": elapsed,
+        }
+        out.update(self._metrics.summary(elapsed, self._radio, self._arena.pos, self._alive, self._carriers.pos))
+        out["carrier_moves"] = self._carriers.moves_completed
+        out["dead"] = [dict(d) for d in self._dead]
+        out["params"] = p.to_dict()
+        return out
+
+    def timeseries(self) -> dict[str, np.ndarray]:
+        """Columns sampled at metrics_hz (see world.metrics.TIMESERIES_COLUMNS)."""
+        return self._metrics.timeseries()
+
+    def robot_rows(self) -> dict[str, np.ndarray]:
+        """Per-robot rows at metrics_hz for robots.csv (see world.metrics.ROBOT_COLUMNS)."""
+        return self._metrics.robot_rows()
+
+    def r_error_series(self) -> np.ndarray:
+        """r_error of every recorded tick (index = tick) [m]."""
+        return np.array(self._metrics.r_error)
+
+    def ground_truth(self) -> dict[str, Any]:
+        """Copies of the ground truth at the current tick, for views and tests."""
+        return {
+            "tick": self._tick,
+            "t": self.t,
+            "positions": self._arena.pos.copy(),
+            "velocities": self._arena.vel.copy(),
+            "alive": self._alive.copy(),
+            "carriers": self._carriers.pos.copy(),
+            "carrier_size": self.params.carrier_size,
+            "arena": self.params.arena,
+            "links": self._s.link.copy(),
+        }
+
+    def __repr__(self) -> str:
+        return f"World(n_robots={self._n}, seed={self.seed}, tick={self._tick})"

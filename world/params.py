@@ -1,0 +1,185 @@
+"""WorldParams: every setting of the world, under the paper's names and in SI units.
+
+Source: Jones & Hauert, "Distributed Spatial Awareness for Robot Swarms", Table 2 and the
+Methods section; the numbers themselves live once in protocol/paper.py. The settings the
+paper does not fix (ground friction, controller gains, placement gap, metrics sample rate)
+are ours and are documented here.
+
+Rule: unknown settings are errors. `WorldParams.from_dict` raises SettingsError naming the
+first unknown key; impossible values raise SettingsError from the constructor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+from protocol import paper
+from protocol.errors import SettingsError
+
+GRAVITY = 9.81
+"""Gravity used for the top-down friction limit [m/s^2]."""
+
+
+@dataclass(frozen=True, slots=True)
+class WorldParams:
+    """The world's settings. Defaults: the paper's 10 robots in a 5 m arena."""
+
+    # --- swarm and arena ------------------------------------------------------------
+    n_robots: int = paper.DEFAULT_ROBOTS
+    """Number of robots."""
+    arena: float = paper.DEFAULT_ARENA
+    """Arena side [m]; the arena is the square [-arena/2, arena/2]^2 in world coordinates."""
+    physics_hz: float = paper.PHYSICS_HZ
+    """Physics and sensing rate [Hz]; one TickFrame per robot per tick."""
+
+    # --- sensing (Table 2) ------------------------------------------------------------
+    r_sense: float = paper.R_SENSE
+    """Sense and radio range [m], from own centre to the other body's edge."""
+    sigma_velocity: float = paper.SIGMA_VELOCITY
+    """Velocity noise: v_sense = v * N(1, sigma_velocity^2) per component per tick."""
+    sigma_position: float = paper.SIGMA_POSITION
+    """Relative position noise [m]: additive N(0, sigma_position^2) per component."""
+
+    # --- robot body and drive --------------------------------------------------------
+    robot_mass: float = paper.ROBOT_MASS
+    """Robot mass [kg]."""
+    robot_diameter: float = paper.ROBOT_DIAMETER
+    """Robot body diameter [m]."""
+    v_max: float = paper.V_MAX
+    """Commanded speeds are clamped to this [m/s]."""
+    friction: float = 0.5
+    """Ground friction coefficient mu (ours): friction force limit mu * m * g."""
+    k_velocity: float = 10.0
+    """Velocity controller gain [1/s] (ours): F = m * k_velocity * (v_cmd - v) + feed-forward."""
+    max_drive_force: float = 40.0
+    """Drive force limit [N] (ours), above the friction limit (9.81 N at the defaults)."""
+    collision_slop: float = 0.002
+    """pymunk collision slop [m]."""
+    solver_iterations: int = 10
+    """pymunk solver iterations per step."""
+    placement_gap: float = 0.05
+    """Minimum free gap between robots, and between a robot and a wall, at start [m]."""
+    packing_fraction: float = 0.4
+    """Reject up front when robots (each grown by half the gap) would cover more of the arena."""
+
+    # --- carriers (logistics application) -------------------------------------------
+    n_carriers: int = 0
+    """Number of carriers (squares, sensor-only: robots pass through them)."""
+    carrier_size: float = paper.CARRIER_SIZE
+    """Carrier side [m]."""
+    carrier_v_agg: float = 0.0
+    """Aggregate mean carrier speed [m/s]: one carrier at a time moves at v_agg * n_carriers."""
+    carrier_move_distance: float = paper.CARRIER_MOVE_DISTANCE
+    """Distance of one carrier relocation [m]."""
+
+    # --- metrics --------------------------------------------------------------------
+    metrics_hz: float = 10.0
+    """Sample rate of the time series and robot rows [Hz]; r_error is still computed every tick."""
+    conv_threshold: float | None = None
+    """r_error threshold for t_conv and t_settle [m]; None means 2 * sigma_position."""
+    conv_ticks: int = paper.CONV_TICKS
+    """t_conv: r_error below the threshold on this many ticks in total."""
+    settle_seconds: float = paper.SETTLE_SECONDS
+    """t_settle: start of the first stretch of this length that stays below the threshold [s]."""
+    beta: float = paper.BETA
+    """Proxy convergence constant, for the beta check (the firmware applies it)."""
+
+    def __post_init__(self) -> None:
+        _check_int(self, "n_robots", lo=1, hi=0xFFFF)
+        _check_int(self, "n_carriers", lo=0, hi=0xFFFF)
+        _check_int(self, "solver_iterations", lo=1)
+        _check_int(self, "conv_ticks", lo=1)
+        for name in ("arena", "physics_hz", "r_sense", "robot_mass", "robot_diameter", "v_max",
+                     "k_velocity", "max_drive_force", "collision_slop", "carrier_size",
+                     "carrier_move_distance", "metrics_hz", "settle_seconds", "beta"):
+            _check_float(self, name, positive=True)
+        for name in ("sigma_velocity", "sigma_position", "friction", "placement_gap", "carrier_v_agg"):
+            _check_float(self, name, positive=False)
+        _check_float(self, "packing_fraction", positive=True)
+        if self.packing_fraction > 0.9:
+            raise SettingsError(f"packing_fraction {self.packing_fraction:g} is above 0.9: disks cannot pack so densely")
+        if self.conv_threshold is not None:
+            _check_float(self, "conv_threshold", positive=True)
+        if self.metrics_hz > self.physics_hz:
+            raise SettingsError(
+                f"metrics_hz {self.metrics_hz:g} exceeds physics_hz {self.physics_hz:g}: use a lower --metrics-hz")
+        if self.n_carriers and self.arena - self.carrier_size <= 0:
+            raise SettingsError(
+                f"carriers of {self.carrier_size:g} m do not fit a {self.arena:g} m arena: use a larger --arena")
+        if self.n_carriers and self.carrier_v_agg > 0 and \
+                (self.arena - self.carrier_size) * math.sqrt(2) < self.carrier_move_distance:
+            need = self.carrier_move_distance / math.sqrt(2) + self.carrier_size
+            raise SettingsError(
+                f"moving carriers need room for a {self.carrier_move_distance:g} m move: "
+                f"use --arena {math.ceil(need * 10) / 10:.1f} or more")
+
+    # --- derived --------------------------------------------------------------------
+
+    @property
+    def dt(self) -> float:
+        """Physics tick [s]."""
+        return 1.0 / self.physics_hz
+
+    @property
+    def robot_radius(self) -> float:
+        return 0.5 * self.robot_diameter
+
+    @property
+    def r_link(self) -> float:
+        """Centre-to-centre range for sensing and radio between robots [m]: r_sense + radius."""
+        return self.r_sense + self.robot_radius
+
+    @property
+    def conv_threshold_m(self) -> float:
+        """The t_conv / t_settle threshold [m]: conv_threshold, or 2 * sigma_position."""
+        return self.conv_threshold if self.conv_threshold is not None else 2.0 * self.sigma_position
+
+    @property
+    def sample_every(self) -> int:
+        """Ticks between metrics samples."""
+        return max(1, round(self.physics_hz / self.metrics_hz))
+
+    # --- construction ---------------------------------------------------------------
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "WorldParams":
+        """Build from a mapping of settings; an unknown key is a SettingsError naming it."""
+        known = {f.name for f in fields(cls)}
+        for key in d:
+            if key not in known:
+                raise SettingsError(f"unknown world setting '{key}': known are {', '.join(sorted(known))}")
+        return cls(**dict(d))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able settings (round-trips through from_dict)."""
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> "WorldParams":
+        """A copy with some settings changed; unknown names are a SettingsError."""
+        return WorldParams.from_dict({**self.to_dict(), **changes})
+
+
+def _check_int(p: WorldParams, name: str, lo: int, hi: int | None = None) -> None:
+    v = getattr(p, name)
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            object.__setattr__(p, name, int(v))
+            v = int(v)
+        else:
+            raise SettingsError(f"world setting {name} must be an integer, not {v!r}")
+    if v < lo or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in {lo}..{hi}"
+        raise SettingsError(f"world setting {name}={v} must be {rng}")
+
+
+def _check_float(p: WorldParams, name: str, positive: bool) -> None:
+    v = getattr(p, name)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise SettingsError(f"world setting {name} must be a number, not {v!r}")
+    v = float(v)
+    object.__setattr__(p, name, v)
+    if not math.isfinite(v) or (v <= 0 if positive else v < 0):
+        raise SettingsError(f"world setting {name}={v:g} must be {'> 0' if positive else '>= 0'}")

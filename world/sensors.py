@@ -1,0 +1,193 @@
+"""Sensor models: noisy own velocity and noisy relative positions of robots and carriers.
+
+Rules (DESIGN.md section 3, paper Table 2):
+1. v_sense = v_gt * N(1, sigma_velocity^2), the factor drawn independently per component
+   (x and y) and per robot, every tick. So the odometry error grows with distance travelled
+   (sigma_velocity per metre) and a robot at rest senses exactly zero velocity.
+2. Robot j is sensed by robot i when |c_j - c_i| <= r_sense + radius (0.625 m at the defaults):
+   its body comes within r_sense of i's centre. The same links carry radio (world/radio.py).
+3. Carrier c is sensed when the distance from i's centre to c's square (its outline, or 0
+   when inside it) is <= r_sense.
+4. rel = centre_other - centre_own + N(0, sigma_position^2) per component, independently per
+   directed sighting (i seeing j and j seeing i are two draws).
+5. Dead robots are still bodies with tags: they are sensed, they just sense nothing.
+6. The noise comes from the world's sensing seed only, split into a velocity stream and a
+   position stream; draws happen every tick in a fixed order (velocity factors for all robots
+   by id; then robot sightings sorted by (observer, target), then carrier sightings sorted by
+   (observer, carrier)), whether or not frames() is asked for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from world.params import WorldParams
+
+DENSE_MAX = 32
+"""Up to this many robots, the neighbour query is a dense distance matrix (faster than
+building a KD-tree); above it, scipy's cKDTree.query_pairs. Both give the same links: the
+final test is the same float expression on the same pairs."""
+
+
+@dataclass(slots=True)
+class SenseResult:
+    """What every robot senses at one tick; arrays in robot-id order."""
+
+    v_sense: np.ndarray
+    """(2n,) sensed velocities [m/s], flat: robot i is v_sense[2i], v_sense[2i+1]."""
+    link: np.ndarray
+    """(n, n) bool: centre distance <= r_link (symmetric, False on the diagonal)."""
+    r_obs: np.ndarray
+    """(k,) observer ids of robot sightings, sorted with r_tgt."""
+    r_tgt: np.ndarray
+    """(k,) sighted robot ids."""
+    r_rel: np.ndarray
+    """(k,) complex: noisy relative positions x + iy [m]."""
+    r_start: np.ndarray
+    """(n+1,) offsets: sightings of observer i are rows r_start[i]:r_start[i+1]."""
+    c_obs: np.ndarray
+    c_id: np.ndarray
+    c_rel: np.ndarray
+    """(m,) complex: noisy relative positions of carrier centres [m]."""
+    c_start: np.ndarray
+
+
+class NormalPool:
+    """Normal draws loc + scale * N(0, 1) from one Generator, drawn in blocks, consumed in order.
+
+    The values handed out follow the Generator's sequential stream whatever the block size:
+    fewer calls into numpy per tick, the same numbers.
+    """
+
+    def __init__(self, rng: np.random.Generator, loc: float, scale: float, block: int = 8192) -> None:
+        self.rng, self.loc, self.scale, self.block = rng, loc, scale, block
+        self._buf = self._draw(block)
+        self._i = 0
+
+    def _draw(self, count: int) -> np.ndarray:
+        z = self.rng.standard_normal(count)
+        z *= self.scale
+        z += self.loc
+        return z
+
+    def take(self, count: int) -> np.ndarray:
+        """The next `count` values (a read-only use view; do not keep past the next take)."""
+        i, j = self._i, self._i + count
+        if j <= len(self._buf):
+            self._i = j
+            return self._buf[i:j]
+        head = self._buf[i:]
+        self._buf = self._draw(max(self.block, count - len(head)))
+        self._i = count - len(head)
+        return np.concatenate((head, self._buf[: self._i]))
+
+
+_OFFDIAG: dict[int, np.ndarray] = {k: ~np.eye(k, dtype=bool) for k in range(1, DENSE_MAX + 1)}
+
+
+def robot_links(pos: np.ndarray, r_link: float, dense: bool | None = None) -> np.ndarray:
+    """(n, n) bool matrix of robot pairs with centre distance <= r_link (not self).
+
+    pos: (n, 2) float64 with contiguous (x, y) rows, or (n,) complex x + iy.
+    dense: force a path (default: dense up to DENSE_MAX robots).
+    """
+    z = pos if pos.dtype == np.complex128 else pos.view(np.complex128)[:, 0]
+    return _neighbours(z, z[None, :], z[:, None], r_link, dense)[0]
+
+
+def _neighbours(z: np.ndarray, zrow: np.ndarray, zcol: np.ndarray, r_link: float,
+                dense: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(link, obs, tgt, z[tgt] - z[obs]) for centres z (n,) complex; pairs sorted by (obs, tgt).
+
+    In both paths the test is |z_j - z_i| <= r_link on the same complex differences, so the
+    dense and the KD-tree paths agree to the bit.
+    """
+    n = len(z)
+    if dense if dense is not None else n <= DENSE_MAX:
+        d = zrow - zcol  # d[i, j] = z_j - z_i
+        link = np.abs(d) <= r_link
+        off = _OFFDIAG.get(n)
+        link &= off if off is not None else ~np.eye(n, dtype=bool)
+        obs, tgt = np.nonzero(link)  # row-major: sorted by (observer, target)
+        return link, obs, tgt, d[link]
+    from scipy.spatial import cKDTree  # imported on first use: scipy.spatial costs ~0.5 s to import
+
+    xy = np.column_stack((z.real, z.imag))
+    pairs = cKDTree(xy).query_pairs(r_link * (1.0 + 1e-9) + 1e-12, output_type="ndarray")
+    link = np.zeros((n, n), dtype=bool)
+    if not len(pairs):
+        empty = np.zeros(0, dtype=np.intp)
+        return link, empty, empty, np.zeros(0, dtype=np.complex128)
+    obs = np.concatenate((pairs[:, 0], pairs[:, 1]))
+    tgt = np.concatenate((pairs[:, 1], pairs[:, 0]))
+    rel = z[tgt] - z[obs]
+    keep = np.abs(rel) <= r_link
+    order = np.argsort(obs[keep] * n + tgt[keep], kind="stable")
+    obs, tgt, rel = obs[keep][order], tgt[keep][order], rel[keep][order]
+    link[obs, tgt] = True
+    return link, obs.astype(np.intp, copy=False), tgt.astype(np.intp, copy=False), rel
+
+
+def carrier_distance(pos: np.ndarray, carriers: np.ndarray, half_size: float) -> np.ndarray:
+    """(n, m) distance [m] from robot centres (n, 2) to axis-aligned carrier squares (0 inside)."""
+    dx = np.maximum(np.abs(pos[:, 0, None] - carriers[None, :, 0]) - half_size, 0.0)
+    dy = np.maximum(np.abs(pos[:, 1, None] - carriers[None, :, 1]) - half_size, 0.0)
+    return np.sqrt(dx * dx + dy * dy)
+
+
+class Sensors:
+    """The sensor models of every robot.
+
+    Noise streams: the world's sensing Generator is split (SeedSequence.spawn) into a velocity
+    stream and a position stream, each consumed in a fixed order every tick.
+    """
+
+    def __init__(self, p: WorldParams, seed: np.random.SeedSequence) -> None:
+        self.p = p
+        ss_v, ss_p = seed.spawn(2)
+        self.v_factor = NormalPool(np.random.default_rng(ss_v), 1.0, p.sigma_velocity)
+        self.pos_noise = NormalPool(np.random.default_rng(ss_p), 0.0, p.sigma_position)
+        self._arange = np.arange(p.n_robots + 1)
+        self._empty_i = np.zeros(0, dtype=np.intp)
+        self._empty_c = np.zeros(0, dtype=np.complex128)
+        self._zero_start = np.zeros(p.n_robots + 1, dtype=np.intp)
+        self._half = 0.5 * p.carrier_size
+        self._views_of: np.ndarray | None = None
+        self._views: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # type: ignore[assignment]
+
+    def sense(self, pos: np.ndarray, vel: np.ndarray, carriers: np.ndarray) -> SenseResult:
+        """Sense at ground-truth positions (n, 2), velocities (n, 2) and carrier centres (m, 2).
+
+        pos rows must be contiguous (x, y) pairs (pos is viewed as complex).
+        """
+        p = self.p
+        if pos is not self._views_of:  # the world passes the same live array every tick
+            zc = pos.view(np.complex128)[:, 0]
+            self._views = (zc, zc[None, :], zc[:, None])
+            self._views_of = pos
+        zc, zrow, zcol = self._views
+        n = len(zc)
+        v_sense = self.v_factor.take(2 * n).reshape(n, 2) * vel
+        link, r_obs, r_tgt, r_rel = _neighbours(zc, zrow, zcol, p.r_link)
+        r_rel += self.pos_noise.take(2 * len(r_obs)).view(np.complex128)
+        r_start = np.searchsorted(r_obs, self._arange)
+        if len(carriers):
+            cc = np.ascontiguousarray(carriers).view(np.complex128)[:, 0]
+            d = cc[None, :] - zcol  # d[i, c] = carrier c's centre - robot i's centre
+            dx = np.abs(d.real)
+            dx -= self._half
+            np.maximum(dx, 0.0, out=dx)
+            dy = np.abs(d.imag)
+            dy -= self._half
+            np.maximum(dy, 0.0, out=dy)
+            seen = np.hypot(dx, dy) <= p.r_sense  # distance to the square (0 inside it)
+            c_obs, c_id = np.nonzero(seen)
+            c_rel = d[seen]
+            c_rel += self.pos_noise.take(2 * len(c_obs)).view(np.complex128)
+            c_start = np.searchsorted(c_obs, self._arange)
+        else:
+            c_obs = c_id = self._empty_i
+            c_rel, c_start = self._empty_c, self._zero_start
+        return SenseResult(v_sense.reshape(-1), link, r_obs, r_tgt, r_rel, r_start, c_obs, c_id, c_rel, c_start)
