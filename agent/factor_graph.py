@@ -169,6 +169,7 @@ class LocalGraph:
         self.outward: dict[tuple[int, int], ObservationFactor] = {}
         """(peer, ts) -> outward factor."""
         self.ops = OpCounter()
+        self._newest: Variable | None = None
         self._damp = F32(params.r_damp)
         self._keep = F32(1.0) - self._damp
         self._eps = params.lambda_epsilon
@@ -180,7 +181,7 @@ class LocalGraph:
 
     @property
     def newest(self) -> Variable | None:
-        return self.variables[next(reversed(self.variables))] if self.variables else None
+        return self._newest
 
     @property
     def oldest(self) -> Variable | None:
@@ -272,6 +273,7 @@ class LocalGraph:
         """The first variable ever: a weak prior at (0, 0), sigma_prior."""
         v = Variable(ts)
         self.variables[ts] = v
+        self._newest = v
         self._add_factor(PriorFactor(v, G.from_moments(0.0, 0.0, self.p.sigma_prior)))
         self.update_belief(v)
         return v
@@ -283,6 +285,7 @@ class LocalGraph:
         assert prev is not None and ts > prev.ts
         v = Variable(ts)
         self.variables[ts] = v
+        self._newest = v
         f = OdometryFactor(prev, v, odom, odom_sigma)
         self._add_factor(f)
         inc = self._incoming(prev, None)

@@ -30,6 +30,9 @@ from .gaussian import F32
 from .knowledge import KnowledgeTable
 from .params import FirmwareParams
 
+_ROBOT = ObjectKind.ROBOT
+_CARRIER = ObjectKind.CARRIER
+_NOTHING: frozenset[int] = frozenset()
 _TS_EPS = 1e-9
 """floor(t / t_node + eps): t = k / 60 must land on the boundary it means despite rounding."""
 
@@ -54,6 +57,9 @@ class Firmware:
         self.last_request: dict[int, float] = {}
         self.seq = 0
         self.protocol_errors = 0
+        self._has_carriers = self.p.n_carriers > 0
+        self._dt_seen = math.nan
+        self._dt32 = F32(0.0)
         self._belief_seen: object = None
         self._mu = (F32(0.0), F32(0.0))
         self._sigma = 0.0
@@ -69,13 +75,16 @@ class Firmware:
 
         # 1. odometry: p_odom = sum of v_sense dt since x_ts was created
         vx, vy = F32(frame.v_sense[0]), F32(frame.v_sense[1])
-        dt = F32(frame.dt)
+        if frame.dt != self._dt_seen:
+            self._dt_seen, self._dt32 = frame.dt, F32(frame.dt)
+        dt = self._dt32
         self.odom_x += vx * dt
         self.odom_y += vy * dt
         self.path += F32(math.hypot(vx, vy)) * dt
 
         # 2. senses
-        robots = [s for s in frame.sightings if s.kind == ObjectKind.ROBOT and s.id != self.id]
+        me = self.id
+        robots = [s for s in frame.sightings if s.kind == _ROBOT and s.id != me]
         for s in robots:
             if s.id not in self.met:
                 self.met.add(s.id)
@@ -101,15 +110,17 @@ class Firmware:
                 g.add_observation(s.id, s.rel)
 
         # 4. carriers in view (DSA-KE knowledge; s_error needs it for every behaviour)
-        carriers_in_view = set()
-        if len(self.knowledge):
+        carriers_in_view: frozenset[int] = _NOTHING
+        if self._has_carriers:
             p_robot = self._p_robot()
+            seen = set()
             var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
             for s in frame.sightings:
-                if s.kind == ObjectKind.CARRIER:
-                    carriers_in_view.add(s.id)
+                if s.kind == _CARRIER:
+                    seen.add(s.id)
                     self.knowledge.observe(s.id, (p_robot[0] + s.rel[0], p_robot[1] + s.rel[1]),
                                            p.sigma_position ** 2 + var, t)
+            carriers_in_view = frozenset(seen)
 
         # 5. radio in
         tx: list[Packet] = []
@@ -127,8 +138,7 @@ class Firmware:
         # 7. behaviour
         p_robot = self._p_robot()
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
-        senses = Senses(t, p_robot, converged, tuple(s.rel for s in robots), frozenset(carriers_in_view),
-                        self.knowledge)
+        senses = Senses(t, p_robot, converged, tuple(s.rel for s in robots), carriers_in_view, self.knowledge)
         vx, vy = self.behaviour.command(senses)
         speed = math.hypot(vx, vy)
         if speed > p.v_max:
@@ -146,7 +156,7 @@ class Firmware:
             n_factors=len(g.factors),
             state=self.behaviour.state,
             protocol_errors=self.protocol_errors,
-            carriers=self.knowledge.estimates() if len(self.knowledge) else (),
+            carriers=self.knowledge.estimates() if self._has_carriers else (),
         )
         return Command(self.id, frame.tick, (vx, vy), tuple(tx), tel)
 
@@ -182,7 +192,7 @@ class Firmware:
         seq = self._next_seq()
         req = exchange.make_request(self.graph, self.id, peer, seq)
         tx.append(Packet(self.id, peer, wire.encode(req)))
-        if len(self.knowledge):
+        if self._has_carriers:
             kreq = wire.KnowledgeRequest(self.id, peer, seq, self.knowledge.times())
             tx.append(Packet(self.id, peer, wire.encode(kreq)))
 

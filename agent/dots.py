@@ -1,0 +1,656 @@
+"""The DOTS robot shell: the unchanged Firmware on a real robot, through ROS 2 over Zenoh.
+
+    python -m agent.dots --robot-id 3 --robots 5 --connect tcp/127.0.0.1:7447
+    dsa dots robot --robot-id 3 ...                 (the same, from the dsa CLI)
+
+Rules:
+1. The firmware is the same pure core the emulator drives (agent/firmware.py): this shell
+   builds a TickFrame from the latest ROS 2 topics at a fixed control rate and publishes the
+   Command's cmd_vel as a geometry_msgs/Twist. It adds nothing to the robot's behaviour.
+2. Inputs, per robot namespace (``/robot_<id>`` by default), as rmw_zenoh keys with a
+   wildcard type hash (protocol/ros2.py):
+     odom               nav_msgs/Odometry: v_sense = twist.linear rotated by the pose's yaw
+                        (``twist_frame="body"``, the ROS convention) or taken as is ("world").
+     dsa/observations   dsa_msgs/Observations: sightings, world-aligned (docs/dots.md).
+   Outputs: ``cmd_vel`` (Twist, in the same frame as the odom twist, with the attachment
+   rmw_zenoh requires) and ``dsa/telemetry`` (dsa_msgs/Telemetry, diagnostic only).
+3. Radio: straight to the other robot, ``dsa/<swarm>/radio/<dst>/<src>`` (protocol/dots.py),
+   the naive wire bytes unchanged. A robot only addresses robots it has seen (observations)
+   or heard from (radio) within ``radio_window`` (1 s); other packets are counted and dropped.
+4. Time: t = synchronised system clock - shared epoch; dt = t - t of the previous frame. At
+   start the shell asks the time service (``dsa/<swarm>/time/**``: the arena and the other
+   robots) for their clocks and epoch, and warns in one line per responder whose offset is
+   larger than the firmware tolerates (protocol/dots.max_offset_for, 0.04 s).
+5. Garbage on any input (bad CDR, bad attachment, non-finite numbers, bad radio key) is
+   counted per topic and dropped, never raised. No odom within ``odom_timeout`` at start is a
+   one-line error (exit 1); odom that goes stale later stops the robot (zero cmd_vel, zero
+   v_sense) with one warning until it comes back.
+
+The pure part is :class:`DotsCore` (no zenoh: tests drive it directly with bytes and a
+clock); :class:`DotsShell` binds it to a Zenoh session.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from protocol import dots as dk
+from protocol import keys, paper, ros2
+from protocol import session as zs
+from protocol.frames import ObjectKind, Packet, TickFrame
+from protocol.wire import ProtocolError
+
+from .firmware import Firmware
+from .params import FirmwareParams
+
+TWIST_FRAMES = ("body", "world")
+DAY_NS = 86_400 * 1_000_000_000
+
+
+class DotsError(RuntimeError):
+    """A condition the shell cannot run under; the message is one line that says what to check."""
+
+
+@dataclass
+class DotsOptions:
+    robot_id: int
+    robots: int = paper.DEFAULT_ROBOTS
+    """Swarm size (the firmware's proxy convergence counts 'more than half' of it)."""
+    seed: int = 1
+    behaviour: str = "rw"
+    firmware: dict = field(default_factory=dict)
+    """Further FirmwareParams settings (unknown names are an error)."""
+    namespace: str | None = None
+    """ROS namespace of this robot; None = ``/robot_<id>``."""
+    domain: int = 0
+    """ROS_DOMAIN_ID."""
+    swarm: str = keys.DEFAULT_SWARM
+    connect: Sequence[str] = ()
+    """Zenoh endpoints: the robot's own router/bridge (default tcp/127.0.0.1:7447)."""
+    rate: float = 60.0
+    """Control rate [Hz]."""
+    twist_frame: str = "body"
+    """Frame of odom's twist and of cmd_vel: ``body`` (rotated by the odom yaw) or ``world``."""
+    odom_topic: str = "odom"
+    cmd_topic: str = "cmd_vel"
+    obs_topic: str = "dsa/observations"
+    telemetry_topic: str = "dsa/telemetry"
+    telemetry_hz: float = 10.0
+    """0 = no telemetry."""
+    odom_timeout: float = 10.0
+    """No odom within this long at start is an error [s]."""
+    odom_stale: float = 0.5
+    """Odom older than this stops the robot [s]."""
+    obs_max_age: float = 0.1
+    """An observation message is used for this long after it arrived [s]."""
+    radio_window: float = 1.0
+    """Only robots seen or heard within this long are addressed [s]."""
+    epoch: float | None = None
+    """Shared epoch [s since the UNIX epoch]; None = from the time service, else UTC midnight."""
+    max_clock_offset: float | None = None
+    """Warn above this clock offset [s]; None = protocol.dots.max_offset_for(firmware)."""
+    time_timeout: float = 1.0
+    """How long one time query waits for replies [s]."""
+    time_rounds: int = 4
+    clock_skew: float = 0.0
+    """Test hook: added to the system clock [s] (simulates an unsynchronised robot)."""
+    duration: float | None = None
+    """Stop after this long [s]; None = until SIGTERM/SIGINT."""
+    verbose: bool = False
+
+    @property
+    def ns(self) -> str:
+        return ros2.check_namespace(self.namespace if self.namespace is not None else f"/robot_{self.robot_id}")
+
+    def firmware_params(self) -> FirmwareParams:
+        d = {"n_robots": self.robots, "behaviour": self.behaviour}
+        d.update(self.firmware)
+        return FirmwareParams.from_dict(d)
+
+
+@dataclass
+class DotsStats:
+    frames: int = 0
+    garbage: Counter = field(default_factory=Counter)
+    """Samples counted and dropped, by input: odom, observations, radio, clock."""
+    no_attachment: Counter = field(default_factory=Counter)
+    """Samples accepted without an rmw_zenoh attachment (e.g. through a DDS bridge), by input."""
+    rx_packets: int = 0
+    tx_packets: int = 0
+    tx_bytes: int = 0
+    tx_unaddressed: int = 0
+    """Packets to robots not seen or heard within radio_window: dropped."""
+    stale_ticks: int = 0
+    """Control ticks without fresh odom (robot stopped)."""
+    late_ticks: int = 0
+    """Control ticks started more than one period late."""
+
+    def total_garbage(self) -> int:
+        return sum(self.garbage.values())
+
+    def as_dict(self) -> dict:
+        return {"frames": self.frames, "garbage": dict(self.garbage), "no_attachment": dict(self.no_attachment),
+                "rx_packets": self.rx_packets, "tx_packets": self.tx_packets, "tx_bytes": self.tx_bytes,
+                "tx_unaddressed": self.tx_unaddressed, "stale_ticks": self.stale_ticks,
+                "late_ticks": self.late_ticks}
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    cmd_vel: tuple[float, float]
+    """To publish on cmd_vel [m/s; the twist frame]."""
+    tx: tuple[tuple[str, bytes], ...]
+    """(radio key, wire payload) to put."""
+    telemetry: ros2.TelemetryMsg | None
+    frame: TickFrame | None
+
+
+def rotate(x: float, y: float, angle: float) -> tuple[float, float]:
+    c, s = math.cos(angle), math.sin(angle)
+    return c * x - s * y, s * x + c * y
+
+
+class DotsCore:
+    """Everything of the shell but the network: topic validation, frames, radio filter.
+
+    Inputs come with the local clock reading ``now_ns`` (ns since the UNIX epoch, already
+    skewed); the caller serialises calls (the shell holds a lock).
+    """
+
+    def __init__(self, opts: DotsOptions, epoch_ns: int, warn: Callable[[str], None] | None = None) -> None:
+        if opts.twist_frame not in TWIST_FRAMES:
+            raise DotsError(f"twist frame {opts.twist_frame!r}: use body or world")
+        if not opts.rate > 0:
+            raise DotsError(f"control rate {opts.rate!r} must be > 0 Hz")
+        self.id = keys.check_id(opts.robot_id)
+        self.opts = opts
+        self.params = opts.firmware_params()
+        self.firmware = Firmware(self.id, opts.seed, self.params)
+        self.epoch_ns = int(epoch_ns)
+        self.period = 1.0 / opts.rate
+        self.stats = DotsStats()
+        self._warn = warn or (lambda msg: None)
+        self.odom: ros2.Odom | None = None
+        self.odom_rx_ns: int | None = None
+        self.obs: tuple = ()
+        self.obs_rx_ns: int | None = None
+        self.rx: list[Packet] = []
+        self.seen: dict[int, int] = {}
+        """Robot id -> last time [ns] it was observed or heard from."""
+        self.tick_index = 0
+        self.last_t: float | None = None
+        self._stale = False
+        self._next_telemetry = -math.inf
+        self._tel_period = 1.0 / opts.telemetry_hz if opts.telemetry_hz > 0 else math.inf
+        self._swarm = keys.check_swarm(opts.swarm)
+        self._radio_prefix = f"{keys.prefix(self._swarm)}/radio/"
+
+    # --- inputs -----------------------------------------------------------------------------
+
+    def _attachment_ok(self, topic: str, attachment: bytes | None) -> bool:
+        if attachment is None:
+            self.stats.no_attachment[topic] += 1
+            return True
+        try:
+            ros2.decode_attachment(attachment)
+        except ProtocolError:
+            self.stats.garbage[topic] += 1
+            return False
+        return True
+
+    def on_odom(self, data: bytes, attachment: bytes | None, now_ns: int) -> bool:
+        if not self._attachment_ok("odom", attachment):
+            return False
+        try:
+            odom = ros2.decode_odometry(data)
+        except ProtocolError:
+            self.stats.garbage["odom"] += 1
+            return False
+        self.odom, self.odom_rx_ns = odom, now_ns
+        return True
+
+    def on_observations(self, data: bytes, attachment: bytes | None, now_ns: int) -> bool:
+        if not self._attachment_ok("observations", attachment):
+            return False
+        try:
+            _, sightings = ros2.decode_observations(data)
+        except ProtocolError:
+            self.stats.garbage["observations"] += 1
+            return False
+        self.obs = tuple(s for s in sightings if not (s.kind == ObjectKind.ROBOT and s.id == self.id))
+        self.obs_rx_ns = now_ns
+        for s in self.obs:
+            if s.kind == ObjectKind.ROBOT:
+                self.seen[s.id] = now_ns
+        return True
+
+    def on_radio(self, key: str, data: bytes, now_ns: int) -> bool:
+        """A wire payload from another robot; the firmware validates the payload itself."""
+        try:
+            dst, src = dk.parse_radio_key(self._swarm, key)
+        except ProtocolError:
+            self.stats.garbage["radio"] += 1
+            return False
+        if dst != self.id or src == self.id or len(data) > 65536:
+            self.stats.garbage["radio"] += 1
+            return False
+        self.rx.append(Packet(src, dst, bytes(data)))
+        self.seen[src] = now_ns
+        self.stats.rx_packets += 1
+        return True
+
+    # --- the control tick -------------------------------------------------------------------
+
+    def t_of(self, now_ns: int) -> float:
+        """Firmware time [s] = (synchronised clock - epoch)."""
+        return (now_ns - self.epoch_ns) * 1e-9
+
+    def tick(self, now_ns: int) -> TickOutput:
+        o = self.opts
+        t = self.t_of(now_ns)
+        if self.last_t is not None and t <= self.last_t:  # the clock stepped back: wait it out
+            self.stats.garbage["clock"] += 1
+            return TickOutput((0.0, 0.0), (), None, None)
+        dt = self.period if self.last_t is None else t - self.last_t
+        self.last_t = t
+
+        stale = self.odom is None or (now_ns - self.odom_rx_ns) * 1e-9 > o.odom_stale
+        if stale:
+            self.stats.stale_ticks += 1
+            if not self._stale:
+                self._warn("odom is stale: robot stopped until it comes back")
+            v = (0.0, 0.0)
+        else:
+            if self._stale:
+                self._warn("odom is back")
+            od = self.odom
+            v = rotate(od.vx, od.vy, od.yaw) if o.twist_frame == "body" else (od.vx, od.vy)
+        self._stale = stale
+
+        fresh_obs = self.obs_rx_ns is not None and (now_ns - self.obs_rx_ns) * 1e-9 <= o.obs_max_age
+        sightings = self.obs if fresh_obs else ()
+        rx, self.rx = tuple(self.rx), []
+        frame = TickFrame(self.id, self.tick_index, t, dt, v, sightings, rx)
+        self.tick_index += 1
+        cmd = self.firmware.step(frame)
+        self.stats.frames += 1
+
+        window_ns = o.radio_window * 1e9
+        tx = []
+        for pkt in cmd.tx:
+            last = self.seen.get(pkt.dst)
+            if last is None or now_ns - last > window_ns or pkt.dst == self.id:
+                self.stats.tx_unaddressed += 1
+                continue
+            tx.append((dk.radio_key(self._swarm, pkt.dst, self.id), pkt.payload))
+            self.stats.tx_packets += 1
+            self.stats.tx_bytes += len(pkt.payload)
+
+        if stale:
+            out_v = (0.0, 0.0)
+        elif o.twist_frame == "body":
+            out_v = rotate(cmd.cmd_vel[0], cmd.cmd_vel[1], -self.odom.yaw)
+        else:
+            out_v = cmd.cmd_vel
+
+        tel = None
+        if cmd.telemetry is not None and t >= self._next_telemetry:
+            self._next_telemetry = max(self._next_telemetry + self._tel_period, t)
+            tm = cmd.telemetry
+            tel = ros2.TelemetryMsg(now_ns * 1e-9, self.id, tm.p_robot, tm.sigma, tm.converged, tm.n_met,
+                                    tm.t_met_half, tm.flops, tm.damping_ops, tm.n_variables, tm.n_factors,
+                                    tm.protocol_errors, self.stats.total_garbage(), tm.state)
+        return TickOutput(out_v, tuple(tx), tel, frame)
+
+
+# --- time ------------------------------------------------------------------------------------
+
+
+def choose_epoch(replies: dict[str, dk.TimeReply], given: float | None, now_ns: int) -> tuple[int, str]:
+    """(epoch [ns], where it came from): --epoch, else the arena's, else a robot's, else UTC midnight."""
+    if given is not None:
+        return int(round(given * 1e9)), "--epoch"
+    for name in sorted(replies, key=lambda n: (not n.endswith("/arena"), n)):
+        if replies[name].epoch_ns > 0:
+            return replies[name].epoch_ns, name
+    return (now_ns // DAY_NS) * DAY_NS, "UTC midnight (no time service answered)"
+
+
+# --- the Zenoh shell ---------------------------------------------------------------------------
+
+
+class DotsShell:
+    """One robot: its DotsCore bound to a Zenoh client session."""
+
+    def __init__(self, opts: DotsOptions, clock_ns: Callable[[], int] | None = None) -> None:
+        self.opts = opts
+        self.id = keys.check_id(opts.robot_id)
+        self.swarm = keys.check_swarm(opts.swarm)
+        ns = opts.ns
+        d = opts.domain
+        self.odom_key = ros2.subscription_key(d, ros2.topic_name(ns, opts.odom_topic), ros2.ODOMETRY)
+        self.obs_key = ros2.subscription_key(d, ros2.topic_name(ns, opts.obs_topic), ros2.OBSERVATIONS)
+        cmd_key = ros2.topic_key(d, ros2.topic_name(ns, opts.cmd_topic), ros2.TWIST)
+        tel_key = ros2.topic_key(d, ros2.topic_name(ns, opts.telemetry_topic), ros2.TELEMETRY)
+        self.cmd_pub = ros2.Publication(cmd_key, ros2.TWIST, ros2.make_gid(f"{self.swarm}/{cmd_key}"))
+        self.tel_pub = ros2.Publication(tel_key, ros2.TELEMETRY, ros2.make_gid(f"{self.swarm}/{tel_key}"))
+        skew = int(round(opts.clock_skew * 1e9))
+        self.clock_ns = clock_ns or (lambda: time.time_ns() + skew)
+        self.core: DotsCore | None = None
+        self.session: zs.Session | None = None
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+        self.epoch_ns = 0
+        self.offsets: list[dk.OffsetEstimate] = []
+        self.warnings: list[str] = []
+        self._keep: list = []
+        self.cmd_publisher = None
+        self.tel_publisher = None
+        self._pending: list[tuple[str, bytes, bytes | None, int]] = []
+
+    def log(self, msg: str) -> None:
+        print(f"dots[{self.id}]: {msg}", file=sys.stderr, flush=True)
+
+    def warn(self, msg: str) -> None:
+        self.warnings.append(msg)
+        self.log(f"warning: {msg}")
+
+    # --- lifecycle ------------------------------------------------------------------------
+
+    def open(self) -> None:
+        o = self.opts
+        try:
+            self.session = zs.open_session(zs.client_settings(o.connect, connect_timeout_ms=int(o.odom_timeout * 1000)))
+        except zs.ZError as exc:
+            raise DotsError(f"cannot reach the Zenoh router at {', '.join(o.connect) or zs.endpoint()}: {exc}") from None
+        s = self.session
+        # Inputs are buffered until the core exists (the epoch is known after the time check).
+        self._keep.append(s.declare_subscriber(self.odom_key, zs.direct_callback(self._on_odom)))
+        self._keep.append(s.declare_subscriber(self.obs_key, zs.direct_callback(self._on_obs)))
+        self._keep.append(s.declare_subscriber(dk.radio_inbox(self.swarm, self.id), zs.direct_callback(self._on_radio)))
+        self._keep.append(s.declare_queryable(dk.time_robot(self.swarm, self.id), zs.direct_callback(self._on_time)))
+        params = o.firmware_params()
+        replies = self.check_clock()
+        self.epoch_ns, source = choose_epoch(replies, o.epoch, self.clock_ns())
+        if source.startswith("UTC") and o.epoch is None:
+            self.warn(f"no time service answered on {dk.time_all(self.swarm)}: epoch = {source}")
+        elif o.verbose:
+            self.log(f"epoch {self.epoch_ns / 1e9:.3f} from {source}")
+        for name, r in replies.items():
+            if r.epoch_ns and r.epoch_ns != self.epoch_ns:
+                self.warn(f"{name} uses epoch {r.epoch_ns / 1e9:.3f}, we use {self.epoch_ns / 1e9:.3f} ({source}): "
+                          "timesteps will not line up")
+        with self.lock:
+            self.core = DotsCore(o, self.epoch_ns, self.warn)
+            assert self.core.params == params
+            for kind, a, b, now in self._pending:
+                self._dispatch(kind, a, b, now)
+            self._pending.clear()
+        self.cmd_publisher = s.declare_publisher(self.cmd_pub.key, express=True)
+        self.tel_publisher = s.declare_publisher(self.tel_pub.key, express=True)
+        self._keep += [self.cmd_publisher, self.tel_publisher]
+
+    def close(self) -> None:
+        if self.session is not None and getattr(self, "cmd_publisher", None) is not None:
+            try:  # leave the robot standing still
+                self._publish_cmd((0.0, 0.0))
+            except Exception:  # noqa: BLE001
+                pass
+        zs.close(self.session)
+        self._keep.clear()
+
+    # --- time -------------------------------------------------------------------------------
+
+    def check_clock(self) -> dict[str, dk.TimeReply]:
+        """Ask the time service; warn per responder whose clock is too far off. Returns replies."""
+        o = self.opts
+        own = dk.time_robot(self.swarm, self.id)
+        samples: dict[str, list[dk.ClockSample]] = {}
+        replies: dict[str, dk.TimeReply] = {}
+        for _ in range(max(1, o.time_rounds)):
+            t0 = self.clock_ns()
+            for reply in self.session.get(dk.time_all(self.swarm), target=zs.QueryTarget.ALL,
+                                          consolidation=zs.ConsolidationMode.NONE, timeout=o.time_timeout):
+                t1 = self.clock_ns()
+                if reply.ok is None:
+                    continue
+                name = str(reply.ok.key_expr)
+                if name == own:
+                    continue
+                try:
+                    r = dk.decode_time_reply(reply.ok.payload.to_bytes())
+                except ProtocolError:
+                    self.warn(f"malformed time reply from {name}: ignored")
+                    continue
+                replies[name] = r
+                samples.setdefault(name, []).append(dk.ClockSample(t0, r.now_ns, t1))
+            if not replies:
+                break  # nobody there: do not wait for more rounds
+        self.offsets = [dk.estimate_offset(n, s) for n, s in sorted(samples.items())]
+        p = o.firmware_params()
+        limit = o.max_clock_offset if o.max_clock_offset is not None else \
+            dk.max_offset_for(p.t_node, p.sigma_position, p.v_fast)
+        for w in dk.clock_warnings(self.offsets, limit):
+            self.warn(w)
+        if o.verbose:
+            for e in self.offsets:
+                self.log(f"clock offset to {e.responder}: {e.offset_s * 1e3:+.2f} ms (+-{e.uncertainty_s * 1e3:.2f})")
+        return replies
+
+    def _on_time(self, query) -> None:
+        try:
+            payload = dk.encode_time_reply(dk.TimeReply(self.clock_ns(), self.epoch_ns))
+            query.reply(dk.time_robot(self.swarm, self.id), payload)
+        except Exception:  # noqa: BLE001 -- never raise on Zenoh's thread
+            pass
+
+    # --- inputs (Zenoh receive thread) --------------------------------------------------------
+
+    def _dispatch(self, kind: str, a, b, now: int) -> None:
+        c = self.core
+        if kind == "odom":
+            c.on_odom(a, b, now)
+        elif kind == "obs":
+            c.on_observations(a, b, now)
+        else:
+            c.on_radio(a, b, now)
+
+    def _input(self, kind: str, a, b) -> None:
+        now = self.clock_ns()
+        with self.lock:
+            if self.core is None:
+                if len(self._pending) < 1000:
+                    self._pending.append((kind, a, b, now))
+                return
+            self._dispatch(kind, a, b, now)
+
+    @staticmethod
+    def _attachment(sample) -> bytes | None:
+        att = sample.attachment
+        return None if att is None else att.to_bytes()
+
+    def _on_odom(self, sample) -> None:
+        self._input("odom", zs.payload_bytes(sample), self._attachment(sample))
+
+    def _on_obs(self, sample) -> None:
+        self._input("obs", zs.payload_bytes(sample), self._attachment(sample))
+
+    def _on_radio(self, sample) -> None:
+        self._input("radio", zs.key_of(sample), zs.payload_bytes(sample))
+
+    # --- outputs ------------------------------------------------------------------------------
+
+    def _publish_cmd(self, v: tuple[float, float]) -> None:
+        now = self.clock_ns()
+        self.cmd_publisher.put(ros2.encode_twist(v[0], v[1]), attachment=self.cmd_pub.attach(now))
+
+    # --- the control loop ---------------------------------------------------------------------
+
+    def wait_for_odom(self) -> None:
+        o = self.opts
+        deadline = time.monotonic() + o.odom_timeout
+        while time.monotonic() < deadline and not self.stop.is_set():
+            with self.lock:
+                if self.core.odom is not None:
+                    return
+            time.sleep(0.02)
+        if self.stop.is_set():
+            return
+        with self.lock:
+            bad = self.core.stats.garbage.get("odom", 0)
+        extra = f" ({bad} malformed samples dropped)" if bad else ""
+        raise DotsError(f"no odom on {self.odom_key} within {o.odom_timeout:g} s{extra}: check the robot's "
+                        f"ROS 2 bridge, --namespace ({o.ns}) and --domain ({o.domain})")
+
+    def run(self) -> None:
+        o = self.opts
+        self.wait_for_odom()
+        if self.stop.is_set():
+            return
+        period = 1.0 / o.rate
+        obs_check = time.monotonic() + max(1.0, o.obs_max_age)
+        t_end = None if o.duration is None else time.monotonic() + o.duration
+        next_t = time.monotonic()
+        while not self.stop.is_set():
+            now_m = time.monotonic()
+            if t_end is not None and now_m >= t_end:
+                break
+            if now_m < next_t:
+                self.stop.wait(next_t - now_m)
+                continue
+            if now_m - next_t > period:
+                self.core.stats.late_ticks += 1
+                next_t = now_m
+            next_t += period
+            with self.lock:
+                out = self.core.tick(self.clock_ns())
+                if obs_check is not None and now_m >= obs_check:
+                    obs_check = None
+                    if self.core.obs_rx_ns is None:
+                        self.warn(f"no observations on {self.obs_key} within 1 s of odom: "
+                                  "the robot senses nobody until they come")
+            if out.frame is None:
+                continue
+            self._publish_cmd(out.cmd_vel)
+            for key, payload in out.tx:
+                self.session.put(key, payload, express=True)
+            if out.telemetry is not None:
+                payload = ros2.encode_telemetry(out.telemetry, self.opts.ns)
+                self.tel_publisher.put(payload, attachment=self.tel_pub.attach(self.clock_ns()))
+
+
+def run_shell(opts: DotsOptions) -> int:
+    """Run one robot until SIGTERM/SIGINT or ``duration``. Returns an exit code."""
+    shell = DotsShell(opts)
+
+    def on_signal(signum, _frame) -> None:
+        shell.stop.set()
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    code = 0
+    try:
+        shell.open()
+        if opts.verbose:
+            shell.log(f"running at {opts.rate:g} Hz in {opts.ns}, swarm {opts.swarm!r}")
+        shell.run()
+    except (DotsError, ValueError) as exc:  # SettingsError is a ValueError
+        shell.log(str(exc))
+        code = 1
+    finally:
+        shell.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    if shell.core is not None and (opts.verbose or code):
+        shell.log("stats " + json.dumps(shell.core.stats.as_dict(), sort_keys=True))
+    return code
+
+
+# --- command line ------------------------------------------------------------------------------
+
+
+def _setting(text: str) -> tuple[str, object]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE")
+    try:
+        return name, json.loads(value)
+    except json.JSONDecodeError:
+        return name, value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot-id", type=int, required=True, help="this robot's id (its tag id)")
+    p.add_argument("--namespace", default=None, help="ROS namespace of this robot (default /robot_<id>)")
+    p.add_argument("--domain", type=int, default=0, help="ROS_DOMAIN_ID")
+    p.add_argument("--swarm", default=keys.DEFAULT_SWARM, help="swarm name: radio and time keys dsa/<swarm>/...")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="Zenoh router/bridge endpoint (repeatable); default tcp/127.0.0.1:7447")
+    p.add_argument("--robots", type=int, default=paper.DEFAULT_ROBOTS, help="swarm size")
+    p.add_argument("--seed", type=int, default=1, help="firmware seed (with the robot id)")
+    p.add_argument("--behaviour", default="rw", help="rw, sf or ke")
+    p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
+                   help="a firmware setting (agent/params.py), repeatable, e.g. --set t_message=0.1")
+    p.add_argument("--rate", type=float, default=60.0, help="control rate [Hz]")
+    p.add_argument("--twist-frame", choices=TWIST_FRAMES, default="body",
+                   help="frame of odom's twist and cmd_vel: body (rotated by odom yaw) or world")
+    p.add_argument("--odom-topic", default="odom")
+    p.add_argument("--cmd-topic", default="cmd_vel")
+    p.add_argument("--obs-topic", default="dsa/observations")
+    p.add_argument("--telemetry-topic", default="dsa/telemetry")
+    p.add_argument("--telemetry-hz", type=float, default=10.0, help="telemetry rate [Hz], 0 = off")
+    p.add_argument("--odom-timeout", type=float, default=10.0, help="fail if no odom within this long [s]")
+    p.add_argument("--odom-stale", type=float, default=0.5, help="stop the robot when odom is older [s]")
+    p.add_argument("--obs-max-age", type=float, default=0.1, help="use an observation this long [s]")
+    p.add_argument("--radio-window", type=float, default=1.0, help="address robots seen within [s]")
+    p.add_argument("--epoch", type=float, default=None,
+                   help="shared epoch [UNIX s]; default: the time service's, else UTC midnight")
+    p.add_argument("--max-clock-offset", type=float, default=None,
+                   help="warn above this clock offset [s] (default sigma_position / v_fast)")
+    p.add_argument("--time-timeout", type=float, default=1.0, help="time query timeout [s]")
+    p.add_argument("--clock-skew", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.add_argument("--duration", type=float, default=None, help="stop after this long [s]")
+    p.add_argument("-v", "--verbose", action="store_true")
+
+
+def options_from_args(a: argparse.Namespace) -> DotsOptions:
+    return DotsOptions(
+        robot_id=a.robot_id, robots=a.robots, seed=a.seed, behaviour=a.behaviour, firmware=dict(a.settings),
+        namespace=a.namespace, domain=a.domain, swarm=a.swarm, connect=tuple(a.connect or ()), rate=a.rate,
+        twist_frame=a.twist_frame, odom_topic=a.odom_topic, cmd_topic=a.cmd_topic, obs_topic=a.obs_topic,
+        telemetry_topic=a.telemetry_topic, telemetry_hz=a.telemetry_hz, odom_timeout=a.odom_timeout,
+        odom_stale=a.odom_stale, obs_max_age=a.obs_max_age, radio_window=a.radio_window, epoch=a.epoch,
+        max_clock_offset=a.max_clock_offset, time_timeout=a.time_timeout, clock_skew=a.clock_skew,
+        duration=a.duration, verbose=a.verbose)
+
+
+def run_from_args(a: argparse.Namespace) -> int:
+    try:
+        opts = options_from_args(a)
+        keys.check_id(opts.robot_id)
+        keys.check_swarm(opts.swarm)
+        opts.ns  # noqa: B018 -- validates the namespace
+        opts.firmware_params()
+    except (ValueError, ProtocolError) as exc:
+        print(f"dots: {exc}", file=sys.stderr)
+        return 2
+    return run_shell(opts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m agent.dots", description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_arguments(ap)
+    return run_from_args(ap.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

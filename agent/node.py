@@ -1,0 +1,331 @@
+"""The agent process: the unchanged Firmware bound to Zenoh by a small asyncio shell.
+
+Rules:
+1. The firmware is the same object the in-process runner drives: ``Firmware.step`` gets the
+   decoded TickFrame and its Command is encoded and published as is. The shell adds nothing
+   to the robot's behaviour: no clock reads, no retries, no reordering.
+2. Every sample is validated (protocol/framecodec.py); a malformed one, a frame for another
+   robot or an old tick is counted as garbage and dropped, never raised. The count rides on
+   every Command so the world can report it.
+3. No Python thread per subscriber: samples arrive through direct callbacks on Zenoh's
+   receive thread. Control samples are handed to the asyncio loop
+   (``loop.call_soon_threadsafe``). Tick frames are stepped right there on the receive
+   thread under the robot's lock (``dispatch="inline"``, the default: one thread wake-up
+   fewer per tick) or handed to the loop as well (``dispatch="loop"``).
+4. One process may host several robots (``--ids 3,4,5``); each has its own Firmware and its
+   own Zenoh session, hence its own Zenoh identity and liveliness token.
+5. Exit: on SIGTERM/SIGINT, on the world's "end" control message, or when the world's
+   liveliness token goes away. Sessions are always closed.
+
+Startup of one robot: open a client session -> ask the world for the run config
+(``dsa/<swarm>/config``: seed and firmware settings) -> build the Firmware -> subscribe to
+``tick/<id>`` and ``control`` -> declare the publisher ``cmd/<id>`` -> declare the
+liveliness token ``alive/<id>`` (the world counts the robot as joined when it sees it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from protocol import framecodec, keys
+from protocol import session as zs
+from protocol.wire import ProtocolError
+
+from .firmware import Firmware
+from .params import FirmwareParams
+
+DISPATCH = ("inline", "loop")
+
+
+@dataclass
+class NodeStats:
+    frames: int = 0
+    """Tick frames stepped."""
+    garbage: int = 0
+    """Samples counted and dropped: malformed, for another robot, or not newer than the last."""
+    bytes_in: int = 0
+    bytes_out: int = 0
+
+
+@dataclass
+class AgentOptions:
+    swarm: str = keys.DEFAULT_SWARM
+    connect: Sequence[str] = ()
+    lease_ms: int | None = None
+    config_timeout: float = 60.0
+    """How long to wait for the world's run config [s] (the world may start later)."""
+    verbose: bool = False
+    dispatch: str = "inline"
+    """Where a tick frame is stepped: ``inline`` on Zenoh's receive thread (one wake-up fewer
+    per tick: measured ~25% less CPU per agent), or ``loop``: handed to the asyncio loop with
+    call_soon_threadsafe. Results are the same; control messages always go through the loop."""
+    overrides: dict = field(default_factory=dict)
+    """Firmware settings that override the world's (for experiments; normally empty)."""
+
+
+def _log(msg: str) -> None:
+    print(f"agent: {msg}", file=sys.stderr, flush=True)
+
+
+def fetch_config(session: zs.Session, swarm: str, timeout: float,
+                 cancelled: threading.Event | None = None) -> dict:
+    """Ask the world for the run config; retries until ``timeout`` [s]. Blocking."""
+    deadline = time.monotonic() + timeout
+    last_err = "no world answered"
+    while cancelled is None or not cancelled.is_set():
+        for reply in session.get(keys.config(swarm), timeout=1.0):
+            if reply.ok is None:
+                last_err = "world replied with an error"
+                continue
+            try:
+                return framecodec.decode_config(reply.ok.payload.to_bytes())
+            except ProtocolError as exc:
+                last_err = f"bad config: {exc}"
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no run config from swarm {swarm!r} within {timeout:g} s ({last_err})")
+        time.sleep(0.1)
+    raise InterruptedError("cancelled")
+
+
+class AgentNode:
+    """One robot: its Firmware, its Zenoh session and its counters."""
+
+    def __init__(self, robot_id: int, opts: AgentOptions, done: asyncio.Event) -> None:
+        self.id = keys.check_id(robot_id)
+        self.opts = opts
+        self.swarm = keys.check_swarm(opts.swarm)
+        self.done = done
+        self.stats = NodeStats()
+        self.session: zs.Session | None = None
+        self.firmware: Firmware | None = None
+        self.last_tick = -1
+        self.end_reason = ""
+        self.error: BaseException | None = None
+        self.cancelled = threading.Event()
+        self._lock = threading.Lock()
+        self._inline = opts.dispatch == "inline"
+        self._keep: list = []
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._pub = None
+        self._tick_key = keys.tick(self.swarm, self.id)
+        self._control_key = keys.control(self.swarm)
+
+    # --- lifecycle (blocking parts run in an executor thread) ------------------------------
+
+    def open(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Open the session, fetch the config, build the firmware, declare everything."""
+        self._loop = loop
+        o = self.opts
+        self.session = zs.open_session(zs.client_settings(o.connect, lease_ms=o.lease_ms,
+                                                          connect_timeout_ms=int(o.config_timeout * 1000)))
+        cfg = fetch_config(self.session, self.swarm, o.config_timeout, self.cancelled)
+        fw_settings = dict(cfg.get("firmware", {}))
+        fw_settings.update(o.overrides)
+        params = FirmwareParams.from_dict(fw_settings)
+        ids = cfg.get("robot_ids", ())
+        if ids and self.id not in ids:
+            raise ValueError(f"robot {self.id} is not in swarm {self.swarm!r} (ids {min(ids)}..{max(ids)})")
+        self.firmware = Firmware(self.id, int(cfg["seed"]), params)
+        s = self.session
+        cb = zs.direct_callback(self._on_sample)
+        self._keep.append(s.declare_subscriber(self._tick_key, cb))
+        self._keep.append(s.declare_subscriber(self._control_key, cb))
+        self._keep.append(s.liveliness().declare_subscriber(
+            keys.world_alive(self.swarm), zs.direct_callback(self._on_world), history=True))
+        self._pub = s.declare_publisher(keys.cmd(self.swarm, self.id), express=True,
+                                        congestion_control=zs.CongestionControl.BLOCK)
+        self._keep.append(self._pub)
+        self._keep.append(s.liveliness().declare_token(keys.alive(self.swarm, self.id)))
+
+    def close(self) -> None:
+        zs.close(self.session)
+        self._keep.clear()
+
+    # --- Zenoh receive thread: hand over to the loop, nothing else -------------------------
+
+    def _on_sample(self, sample: zs.Sample) -> None:
+        if self._inline and zs.key_of(sample) == self._tick_key:
+            self._handle(self._tick_key, zs.payload_bytes(sample))
+            return
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        try:
+            loop.call_soon_threadsafe(self._handle, zs.key_of(sample), zs.payload_bytes(sample))
+        except RuntimeError:  # loop closed while we were here
+            pass
+
+    def _on_world(self, sample: zs.Sample) -> None:
+        if sample.kind == zs.SampleKind.DELETE and self._loop is not None and not self._loop.is_closed():
+            self._end_threadsafe("world left")
+
+    # --- the loop ------------------------------------------------------------------------
+
+    def _end(self, reason: str) -> None:
+        """(loop thread)"""
+        if not self.end_reason:
+            self.end_reason = reason
+        self.done.set()
+
+    def _end_threadsafe(self, reason: str) -> None:
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(self._end, reason)
+            except RuntimeError:
+                pass
+
+    def _handle(self, key: str, data: bytes) -> None:
+        """One sample (receive thread or loop thread): validate, step, publish."""
+        with self._lock:
+            self._handle_locked(key, data)
+
+    def _handle_locked(self, key: str, data: bytes) -> None:
+        st = self.stats
+        st.bytes_in += len(data)
+        if key == self._tick_key:
+            try:
+                frame = framecodec.decode_tick(data)
+            except ProtocolError:
+                st.garbage += 1
+                return
+            if frame.robot_id != self.id or frame.tick <= self.last_tick:
+                st.garbage += 1
+                return
+            self.last_tick = frame.tick
+            try:
+                cmd = self.firmware.step(frame)
+                out = framecodec.encode_command(cmd, st.garbage)
+            except Exception as exc:  # a firmware bug: stop this robot, report, exit non-zero
+                self.error = exc
+                self._end_threadsafe(f"firmware error at tick {frame.tick}: {type(exc).__name__}: {exc}")
+                return
+            st.frames += 1
+            st.bytes_out += len(out)
+            self._pub.put(out)
+        elif key == self._control_key:
+            try:
+                ctl = framecodec.decode_control(data)
+            except ProtocolError:
+                st.garbage += 1
+                return
+            if ctl.kind == framecodec.CONTROL_END:
+                self._end_threadsafe(ctl.reason or "run ended")
+        else:
+            st.garbage += 1
+
+
+async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
+    """Run robots ``ids`` in this process until the run ends. Returns an exit code."""
+    loop = asyncio.get_running_loop()
+    done = asyncio.Event()
+    interrupted: list[str] = []
+
+    def on_signal(name: str) -> None:
+        interrupted.append(name)
+        done.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, on_signal, sig.name)
+    nodes = [AgentNode(i, opts, done) for i in ids]
+    code = 0
+    try:
+        for node in nodes:
+            open_task = loop.run_in_executor(None, node.open, loop)
+            waiter = asyncio.ensure_future(done.wait())
+            finished, _ = await asyncio.wait({open_task, waiter}, return_when=asyncio.FIRST_COMPLETED)
+            if open_task not in finished:  # signalled while opening
+                node.cancelled.set()
+                with contextlib.suppress(Exception):
+                    await open_task
+                break
+            waiter.cancel()
+            open_task.result()
+            if opts.verbose:
+                _log(f"robot {node.id} joined swarm {opts.swarm!r}")
+        else:
+            await done.wait()
+    except Exception as exc:  # noqa: BLE001 -- one line to stderr, non-zero exit
+        _log(f"{type(exc).__name__}: {exc}")
+        code = 1
+    finally:
+        for node in nodes:
+            node.close()
+        for node in nodes:
+            if node.error is not None:
+                _log(f"robot {node.id}: {node.end_reason}")
+                code = 1
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.remove_signal_handler(sig)
+    if opts.verbose:
+        for node in nodes:
+            s = node.stats
+            _log(f"robot {node.id}: {s.frames} frames, {s.garbage} garbage dropped, "
+                 f"end: {node.end_reason or (interrupted[0] if interrupted else '-')}")
+    return code
+
+
+def main(ids: Sequence[int], opts: AgentOptions) -> int:
+    return asyncio.run(run_agents(ids, opts))
+
+
+# --- the shell: `python -m agent` and `dsa agent` ---------------------------------------------
+
+
+def parse_ids(text: str) -> list[int]:
+    """'3' -> [3]; '3,4,5' -> [3, 4, 5]; '0-9' -> [0..9]; '0-4,8' -> [0, 1, 2, 3, 4, 8]."""
+    out: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        a, sep, b = part.partition("-")
+        try:
+            lo = int(a)
+            hi = int(b) if sep else lo
+        except ValueError:
+            raise ValueError(f"robot ids {text!r}: use N, N,M,... or N-M") from None
+        if hi < lo:
+            raise ValueError(f"robot ids {text!r}: range {part} is empty")
+        out.extend(range(lo, hi + 1))
+    if not out or len(set(out)) != len(out):
+        raise ValueError(f"robot ids {text!r}: need at least one id, each once")
+    for i in out:
+        keys.check_id(i)
+    return out
+
+
+def add_arguments(parser) -> None:
+    ids = parser.add_mutually_exclusive_group(required=True)
+    ids.add_argument("--id", type=int, help="the robot id this process runs")
+    ids.add_argument("--ids", help="several robots in this process, each with its own firmware and "
+                                   "Zenoh session: 3,4,5 or 0-9")
+    parser.add_argument("--swarm", default=keys.DEFAULT_SWARM, help="swarm namespace (dsa/<swarm>/...)")
+    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                        help="Zenoh router endpoint (repeatable); default tcp/127.0.0.1:7447")
+    parser.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms]")
+    parser.add_argument("--config-timeout", type=float, default=60.0,
+                        help="wait this long [s] for the router and the world's run config")
+    parser.add_argument("--dispatch", choices=DISPATCH, default="inline",
+                        help="step frames on Zenoh's receive thread (inline) or on the asyncio loop")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log joins and counters to stderr")
+
+
+def run_from_args(args) -> int:
+    try:
+        ids = [args.id] if args.id is not None else parse_ids(args.ids)
+        keys.check_swarm(args.swarm)
+    except ValueError as exc:
+        _log(str(exc))
+        return 2
+    opts = AgentOptions(swarm=args.swarm, connect=tuple(args.connect or ()), lease_ms=args.lease_ms,
+                        config_timeout=args.config_timeout, verbose=args.verbose,
+                        dispatch=args.dispatch)
+    return main(ids, opts)
