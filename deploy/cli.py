@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "agent": "deploy.agent_cli",
     "bench": "deploy.bench_cli",
     "experiment": "deploy.experiment_cli",
+    "dots": "deploy.dots_cli",
 }
 
 

@@ -139,6 +139,8 @@ Locality = zenoh.Locality
 CongestionControl = zenoh.CongestionControl
 Priority = zenoh.Priority
 Reliability = zenoh.Reliability
+QueryTarget = zenoh.QueryTarget
+ConsolidationMode = zenoh.ConsolidationMode
 
 
 def fifo(capacity: int = 1024) -> zenoh.handlers.FifoChannel:
