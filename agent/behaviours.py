@@ -29,6 +29,8 @@ class Senses:
     p_robot: tuple[float, float]
     """Own position estimate [m; swarm frame]."""
     converged: bool
+    v_sense: tuple[float, float]
+    """Sensed own velocity [m/s; world-aligned]: shows when a collision blocks the walk."""
     neighbours: tuple[tuple[float, float], ...]
     """Relative positions of robots in range [m; world-aligned axes]."""
     carriers_in_view: frozenset[int]
@@ -36,20 +38,57 @@ class Senses:
 
 
 class RandomWalk:
-    """DSA-RW: a random direction for max(0.1, N(2, 1)) s, then a new one; ballistic collisions."""
+    """DSA-RW: a random direction for max(0.1, N(2, 1)) s, then a new one.
+
+    "Collisions are treated as ballistic" (paper). With rw_collision = 'reflect' (default) a
+    robot that its own velocity sensor shows to be blocked reflects its heading like a
+    billiard ball: the blocked component of the command is reversed, new direction =
+    2 v_sense - v_cmd, and the leg's timer runs on. Blocked = the sensed velocity misses the
+    command by more than rw_blocked_fraction of the speed on rw_blocked_ticks ticks in a row
+    (the sensor noise is redrawn every tick, so a run of ticks is a collision, not noise),
+    judged only once the drive has had rw_settle seconds to reach a new command.
+    With 'push' the robot keeps pushing (sliding along walls) until the leg ends.
+    docs/decisions.md and docs/results.md give the measured effect of the two readings.
+    """
 
     def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
         self.p = p
         self.rng = rng
         self.heading = 0.0
         self.leg_end = -math.inf
+        self.settled_at = -math.inf
+        self.speed = 0.0
+        self.blocked_ticks = 0
+        self.reflections = 0
 
-    def direction(self, t: float) -> tuple[float, float]:
+    def direction(self, t: float, v_sense: tuple[float, float] = (0.0, 0.0), speed: float = 0.0) -> tuple[float, float]:
+        p = self.p
         if t >= self.leg_end:
             self.heading = float(self.rng.uniform(-math.pi, math.pi))
-            dur = max(self.p.rw_duration_min, float(self.rng.normal(self.p.rw_duration_mean, self.p.rw_duration_sd)))
+            dur = max(p.rw_duration_min, float(self.rng.normal(p.rw_duration_mean, p.rw_duration_sd)))
             self.leg_end = t + dur
+            self._settle(t)
+        elif speed != self.speed:
+            self._settle(t)
+        elif p.rw_collision == "reflect" and speed > 0 and t >= self.settled_at:
+            cx, cy = speed * math.cos(self.heading), speed * math.sin(self.heading)
+            dx, dy = cx - v_sense[0], cy - v_sense[1]
+            if dx * dx + dy * dy > (p.rw_blocked_fraction * speed) ** 2:
+                self.blocked_ticks += 1
+                if self.blocked_ticks >= p.rw_blocked_ticks:
+                    rx, ry = 2.0 * v_sense[0] - cx, 2.0 * v_sense[1] - cy
+                    if rx * rx + ry * ry > 1e-12:
+                        self.heading = math.atan2(ry, rx)
+                        self.reflections += 1
+                    self._settle(t)
+            else:
+                self.blocked_ticks = 0
+        self.speed = speed
         return math.cos(self.heading), math.sin(self.heading)
+
+    def _settle(self, t: float) -> None:
+        self.settled_at = t + self.p.rw_settle
+        self.blocked_ticks = 0
 
 
 class Behaviour:
@@ -65,7 +104,7 @@ class Behaviour:
         raise NotImplementedError
 
     def _walk(self, s: Senses, speed: float) -> tuple[float, float]:
-        dx, dy = self.walk.direction(s.t)
+        dx, dy = self.walk.direction(s.t, s.v_sense, speed)
         return speed * dx, speed * dy
 
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from protocol import dots as dk
 from protocol import keys, paper, ros2
 from protocol import session as zs
-from protocol.frames import ObjectKind, Packet, TickFrame
+from protocol.frames import Command, ObjectKind, Packet, TickFrame
 from protocol.wire import ProtocolError
 
 from .firmware import Firmware
@@ -152,6 +152,9 @@ class TickOutput:
     """(radio key, wire payload) to put."""
     telemetry: ros2.TelemetryMsg | None
     frame: TickFrame | None
+    """The frame the firmware stepped (None: no step this tick)."""
+    command: Command | None = None
+    """The firmware's Command (cmd_vel in world-aligned axes)."""
 
 
 def rotate(x: float, y: float, angle: float) -> tuple[float, float]:
@@ -309,7 +312,7 @@ class DotsCore:
             tel = ros2.TelemetryMsg(now_ns * 1e-9, self.id, tm.p_robot, tm.sigma, tm.converged, tm.n_met,
                                     tm.t_met_half, tm.flops, tm.damping_ops, tm.n_variables, tm.n_factors,
                                     tm.protocol_errors, self.stats.total_garbage(), tm.state)
-        return TickOutput(out_v, tuple(tx), tel, frame)
+        return TickOutput(out_v, tuple(tx), tel, frame, cmd)
 
 
 # --- time ------------------------------------------------------------------------------------

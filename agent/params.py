@@ -68,6 +68,17 @@ class FirmwareParams:
     rw_duration_mean: float = paper.RW_DURATION_MEAN
     rw_duration_sd: float = paper.RW_DURATION_SD
     rw_duration_min: float = paper.RW_DURATION_MIN
+    rw_collision: str = "reflect"
+    """'Collisions are treated as ballistic' (paper): 'reflect' bounces the walk's heading off
+    whatever blocks the robot; 'push' keeps the heading until the leg ends."""
+    rw_blocked_fraction: float = 0.3
+    """Blocked: |v_cmd - v_sense| above this fraction of the commanded speed (the sensor's own
+    noise is 0.1 of the speed per component)..."""
+    rw_blocked_ticks: int = 3
+    """... on this many consecutive ticks."""
+    rw_settle: float = 0.3
+    """Seconds after a new heading or speed before blocking is judged (the drive's settling
+    time is about 0.1 s)."""
     n_carriers: int = 0
     """Carriers in the environment (DSA-KE's table size)."""
     shapes: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
@@ -90,6 +101,7 @@ class FirmwareParams:
              "sigmas must be > 0"),
             (self.comms_dwell >= 0, "comms_dwell must be >= 0"),
             (self.reanchor in ("marginal", "belief"), "reanchor must be 'marginal' or 'belief'"),
+            (self.rw_collision in ("reflect", "push"), "rw_collision must be 'reflect' or 'push'"),
             (self.n_carriers >= 0, "n_carriers must be >= 0"),
         ]
         for ok, msg in checks:
