@@ -49,6 +49,7 @@ class RunSettings:
             "comms_dwell_s": f.comms_dwell,
             "eager": f.eager,
             "reanchor": f.reanchor,
+            "rw_collision": f.rw_collision,
             "carriers": w.n_carriers,
             "carrier_v_agg_m_s": w.carrier_v_agg,
         }
@@ -92,6 +93,8 @@ def add_run_arguments(p: argparse.ArgumentParser, *, duration: float) -> None:
     g.add_argument("--eager", action="store_true", help="recompute outward messages as soon as a reply arrives")
     g.add_argument("--reanchor", choices=("marginal", "belief"), default="marginal",
                    help="anchor of the new oldest variable on prune (docs/decisions.md)")
+    g.add_argument("--rw-collision", choices=("reflect", "push"), default="reflect",
+                   help="DSA-RW on a collision: reflect the heading ('ballistic', default) or keep pushing")
     g = p.add_argument_group("applications")
     g.add_argument("--carriers", type=int, default=None, help="carriers (logistics; default 5 there, 0 elsewhere)")
     g.add_argument("--v-agg", type=float, default=0.0, help="aggregate mean carrier speed [m/s]")
@@ -116,6 +119,7 @@ def settings_from_args(args: argparse.Namespace) -> RunSettings:
     firmware = FirmwareParams(
         n_robots=args.robots, t_message=args.t_message, t_node=args.t_node, n_window=args.n_window,
         comms_dwell=args.comms_dwell, eager=args.eager, reanchor=args.reanchor, behaviour=behaviour,
+        rw_collision=args.rw_collision,
         n_carriers=world.n_carriers, shapes=shapes.parse_schedule(args.shapes),
         shape_interval=args.shape_interval,
     )
