@@ -52,7 +52,8 @@ FIGURES = (
     ("damping_ops_per_s_per_robot", "damping ops [/s/robot]"),
     ("proxy_after_conv_fraction", "t_proxyconv > t_conv"),
     ("t_met_half_median_s", "t_met_half, robot median [s]"),
-    ("rtf", "in-process real-time factor"),
+    ("rtf", "in-process real-time factor (wall)"),
+    ("rtf_cpu", "in-process real-time factor (CPU)"),
 )
 
 

@@ -32,6 +32,8 @@ class RunResult:
     """The robots' firmware (in-process only; None when they ran in other processes)."""
     wall_s: float
     extra: dict
+    cpu_s: float | None = None
+    """CPU time of the run loop [s]: on a shared, loaded machine rtf_cpu is the fairer speed."""
 
     def summary(self) -> dict:
         """The result object of --json: settings, world metrics, wall clock."""
@@ -44,6 +46,9 @@ class RunResult:
         out["simulated_s"] = sim_s
         out["wall_s"] = self.wall_s
         out["rtf"] = sim_s / self.wall_s if self.wall_s > 0 else None
+        if self.cpu_s is not None:
+            out["cpu_s"] = self.cpu_s
+            out["rtf_cpu"] = sim_s / self.cpu_s if self.cpu_s > 0 else None
         out.update(self.extra)
         return out
 
@@ -54,6 +59,7 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
     world = World(settings.world, settings.seed)
     fws = {i: Firmware(i, settings.seed, settings.firmware) for i in world.robot_ids}
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for k in range(settings.n_ticks):
         commands = {f.robot_id: fws[f.robot_id].step(f) for f in world.frames()}
         if on_tick is not None:
@@ -62,4 +68,5 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
         if progress is not None and k % progress_every == 0:
             progress(world)
     wall = time.perf_counter() - t0
-    return RunResult(settings, world, fws, wall, {"backend": "inprocess"})
+    cpu = time.process_time() - c0
+    return RunResult(settings, world, fws, wall, {"backend": "inprocess"}, cpu)

@@ -41,6 +41,7 @@ SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
     ("late_commands", "late commands", "{}"),
     ("wall_s", "wall clock [s]", "{:.2f}"),
     ("rtf", "real-time factor", "{:.1f}x"),
+    ("rtf_cpu", "real-time factor per CPU s", "{:.1f}x"),
 )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .settings import add_run_arguments, settings_from_args
+from .viewer import add_viewer_arguments
 
 HELP = "run the swarm in one process: same firmware and world as `dsa run`, no network, fast"
 DESCRIPTION = (
@@ -23,24 +24,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--export-graph", metavar="FILE", help="write every robot's final local factor graph as JSON")
     g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
+    add_viewer_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
     from .inprocess import run_inprocess
     from .progress import RunProgress
     from .report import print_result, write_graphs, write_outputs
+    from .viewer import log_final_graphs, open_recorder
 
     settings = settings_from_args(args)
-    with RunProgress(settings.duration, args.progress) as bar:
-        def progress(world):
-            rs = world.r_error_series()
-            bar.update(world.t, float(rs[-1]) if len(rs) else None)
-        result = run_inprocess(settings, progress=progress)
-        bar.update(result.world.t, None)
+    recorder = open_recorder(args, settings)
+    try:
+        with RunProgress(settings.duration, args.progress) as bar:
+            def progress(world):
+                rs = world.r_error_series()
+                bar.update(world.t, float(rs[-1]) if len(rs) else None)
+            result = run_inprocess(settings, progress=progress,
+                                   on_tick=recorder.log_tick if recorder is not None else None)
+            bar.update(result.world.t, None)
+        if recorder is not None and args.log_graphs:
+            log_final_graphs(recorder, result.world.tick, [fw.export_graph() for fw in result.firmware.values()])
+    except BaseException:
+        if recorder is not None:
+            recorder.close(run_callbacks=False)
+        raise
     summary = result.summary()
     if args.out:
         write_outputs(args.out, summary, result.world.timeseries(), result.world.robot_rows())
     if args.export_graph:
         write_graphs(args.export_graph, [fw.export_graph() for fw in result.firmware.values()])
     print_result(summary, args.json)
+    if recorder is not None:
+        recorder.close()  # --viewer web: keeps serving until Ctrl-C or --linger
     return 0
