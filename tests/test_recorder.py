@@ -1,0 +1,191 @@
+"""world/recorder.py and deploy/viewer.py: recordings that Rerun's own reader loads.
+
+Short runs (a few simulated seconds, a few robots); no display, no network beyond 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import urllib.request
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+from deploy.cli import main as dsa  # noqa: E402
+from deploy.inprocess import run_inprocess  # noqa: E402
+from deploy.settings import make_settings  # noqa: E402
+from deploy.viewer import add_viewer_arguments, open_recorder  # noqa: E402
+from world.recorder import APPLICATION_ID, Recorder, new_recording  # noqa: E402
+
+ROBOTS = 4
+DURATION = 3.0
+EVERY = 6  # 60 Hz physics, 10 Hz logging
+N_FRAMES = math.ceil(DURATION * 60 / EVERY)
+
+
+def read_rrd(path: Path) -> tuple[dict[str, list[tuple[int, dict]]], set[str], list]:
+    """entity -> [(tick, {component: value})] sorted by tick; static entities; stores."""
+    reader = RrdReader(path)
+    rows: dict[str, list[tuple[int, dict]]] = defaultdict(list)
+    static: set[str] = set()
+    for ch in reader.stream().to_chunks():
+        if ch.is_static:
+            static.add(ch.entity_path)
+            continue
+        rb = ch.to_record_batch()
+        names = rb.schema.names
+        ticks = rb.column(names.index("tick")).to_pylist()
+        comps = {n: rb.column(i).to_pylist() for i, n in enumerate(names) if ":" in n}
+        for r, t in enumerate(ticks):
+            rows[ch.entity_path].append((t, {n: v[r] for n, v in comps.items()}))
+    for v in rows.values():
+        v.sort(key=lambda x: x[0])
+    return dict(rows), static, reader.recordings()
+
+
+def column(rows: list[tuple[int, dict]], comp: str) -> list:
+    return [c[comp] for _, c in rows if comp in c]
+
+
+@pytest.fixture(scope="module")
+def sim_rrd(tmp_path_factory) -> Path:
+    """`dsa sim` with --rrd, as a user would run it."""
+    out = tmp_path_factory.mktemp("rec")
+    path = out / "run.rrd"
+    rc = dsa(["sim", "--robots", str(ROBOTS), "--duration", str(DURATION), "--seed", "3", "--viewer", "none",
+              "--rrd", str(path), "--json", "--no-progress"])
+    assert rc == 0
+    return path
+
+
+def test_recording_loads_with_expected_entities(sim_rrd: Path) -> None:
+    rows, static, stores = read_rrd(sim_rrd)
+    assert [s.application_id for s in stores] == [APPLICATION_ID]
+    for path in ("/world", "/world/arena/walls", "/world/robots"):
+        assert path in static
+    for path in ("/world/robots/truth", "/world/robots/estimate", "/world/robots/error", "/world/frame/origin",
+                 "/world/links", "/world/observations", "/plots/r_error", "/plots/converged_fraction",
+                 "/plots/bandwidth", "/plots/bandwidth_per_robot", "/plots/computation",
+                 "/plots/computation_per_robot", "/plots/factors", "/plots/observations"):
+        assert path in rows, path
+    assert "/world/carriers/truth" not in rows and "/plots/s_error" not in rows  # no carriers here
+
+
+def test_one_position_per_robot_per_frame(sim_rrd: Path) -> None:
+    rows, _, _ = read_rrd(sim_rrd)
+    truth = rows["/world/robots/truth"]
+    assert [t for t, _ in truth] == list(range(0, N_FRAMES * EVERY, EVERY))
+    for _, comps in truth:
+        assert len(comps["Points2D:positions"]) == ROBOTS
+        assert len(comps["Points2D:class_ids"]) == ROBOTS
+    half = 0.5 * 5.0
+    pos = np.array(column(truth, "Points2D:positions"))
+    assert np.all(np.abs(pos) <= half)
+    est = rows["/world/robots/estimate"]
+    assert all(len(c["Points2D:positions"]) == ROBOTS for _, c in est)
+
+
+def test_time_series_present(sim_rrd: Path) -> None:
+    rows, _, _ = read_rrd(sim_rrd)
+    width = {"/plots/r_error": 2, "/plots/converged_fraction": 1, "/plots/bandwidth": 4,
+             "/plots/bandwidth_per_robot": ROBOTS, "/plots/computation": 2,
+             "/plots/computation_per_robot": ROBOTS, "/plots/factors": 2}
+    for path, k in width.items():
+        vals = column(rows[path], "Scalars:scalars")
+        assert len(vals) == N_FRAMES, path
+        assert all(len(v) == k for v in vals), path
+    bw = np.array(column(rows["/plots/bandwidth"], "Scalars:scalars"))
+    assert bw[-1, 0] > 0 and bw[-1, 1] > 0  # gbp requests and responses flowed
+    obs = column(rows["/plots/observations"], "Scalars:scalars")
+    assert len(obs) == int(DURATION / 0.5)  # one sample per timestep boundary
+
+
+def test_values_agree_with_world_metrics(tmp_path: Path) -> None:
+    """The recorder's r_error, estimates and s_error are the world's metrics, by construction."""
+    s = make_settings("logistics", seed=2, duration=DURATION, robots=ROBOTS, carriers=3)
+    rec = new_recording()
+    path = tmp_path / "m.rrd"
+    rec.set_sinks(rr.FileSink(str(path)))
+    recorder = Recorder(rec, s.world, t_node=s.firmware.t_node)
+    res = run_inprocess(s, on_tick=recorder.log_tick)
+    recorder.close()
+    rows, _, _ = read_rrd(path)
+    ticks = [t for t, _ in rows["/plots/r_error"]]
+    r_rec = np.array([v[0] for v in column(rows["/plots/r_error"], "Scalars:scalars")])
+    r_world = res.world.r_error_series()[ticks]
+    np.testing.assert_allclose(r_rec, r_world, rtol=1e-9, atol=1e-12)
+    # estimate -> truth lines: their mean length is r_error (est_i = p_robot_i + mean origin)
+    for (t, c), r in zip(rows["/world/robots/error"], r_rec):
+        seg = np.array(c["LineStrips2D:strips"])
+        assert seg.shape == (ROBOTS, 2, 2)
+        assert np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1).mean() == pytest.approx(r, rel=1e-6, abs=1e-9)
+    ts = res.world.timeseries()
+    assert ts["t"].tolist() == pytest.approx([t / 60 for t in ticks])
+    conv = np.array(column(rows["/plots/converged_fraction"], "Scalars:scalars"))[:, 0]
+    np.testing.assert_allclose(conv, ts["converged_fraction"])
+    s_rec = np.array(column(rows["/plots/s_error"], "Scalars:scalars"))
+    np.testing.assert_allclose(s_rec[:, 0], ts["s_error"], equal_nan=True, rtol=1e-6)
+    np.testing.assert_allclose(s_rec[:, 1], ts["s_coverage"], rtol=1e-9)
+    boxes = rows["/world/carriers/truth"]
+    assert len(boxes) == len(ticks) and all(len(c["Boxes2D:centers"]) == 3 for _, c in boxes)
+    # bytes counted on arrival: equal to the world's per-type figures up to one tick of traffic
+    bw = np.array(column(rows["/plots/bandwidth"], "Scalars:scalars"))
+    assert bw[-1, 1] == pytest.approx(ts["bandwidth_gbp_response"][-1], rel=0.1)
+
+
+def _viewer_args(tmp_path: Path, *argv: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    add_viewer_arguments(p)
+    p.add_argument("--out", default=None)
+    return p.parse_args(list(argv))
+
+
+def test_no_sink_no_recorder(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    s = make_settings(duration=1.0, robots=2)
+    assert open_recorder(_viewer_args(tmp_path), s) is None
+    assert open_recorder(_viewer_args(tmp_path, "--out", str(tmp_path / "o"), "--no-rrd"), s) is None
+
+
+def test_native_without_display_falls_back(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    s = make_settings(duration=1.0, robots=2)
+    assert open_recorder(_viewer_args(tmp_path, "--viewer", "native"), s) is None
+    assert "needs a display" in capsys.readouterr().err
+
+
+def test_out_dir_gets_recording(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    rc = dsa(["sim", "--robots", "2", "--duration", "1", "--viewer", "none", "--out", str(out), "--json",
+              "--no-progress"])
+    assert rc == 0
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert json.loads((out / "metrics.json").read_text())["robots"] == 2
+
+
+def test_web_viewer_serves_on_localhost(tmp_path: Path, capsys) -> None:
+    s = make_settings(duration=1.0, robots=3)
+    args = _viewer_args(tmp_path, "--viewer", "web", "--linger", "0", "--web-port", "0", "--grpc-port", "0",
+                        "--rrd", str(tmp_path / "w.rrd"))
+    recorder = open_recorder(args, s)
+    assert recorder is not None
+    err = capsys.readouterr().err
+    url = next(line.split("web viewer:", 1)[1].strip() for line in err.splitlines() if "web viewer:" in line)
+    assert url.startswith("http://127.0.0.1:") and "rerun%2Bhttp://127.0.0.1:" in url
+    try:
+        run_inprocess(s, on_tick=recorder.log_tick)
+        page = urllib.request.urlopen(url, timeout=10).read()
+        assert b"<html" in page.lower()
+    finally:
+        recorder.close()
+    rows, _, _ = read_rrd(tmp_path / "w.rrd")
+    assert len(rows["/world/robots/truth"]) == 10
