@@ -96,9 +96,13 @@ class RosFace:
             raise ValueError(f"twist frame {o.twist_frame!r}: use body or world")
         self.o = o
         self.swarm = keys.check_swarm(o.swarm)
-        self.params = WorldParams.from_dict({"n_robots": o.robots, "arena": o.arena, **o.world})
-        self.world = World(self.params, o.seed)
-        self.ids = self.world.robot_ids
+        if o.robots < 0:
+            raise ValueError(f"--robots {o.robots}: use 0 (arena services only) or more")
+        self.params = WorldParams.from_dict({"n_robots": max(o.robots, 1), "arena": o.arena, **o.world})
+        self.world = World(self.params, o.seed) if o.robots else None
+        self.ids = self.world.robot_ids if self.world is not None else []
+        self.arena_only = self.world is None
+        """--robots 0: no simulation, only the arena's services (router, time, radio count)."""
         n = len(self.ids)
         self.lock = threading.Lock()
         self.cmd: list[tuple[float, float] | None] = [None] * n
@@ -206,9 +210,12 @@ class RosFace:
             except ProtocolError:
                 self.radio_foreign += 1
                 return
-            if src >= len(self.ids):
-                self.radio_foreign += 1
-                return
+            if src >= len(self.radio_bytes):
+                if not self.arena_only or src > 0xFFFF:
+                    self.radio_foreign += 1
+                    return
+                grow = np.zeros((src + 1 - len(self.radio_bytes), len(TYPE_NAMES)), dtype=np.int64)
+                self.radio_bytes = np.vstack([self.radio_bytes, grow])
             data = zs.payload_bytes(sample)
             self.radio_bytes[src, type_index(data)] += len(data)
             self.radio_packets += 1
@@ -278,6 +285,8 @@ class RosFace:
         return r_error_of(gt, p), len(tels)
 
     def run(self) -> dict:
+        if self.arena_only:
+            return self._run_arena_only()
         o = self.o
         w = self.world
         n = len(self.ids)
@@ -338,6 +347,17 @@ class RosFace:
             t_stop_reason = "signal"
         wall = (time.monotonic_ns() - wall0) * 1e-9
         return self.report(wall, t_all, r_first, below_since, t_stop_reason)
+
+    def _run_arena_only(self) -> dict:
+        wall0 = time.monotonic()
+        self.stop.wait(self.o.duration)
+        wall = time.monotonic() - wall0
+        with self.lock:
+            srcs = max(1, int((self.radio_bytes.sum(axis=1) > 0).sum()))
+            return {"backend": "ros2-face", "stop": "signal" if self.stop.is_set() else "duration", "robots": 0,
+                    "wall_s": wall, "radio_packets": self.radio_packets,
+                    "radio_bytes_per_s_per_sender": float(self.radio_bytes.sum() / srcs / wall) if wall > 0 else 0.0,
+                    "radio_senders": int((self.radio_bytes.sum(axis=1) > 0).sum())}
 
     def report(self, wall: float, t_all, r_first, below_since, reason: str) -> dict:
         o = self.o
@@ -405,7 +425,10 @@ def run_face(o: FaceOptions, json_out: bool = False) -> int:
         except zs.ZError as exc:
             face.log(f"cannot open Zenoh ({', '.join(o.listen or o.connect) or zs.endpoint()}): {exc}")
             return 1
-        if o.verbose:
+        if o.verbose and face.arena_only:
+            face.log(f"arena services for swarm {o.swarm!r}: time on {dk.time_arena(face.swarm)}, "
+                     f"radio count on {dk.radio_all(face.swarm)}")
+        elif o.verbose:
             face.log(f"{len(face.ids)} robots in a {o.arena:g} m arena, namespaces {o.namespace}, "
                      f"domain {o.domain}, swarm {o.swarm!r}")
         out = face.run()
@@ -415,6 +438,9 @@ def run_face(o: FaceOptions, json_out: bool = False) -> int:
             signal.signal(sig, h)
     if json_out:
         print(json.dumps(out))
+    elif face.arena_only:
+        print(f"{out['stop']}: arena services for {out['wall_s']:.0f} s, {out['radio_packets']} radio packets "
+              f"from {out['radio_senders']} robots")
     else:
         print(f"{out['stop']}: {out['robots']} robots, {out['wall_s']:.1f} s wall, r_error first "
               f"{out['r_error_first_m']} m, final {out['r_error_final_m']} m, min {out['r_error_min_m']} m, "
@@ -436,7 +462,8 @@ def _setting(text: str) -> tuple[str, object]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robots", type=int, default=5)
+    p.add_argument("--robots", type=int, default=5,
+                   help="simulated robots; 0 = only the arena's services (router, time service, radio count)")
     p.add_argument("--arena", type=float, default=2.5, help="arena side [m]")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
