@@ -153,7 +153,13 @@ class DsaKE(Behaviour):
 
     name = "ke"
     ARRIVED = 0.1
-    """Within this distance [m] of a target we cannot see, walk instead: it has moved."""
+    """Within this distance [m] of a target we cannot see, it has moved: walk randomly until
+    the knowledge of it changes (a newer observation arrives) or another carrier is oldest."""
+
+    def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
+        super().__init__(p, rng)
+        self.missing: tuple[int, float] | None = None
+        """(carrier, t_observed) of a target found missing at its estimated position."""
 
     def command(self, s: Senses) -> tuple[float, float]:
         target = s.knowledge.oldest() if s.converged else None
@@ -162,11 +168,18 @@ class DsaKE(Behaviour):
             return self._walk(s, self.p.v_fast)
         e = s.knowledge.entries[target]
         assert e is not None
+        if self.missing == (target, e.t_observed):
+            self.state = "search"
+            return self._walk(s, self.p.v_fast)
         dx, dy = e.mean[0] - s.p_robot[0], e.mean[1] - s.p_robot[1]
         d = math.hypot(dx, dy)
         if d < self.ARRIVED and target not in s.carriers_in_view:
+            self.missing = (target, e.t_observed)
             self.state = "search"
             return self._walk(s, self.p.v_fast)
+        if d < 1e-9:  # on top of the (visible) target: no direction to head in
+            self.state = "seek"
+            return 0.0, 0.0
         self.state = "seek"
         return self.p.v_fast * dx / d, self.p.v_fast * dy / d
 
