@@ -88,6 +88,19 @@ def _port(preferred: int) -> int:
     raise SettingsError("no free TCP port on 127.0.0.1")
 
 
+def _listening(port: int, timeout: float) -> bool:
+    """Whether something accepts TCP connections on 127.0.0.1:port within timeout seconds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.1)
+
+
 def viewer_mode(args: argparse.Namespace) -> str:
     """The effective --viewer: the default and a missing display resolved, with a note."""
     mode = getattr(args, "viewer", None)
@@ -139,12 +152,17 @@ def open_recorder(args: argparse.Namespace, settings: "RunSettings", *,
         sinks.append(rr.GrpcSink(connect))
     url = None
     if mode == "native":
+        port = DEFAULT_GRPC_PORT
         try:
-            port = DEFAULT_GRPC_PORT
             rr.spawn(port=port, connect=False, recording=rec)
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
-        except Exception as e:  # no viewer binary, no display server after all, ...
+            up = _listening(port, 1.0)  # spawn itself already waited for it
+        except Exception as e:  # no viewer binary, ...
             _note(f"could not spawn the Rerun viewer ({e}): no live view")
+        else:
+            if up:
+                sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+            else:  # e.g. DISPLAY set but no X server: the viewer exits at once
+                _note(f"the Rerun viewer did not start listening on 127.0.0.1:{port}: no live view")
     elif mode == "web":
         grpc_port = _port(getattr(args, "grpc_port", DEFAULT_GRPC_PORT))
         web_port = _port(getattr(args, "web_port", DEFAULT_WEB_PORT))

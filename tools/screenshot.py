@@ -8,7 +8,7 @@ through SwiftShader) and saves what the browser shows, via the Chrome DevTools p
 Needs Chromium: on Debian `apt-get update && apt-get install -y chromium`. No display, no
 network beyond 127.0.0.1.
 
-    python tools/screenshot.py                       # docs/img/view.png, seed 3, 90 s
+    python tools/screenshot.py                       # docs/img/view.png: seed 3, 40 s, 10 robots
     python tools/screenshot.py --out /tmp/v.png --duration 30 --seed 1 --wait 25
 
 The viewer loads the whole recording from the run's gRPC server (it buffers everything), so
@@ -169,8 +169,10 @@ def capture(url: str, out: Path, width: int, height: int, wait: float) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "img" / "view.png")
-    ap.add_argument("--duration", type=float, default=90.0, help="simulated seconds")
-    ap.add_argument("--seed", type=int, default=3, help="seed 3 converges (t_conv 59 s) with the defaults")
+    ap.add_argument("--duration", type=float, default=40.02,
+                    help="simulated seconds (40.02: the last frame, t = 40 s, is a timestep boundary, "
+                         "so the observation factors made then are on screen)")
+    ap.add_argument("--seed", type=int, default=3, help="seed 3 converges (t_conv 59 s): at 40 s, half way")
     ap.add_argument("--robots", type=int, default=10)
     ap.add_argument("--scenario", default="convergence")
     ap.add_argument("--width", type=int, default=1600)
