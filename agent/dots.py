@@ -381,7 +381,6 @@ class DotsShell:
         self._keep.append(s.declare_subscriber(self.obs_key, zs.direct_callback(self._on_obs)))
         self._keep.append(s.declare_subscriber(dk.radio_inbox(self.swarm, self.id), zs.direct_callback(self._on_radio)))
         self._keep.append(s.declare_queryable(dk.time_robot(self.swarm, self.id), zs.direct_callback(self._on_time)))
-        params = o.firmware_params()
         replies = self.check_clock()
         self.epoch_ns, source = choose_epoch(replies, o.epoch, self.clock_ns())
         if source.startswith("UTC") and o.epoch is None:
@@ -394,7 +393,6 @@ class DotsShell:
                           "timesteps will not line up")
         with self.lock:
             self.core = DotsCore(o, self.epoch_ns, self.warn)
-            assert self.core.params == params
             for kind, a, b, now in self._pending:
                 self._dispatch(kind, a, b, now)
             self._pending.clear()

@@ -161,3 +161,13 @@ def test_arena_only_face_serves_time_and_counts_radio(procs, tmp_path):
     assert face.wait(60) == 0, face.stderr()
     res = json.loads(face.stdout())
     assert res["robots"] == 0 and res["radio_packets"] == 10 and res["radio_senders"] == 1
+
+
+def test_cli_rejects_bad_settings_in_one_line(capsys):
+    from deploy.cli import main
+
+    assert main(["dots", "robot", "--robot-id", "0", "--set", "no_such_setting=1"]) == 2
+    assert main(["dots", "robot", "--robot-id", "0", "--namespace", "/bad ns"]) == 2
+    assert main(["dots", "world", "--robots", "50", "--arena", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "no_such_setting" in err[0] and "bad ns" in err[1] and "do not fit" in err[2]
