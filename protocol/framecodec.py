@@ -22,6 +22,7 @@ Message layout (msgpack arrays, positional)::
     [VERSION, KIND_COMMAND, SCHEMA, command, garbage]   garbage: malformed samples the
                                                         agent's node has dropped so far
     [VERSION, KIND_CONTROL, SCHEMA, kind, reason]
+    [VERSION, KIND_CONFIG,  SCHEMA, {run config}]   what the world serves to joining agents
     dataclass  = [field0, field1, ...] in declaration order
     Vec2       = [x, y]; tuple[X, ...] = [X, ...]; X | None = X or nil; IntEnum = int
 """
@@ -50,6 +51,7 @@ VERSION = 1
 KIND_TICK = 1
 KIND_COMMAND = 2
 KIND_CONTROL = 3
+KIND_CONFIG = 4
 
 MAX_MESSAGE_BYTES = 4 << 20
 """Largest message accepted [bytes]; a frame of 150 robots' packets is far below."""
@@ -355,7 +357,7 @@ def _pack(obj: list) -> bytes:
     return msgpack.packb(obj, use_bin_type=True, use_single_float=False, strict_types=False)
 
 
-def _unpack(data: Any, kind: int, n: int) -> tuple:
+def _unpack(data: Any, kind: int, n: int, max_map_len: int = 0) -> tuple:
     """Unpack a top-level message and check its header; return the whole array."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise FrameError(f"payload must be bytes, not {type(data).__name__}")
@@ -364,7 +366,7 @@ def _unpack(data: Any, kind: int, n: int) -> tuple:
     try:
         msg = msgpack.unpackb(
             data, raw=False, use_list=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES,
-            max_str_len=MAX_STR, max_array_len=MAX_ITEMS, max_map_len=0, max_ext_len=0,
+            max_str_len=MAX_STR, max_array_len=MAX_ITEMS, max_map_len=max_map_len, max_ext_len=0,
         )
     except Exception as exc:  # untrusted bytes: any unpacker failure is a malformed message
         raise FrameError(f"not msgpack: {type(exc).__name__}: {exc}"[:200]) from None
@@ -436,3 +438,41 @@ def decode_control(data: bytes) -> Control:
     if type(reason) is not str:
         raise FrameError("control reason must be a str")
     return Control(kind, reason)
+
+
+_JSONABLE = (str, int, float, bool, type(None))
+
+
+def _check_plain(v: Any, where: str, depth: int = 0) -> None:
+    if depth > 8:
+        raise FrameError(f"{where}: nested too deeply")
+    if isinstance(v, _JSONABLE):
+        return
+    if isinstance(v, (list, tuple)):
+        for i, a in enumerate(v):
+            _check_plain(a, f"{where}[{i}]", depth + 1)
+        return
+    if isinstance(v, dict):
+        for k, a in v.items():
+            if type(k) is not str:
+                raise FrameError(f"{where}: map key {k!r} is not a str")
+            _check_plain(a, f"{where}.{k}", depth + 1)
+        return
+    raise FrameError(f"{where}: {type(v).__name__} is not a plain value")
+
+
+def encode_config(config: dict[str, Any]) -> bytes:
+    """Encode a run config (plain str-keyed maps, arrays, str, int, float, bool, None)."""
+    if not isinstance(config, dict):
+        raise FrameError("config must be a dict")
+    _check_plain(config, "config")
+    return _pack([VERSION, KIND_CONFIG, SCHEMA, config])
+
+
+def decode_config(data: bytes) -> dict[str, Any]:
+    """Decode a run config; arrays come back as tuples. Raises FrameError if malformed."""
+    msg = _unpack(data, KIND_CONFIG, 4, max_map_len=1024)
+    if type(msg[3]) is not dict:
+        raise FrameError("config must be a map")
+    _check_plain(msg[3], "config")
+    return msg[3]

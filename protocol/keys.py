@@ -16,7 +16,7 @@ Layout (``<id>`` is a robot id, a decimal integer 0..65535 without leading zeros
     dsa/<swarm>/control        world -> agents  Control (run ended, ...)
     dsa/<swarm>/alive/<id>     liveliness token of agent <id>
     dsa/<swarm>/world          liveliness token of the world process
-    dsa/<swarm>/status         world -> anyone  progress Status (for launchers, viewers)
+    dsa/<swarm>/config         queryable of the world: the run config (seed, firmware settings)
 """
 
 from __future__ import annotations
@@ -86,22 +86,22 @@ def control(swarm: str) -> str:
     return f"{prefix(swarm)}/control"
 
 
-def status(swarm: str) -> str:
-    return f"{prefix(swarm)}/status"
+def config(swarm: str) -> str:
+    return f"{prefix(swarm)}/config"
 
 
 def parse(swarm: str, key: str) -> tuple[str, int | None]:
     """Classify a concrete key of ``swarm``: ``(kind, robot_id)``.
 
     kind is one of ``tick``, ``cmd``, ``alive`` (with an id), ``control``, ``world``,
-    ``status`` (id None). Anything else, including keys of another swarm or a malformed id,
+    ``config`` (id None). Anything else, including keys of another swarm or a malformed id,
     raises :class:`KeyExprError`.
     """
     pre = prefix(swarm) + "/"
     if not isinstance(key, str) or not key.startswith(pre):
         raise KeyExprError(f"key {key!r} is not in swarm {swarm!r}")
     rest = key[len(pre):].split("/")
-    if len(rest) == 1 and rest[0] in ("control", "world", "status"):
+    if len(rest) == 1 and rest[0] in ("control", "world", "config"):
         return rest[0], None
     if len(rest) == 2 and rest[0] in ("tick", "cmd", "alive") and _ID_RE.fullmatch(rest[1]):
         rid = int(rest[1])
