@@ -3,7 +3,9 @@
 The paper's headline setting: 10 robots, 5 m arena (25 m^2, density 0.4 /m^2), t_message
 0.1 s. For each variant (the paper's reading, comms_dwell 1 s, eager on) it runs --seeds
 seeds in parallel through the sweep runner (cached under --cache) and prints the median and
-the 25-75 % spread of every figure, plus the in-process real-time factor.
+the 25-75 % spread of every figure, plus the in-process real-time factor. The
+'rw_collision=push' variant is the other reading of the paper's "collisions are treated as
+ballistic" (keep pushing instead of bouncing), for the record of what it changes.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ VARIANTS = {
     "paper": {},
     "comms_dwell=1s": {"comms_dwell": 1.0},
     "eager": {"eager": True},
+    "rw_collision=push": {"rw_collision": "push"},
 }
 
 

@@ -16,7 +16,7 @@ from deploy.settings import make_settings
 REQUIRED = ("robots", "arena_m", "duration_s", "seed", "t_message_s", "comms_dwell_s", "eager", "t_conv_s",
             "t_settle_s", "r_error_m", "bandwidth_bytes_per_s_per_robot", "flops_per_s_per_robot",
             "proxy_after_conv_fraction", "wall_s", "rtf")
-WALL_CLOCK = {"wall_s", "rtf"}
+WALL_CLOCK = {"wall_s", "rtf", "cpu_s", "rtf_cpu"}
 
 
 def _dsa(*args: str, check: bool = True) -> subprocess.CompletedProcess:
