@@ -2,24 +2,31 @@
 
 Rules:
 1. A run is a *spec*: a JSON-able dict of `make_settings` keyword arguments (scenario, seed,
-   duration, robots, arena, t_message, ...). Its cache key is the SHA-1 of the canonical JSON
-   of the spec plus CACHE_VERSION, so a changed spec is a different run.
-2. A finished run is written at once, atomically (temporary file + rename), to
-   `<cache>/<key>.json`: an interrupted sweep never loses a finished result, and a rerun skips
-   every spec already in the cache.
+   duration, robots, arena, t_message, ...) plus, optionally, the run keys of RUN_KEYS (early
+   stop, what to keep of the time series; see `run_one`). Its cache key is the SHA-1 of the
+   canonical JSON of the spec plus CACHE_VERSION, so a changed spec is a different run.
+2. A finished run is written at once, atomically (temporary file in the same directory,
+   fsync, rename), to `<cache>/<key>.json`: an interrupted sweep never loses a finished
+   result, never leaves a partial file under a key, and a rerun skips every spec already in
+   the cache.
 3. A failing run is recorded (its error and traceback, in the cache too) and the sweep goes
-   on; failed runs are retried on the next sweep only with `retry_failed=True`.
-4. Executors: local processes by default (concurrent.futures, one per core); `dask` runs the
-   same function on a Dask distributed cluster (docs/sweeps.md says why Dask).
+   on; failed runs are retried on the next sweep only with `retry_failed=True`. An
+   interrupt (Ctrl-C) is not a failure: the pool stops, unfinished runs are not recorded.
+4. Executors: local processes by default (concurrent.futures, one per core, the most
+   expensive specs first); `dask` runs the same function on a Dask distributed cluster
+   (deploy/dask_executor.py; docs/sweeps.md says why Dask). Both write the same cache.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import signal
 import sys
 import tempfile
+import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -31,6 +38,18 @@ CACHE_VERSION = 1
 """Bump when a change of the code makes old cached results wrong."""
 
 Spec = Mapping[str, Any]
+Finish = Callable[[int, dict], None]
+
+RUN_KEYS = ("stop", "skip_impossible", "timeseries", "rows_every_s")
+"""Spec keys that are not settings but tell `run_one` how to run and what to keep:
+- stop: "conv" ends the run at the first whole second after t_conv; "conv_met_half" also
+  waits until every robot has met half the swarm (t_met_half known). Absent: full duration.
+- skip_impossible: true turns a SettingsError (e.g. the robots do not fit the arena) into
+  the result {"skipped": reason} instead of a failure (the paper skips such runs).
+- timeseries: {"every_s": 1.0, "columns": ["t", "s_error", ...]} keeps those columns of
+  World.timeseries(), subsampled, under result["timeseries"].
+- rows_every_s: keep World.robot_rows() every that many seconds under result["robot_rows"].
+"""
 
 
 def spec_key(spec: Spec) -> str:
@@ -38,16 +57,88 @@ def spec_key(spec: Spec) -> str:
     return hashlib.sha1(canon.encode()).hexdigest()[:16]
 
 
+class _Stop(Exception):
+    """Raised by the on_tick hook to end a run early (the world is kept by the hook)."""
+
+
 def run_one(spec: Spec) -> dict[str, Any]:
-    """Run one spec in this process; the result is the --json summary plus per-robot extras."""
-    from .inprocess import run_inprocess
+    """Run one spec in this process; the result is the --json summary plus per-robot extras.
+
+    Always: 't_met_half_s' (one entry per robot, None if it never met half the swarm) and
+    'stopped_early'. The RUN_KEYS add or change what is kept (see there).
+    """
+    from protocol.errors import SettingsError
+
+    from .inprocess import RunResult, run_inprocess
     from .report import jsonable
     from .settings import make_settings
 
-    result = run_inprocess(make_settings(**dict(spec)))
+    spec = dict(spec)
+    run = {k: spec.pop(k) for k in RUN_KEYS if k in spec}
+    stop = run.get("stop")
+    if stop not in (None, "conv", "conv_met_half"):
+        raise SettingsError(f"unknown stop '{stop}': use conv or conv_met_half")
+    try:
+        settings = make_settings(**spec)
+        if run.get("skip_impossible"):
+            from world.core import World
+
+            World(settings.world, settings.seed)  # placement is checked here
+    except SettingsError as exc:
+        if run.get("skip_impossible"):
+            return {"skipped": str(exc)}
+        raise
+
+    met_half: dict[int, float | None] = {}
+    box: dict[str, Any] = {}
+    every = max(1, int(round(settings.world.physics_hz)))
+
+    def on_tick(world, commands) -> None:
+        for rid, cmd in commands.items():
+            if cmd.telemetry is not None:
+                met_half[rid] = cmd.telemetry.t_met_half
+        box["world"] = world
+        if stop and world.tick % every == 0 and world.tick > 0:
+            if world.results()["t_conv_s"] is not None and (
+                    stop == "conv" or (len(met_half) == len(world.robot_ids)
+                                       and all(v is not None for v in met_half.values()))):
+                raise _Stop
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        result = run_inprocess(settings, on_tick=on_tick)
+        stopped = False
+        t_met = [fw.t_met_half for fw in result.firmware.values()]
+    except _Stop:
+        result = RunResult(settings, box["world"], None, time.perf_counter() - t0, {"backend": "inprocess"},
+                           time.process_time() - c0)
+        stopped = True
+        t_met = [met_half.get(i) for i in result.world.robot_ids]
     out = result.summary()
-    out["t_met_half_s"] = [fw.t_met_half for fw in result.firmware.values()]
+    out["t_met_half_s"] = t_met
+    out["stopped_early"] = stopped
+    if run.get("timeseries"):
+        ts_spec = run["timeseries"]
+        out["timeseries"] = _subsample(result.world.timeseries(), float(ts_spec.get("every_s", 1.0)),
+                                       ts_spec.get("columns"))
+    if run.get("rows_every_s"):
+        out["robot_rows"] = _subsample(result.world.robot_rows(), float(run["rows_every_s"]), None)
     return jsonable(out)
+
+
+def _subsample(cols: Mapping[str, Any], every_s: float, columns: Iterable[str] | None) -> dict[str, list]:
+    """The rows whose t is a multiple of every_s (to 1 ms), floats rounded to 0.1 mm."""
+    import numpy as np
+
+    t = np.asarray(cols["t"], dtype=float)
+    q = t / every_s
+    keep = np.abs(q - np.round(q)) * every_s < 1e-3
+    names = list(columns) if columns else list(cols)
+    out: dict[str, list] = {}
+    for n in names:
+        a = np.asarray(cols[n])[keep]
+        out[n] = np.round(a, 4).tolist() if a.dtype.kind == "f" else a.tolist()
+    return out
 
 
 def _safe(fn: Callable[[Spec], dict], spec: Spec) -> dict[str, Any]:
@@ -58,27 +149,47 @@ def _safe(fn: Callable[[Spec], dict], spec: Spec) -> dict[str, Any]:
 
 
 def _write_atomic(path: Path, record: dict) -> None:
+    """Write JSON so that `path` is either absent or complete: temp file, fsync, rename."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(record, fh)
-    os.replace(tmp, path)
+    try:
+        os.fchmod(fd, 0o644)
+        with os.fdopen(fd, "w") as fh:
+            json.dump(record, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def load_cached(cache: Path, spec: Spec) -> dict | None:
-    p = cache / f"{spec_key(spec)}.json"
+    p = Path(cache) / f"{spec_key(spec)}.json"
     if not p.exists():
         return None
     try:
         return json.loads(p.read_text())
     except (OSError, json.JSONDecodeError):
-        return None  # a torn file from a crash before the rename cannot happen, but be safe
+        return None  # a torn file cannot happen (rule 2), but an unreadable one is simply rerun
+
+
+def spec_cost(spec: Spec) -> float:
+    """A rough relative cost of a run (robots x simulated seconds), to start big runs first."""
+    return float(spec.get("robots", 10)) * float(spec.get("duration", 60.0))
 
 
 def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = None,
               executor: str = "process", fn: Callable[[Spec], dict] = run_one,
               retry_failed: bool = False, progress: bool | None = None,
-              dask_address: str | None = None) -> list[dict]:
-    """Run every spec not yet cached; return the records (spec + result or error) in order."""
+              dask_address: Any = None) -> list[dict]:
+    """Run every spec not yet cached; return the records (spec + result or error) in order.
+
+    dask_address: with executor='dask', a scheduler address ('tcp://host:8786'), an
+    existing distributed.Client, or None for a LocalCluster of `workers` processes.
+    """
     specs = [dict(s) for s in specs]
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
@@ -91,28 +202,36 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
         else:
             records.append(None)
             todo.append(i)
+    todo.sort(key=lambda i: -spec_cost(specs[i]))  # stable: equal costs keep their order
+    show = sys.stderr.isatty() if progress is None else progress
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", file=sys.stderr,
-               disable=(not sys.stderr.isatty()) if progress is None else not progress, dynamic_ncols=True)
+               disable=not show, dynamic_ncols=True)
     failed = 0
+    done = len(specs) - len(todo)
+    last_log = [time.monotonic()]
 
     def finish(i: int, rec: dict) -> None:
-        nonlocal failed
+        nonlocal failed, done
         _write_atomic(cache / f"{spec_key(specs[i])}.json", rec)
         records[i] = rec
         failed += "error" in rec
+        done += 1
         bar.update(1)
         bar.set_postfix_str(f"{failed} failed" if failed else "", refresh=False)
+        if not show and progress is None and time.monotonic() - last_log[0] > 30:
+            last_log[0] = time.monotonic()  # a log line now and then when stderr is not a terminal
+            print(f"sweep: {done}/{len(specs)} runs done, {failed} failed", file=sys.stderr, flush=True)
 
     try:
         if not todo:
             pass
         elif executor == "process":
-            n = workers or os.cpu_count() or 1
+            n = min(workers or os.cpu_count() or 1, len(todo))
             if n == 1:
                 for i in todo:
                     finish(i, _safe(fn, specs[i]))
             else:
-                _run_pool(ProcessPoolExecutor(max_workers=n), fn, specs, todo, finish)
+                _run_pool(n, fn, specs, todo, finish)
         elif executor == "dask":
             from .dask_executor import run_on_dask
 
@@ -126,20 +245,44 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
     return [r for r in records if r is not None]
 
 
-def _run_pool(pool: ProcessPoolExecutor, fn, specs, todo, finish) -> None:
-    with pool:
-        pending: dict[Future, int] = {pool.submit(_safe, fn, specs[i]): i for i in todo}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    finish(pending.pop(fut), fut.result())
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which stops them (rule 3)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_pool(n: int, fn, specs, todo, finish: Finish) -> None:
+    pool = ProcessPoolExecutor(max_workers=n, initializer=_ignore_sigint)
+    pending: dict[Future, int] = {pool.submit(_safe, fn, specs[i]): i for i in todo}
+    try:
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                finish(pending.pop(fut), fut.result())
+    except BaseException:
+        # Interrupted (or a worker died): drop what has not started, stop the running
+        # workers now; everything finished is already on disk.
+        for fut in pending:
+            fut.cancel()
+        procs = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+        raise
+    pool.shutdown(wait=True)
 
 
 def results_only(records: Iterable[dict]) -> list[dict]:
     """The results of the records that succeeded, each with its spec under 'spec'."""
     return [{**r["result"], "spec": r["spec"]} for r in records if "result" in r]
+
+
+def finite(x: Any) -> float | None:
+    """x as a float if it is a finite number, else None (CSV and statistics helper)."""
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None

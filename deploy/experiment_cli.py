@@ -1,0 +1,120 @@
+"""`dsa experiment NAME`: one figure of the paper, swept, cached, plotted, and written up.
+
+Each run of the grid goes through the sweep runner (parallel, cached per finished run under
+--cache, so a rerun resumes), then the experiment writes OUT/NAME/PRESET.csv (one row per
+run), OUT/NAME/PRESET.png (mean with a shaded +-1 sigma band, like the paper) and its row of
+--results-md beside the paper's claim. stdout: our headline and the verdict (or one JSON
+object with --json); progress on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+
+HELP = "reproduce a figure of the paper (sweep, CSV, PNG, docs/results.md row)"
+DESCRIPTION = __doc__.split("\n\n")[0] + " `dsa experiment --list` names them."
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", nargs="?", help="experiment name (see --list), or 'all'")
+    p.add_argument("--list", action="store_true", help="list the experiments and their presets")
+    p.add_argument("--preset", default="quick",
+                   help="quick (minutes on 2 cores), full (the paper's grid, 50 seeds), smoke (seconds; tests)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per grid point (default: the preset's; paper: 50)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=V[,V...]",
+                   help="override a grid parameter of the preset, e.g. --set t_message=0.05,0.1 (see --list)")
+    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: one per core)")
+    p.add_argument("--cache", default="runs/cache", help="sweep cache directory (one JSON per finished run)")
+    p.add_argument("--executor", choices=("process", "dask"), default="process",
+                   help="local processes, or Dask distributed (docs/sweeps.md)")
+    p.add_argument("--dask-address", default=None,
+                   help="scheduler of an existing Dask cluster, e.g. tcp://host:8786 (default: a LocalCluster)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun the runs the cache holds as failed")
+    p.add_argument("--out", default="docs/results", help="directory for NAME/PRESET.csv and .png")
+    p.add_argument("--results-md", default="docs/results.md", help="the results page whose row is updated ('' for none)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
+
+
+def _list() -> str:
+    from .experiments import EXPERIMENTS
+
+    out = []
+    for e in EXPERIMENTS.values():
+        out.append(f"{e.name:20s} {e.figure}: {e.help}")
+        for pname, g in e.presets.items():
+            kv = ", ".join(f"{k}={','.join(map(str, v)) if isinstance(v, list) else v}" for k, v in g.items())
+            out.append(f"    {pname:6s} {kv}")
+    return "\n".join(out)
+
+
+def _command(args: argparse.Namespace, name: str) -> str:
+    parts = ["dsa", "experiment", name, "--preset", args.preset]
+    if args.seeds is not None:
+        parts += ["--seeds", str(args.seeds)]
+    for s in args.set:
+        parts += ["--set", s]
+    return shlex.join(parts)
+
+
+def run_experiment(args: argparse.Namespace, name: str) -> dict:
+    from .experiments import get_experiment, parse_set, results_row, upsert_results_md, write_rows_csv
+    from .sweep import run_sweep
+
+    e = get_experiment(name)
+    grid = e.grid(args.preset)
+    grid = e.grid(args.preset, parse_set(args.set, grid))
+    if args.seeds is not None:
+        if args.seeds < 1:
+            from protocol.errors import SettingsError
+            raise SettingsError(f"--seeds must be at least 1, not {args.seeds}")
+        grid["seeds"] = args.seeds
+    specs = e.specs(grid)
+    print(f"dsa experiment {name} ({args.preset}): {len(specs)} runs, cache {args.cache}", file=sys.stderr)
+    records = run_sweep(specs, args.cache, workers=args.workers, executor=args.executor,
+                        retry_failed=args.retry_failed, dask_address=args.dask_address)
+    rows = e.rows(records)
+    out_dir = Path(args.out) / name
+    csv_path = out_dir / f"{args.preset}.csv"
+    png_path = out_dir / f"{args.preset}.png"
+    write_rows_csv(csv_path, rows)
+    e.plot(rows, grid, png_path, records)
+    files = [csv_path, png_path]
+    if e.extra_outputs is not None:
+        files += e.extra_outputs(records, grid, out_dir, args.preset)
+    ours, verdict = e.summarise(rows, grid)
+    command = _command(args, name)
+    if args.results_md:
+        md = Path(args.results_md)
+        rel = [os.path.relpath(f, md.parent) for f in files]
+        upsert_results_md(md, results_row(e, args.preset, grid, ours, verdict, command, rel))
+    failed = sum(1 for r in records if "error" in r)
+    return {"experiment": name, "preset": args.preset, "grid": grid, "runs": len(records), "failed": failed,
+            "ours": ours, "verdict": verdict, "command": command, "files": [str(f) for f in files]}
+
+
+def run(args: argparse.Namespace) -> int:
+    from protocol.errors import SettingsError
+
+    from .experiments import EXPERIMENTS
+
+    if args.list:
+        print(_list())
+        return 0
+    if not args.name:
+        raise SettingsError("name an experiment (dsa experiment --list shows them)")
+    names = list(EXPERIMENTS) if args.name == "all" else [args.name]
+    outs = [run_experiment(args, n) for n in names]
+    if args.json:
+        print(json.dumps(outs[0] if len(outs) == 1 else outs))
+        return 0
+    for o in outs:
+        print(f"{o['experiment']} ({o['preset']}, {o['runs']} runs, {o['failed']} failed)")
+        print(f"  ours:    {o['ours']}")
+        print(f"  verdict: {o['verdict']}")
+        print(f"  files:   {', '.join(o['files'])}")
+    return 0
