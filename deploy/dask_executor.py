@@ -17,6 +17,7 @@ Rules:
 
 from __future__ import annotations
 
+import logging
 import os
 from typing import Any, Callable, Sequence
 
@@ -41,7 +42,7 @@ def run_on_dask(fn: Callable, specs: Sequence[dict], todo: Sequence[int], finish
     owned: list = []
     if address is None:
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                               processes=True, dashboard_address=None, silence_logs="error")
+                               processes=True, dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
         owned += [client, cluster]
     elif isinstance(address, str):
