@@ -41,6 +41,10 @@ VIEWERS = ("native", "web", "none")
 DEFAULT_WEB_PORT = 9090
 DEFAULT_GRPC_PORT = 9876
 RRD_NAME = "recording.rrd"
+LIVE_FLUSH_S = 0.2
+"""Wall seconds between hand-overs to Rerun with a live viewer: the view lags at most this."""
+FILE_FLUSH_S = 2.0
+"""The same for a recording file alone: fewer, larger batches (cheaper)."""
 
 
 def has_display() -> bool:
@@ -178,7 +182,9 @@ def open_recorder(args: argparse.Namespace, settings: "RunSettings", *,
         _note(f"web viewer: {url}")
     if rrd is not None:
         _note(f"recording: {rrd}")
-    recorder = Recorder(rec, settings.world, t_node=settings.firmware.t_node, rate_hz=rate)
+    live = len(sinks) > (rrd is not None)  # a viewer or server is listening, not just the file
+    recorder = Recorder(rec, settings.world, t_node=settings.firmware.t_node, rate_hz=rate,
+                        flush_s=LIVE_FLUSH_S if live else FILE_FLUSH_S)
     if mode == "web":
         recorder.on_close.append(lambda: _linger(url, getattr(args, "linger", None)))
     return recorder

@@ -567,7 +567,9 @@ def log_graph(rec: rr.RecordingStream, graph: Mapping[str, Any], tick: int, dt: 
 def sighting_pairs(link: np.ndarray, alive: np.ndarray) -> np.ndarray:
     """Unordered pairs (i < j) where a live robot senses the other, as (m, 2) int array."""
     made = link & alive[:, None]
-    return np.argwhere(np.triu(made | made.T, 1))
+    i, j = np.nonzero(made | made.T)
+    keep = i < j
+    return np.stack([i[keep], j[keep]], axis=1)
 
 
 __all__: Sequence[str] = ("Recorder", "APPLICATION_ID", "DEFAULT_RATE_HZ", "STATES", "default_blueprint",
