@@ -22,7 +22,7 @@ from deploy.cli import main as dsa  # noqa: E402
 from deploy.inprocess import run_inprocess  # noqa: E402
 from deploy.settings import make_settings  # noqa: E402
 from deploy.viewer import add_viewer_arguments, open_recorder  # noqa: E402
-from world.recorder import APPLICATION_ID, Recorder, new_recording  # noqa: E402
+from world.recorder import APPLICATION_ID, STATES, Recorder, new_recording  # noqa: E402
 
 ROBOTS = 4
 DURATION = 3.0
@@ -189,3 +189,25 @@ def test_web_viewer_serves_on_localhost(tmp_path: Path, capsys) -> None:
         recorder.close()
     rows, _, _ = read_rrd(tmp_path / "w.rrd")
     assert len(rows["/world/robots/truth"]) == 10
+
+
+def test_dead_robot_stays_drawn_as_dead(tmp_path: Path) -> None:
+    s = make_settings(duration=2.0, robots=ROBOTS, seed=1)
+    rec = new_recording()
+    rec.set_sinks(rr.FileSink(str(tmp_path / "d.rrd")))
+    recorder = Recorder(rec, s.world, t_node=s.firmware.t_node)
+
+    def on_tick(world, commands):
+        if world.tick == 60:
+            world.mark_dead(1)
+        recorder.log_tick(world, {k: v for k, v in commands.items() if world.tick < 60 or k != 1})
+
+    run_inprocess(s, on_tick=on_tick)
+    recorder.close()
+    rows, _, _ = read_rrd(tmp_path / "d.rrd")
+    dead = STATES.index(next(st for st in STATES if st[0] == "dead"))
+    for t, c in rows["/world/robots/truth"]:
+        assert len(c["Points2D:positions"]) == ROBOTS
+        assert (c["Points2D:class_ids"][1] == dead) == (t >= 60)
+    for t, c in rows["/world/robots/estimate"]:
+        assert len(c["Points2D:positions"]) == (ROBOTS if t < 60 else ROBOTS - 1)
