@@ -308,7 +308,7 @@ def add_arguments(parser) -> None:
     ids.add_argument("--ids", help="several robots in this process, each with its own firmware and "
                                    "Zenoh session: 3,4,5 or 0-9")
     parser.add_argument("--swarm", default=keys.DEFAULT_SWARM, help="swarm namespace (dsa/<swarm>/...)")
-    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+    parser.add_argument("--connect", "--zenoh-connect", dest="connect", action="append", default=None, metavar="ENDPOINT",
                         help="Zenoh router endpoint (repeatable); default tcp/127.0.0.1:7447")
     parser.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease [ms]")
     parser.add_argument("--config-timeout", type=float, default=60.0,

@@ -159,6 +159,8 @@ class WorldServer:
         self.session: zs.Session | None = None
         self._keep: list = []
         self._pubs: dict[int, Any] = {}
+        self._on_tick: Callable[[Any, dict[int, Command]], None] | None = None
+        self._ended = False
         # shared with the receive threads, under _lock:
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -226,17 +228,25 @@ class WorldServer:
         self._control = s.declare_publisher(keys.control(self.swarm), express=True)
         self._keep.append(s.liveliness().declare_token(self._world_key))
 
-    def close(self, reason: str = "run ended") -> None:
-        """Tell the agents the run is over, then close the session (always safe to call)."""
-        if self.session is None:
+    def end(self, reason: str = "run ended") -> None:
+        """Tell the agents the run is over (once)."""
+        if self.session is None or self._ended:
             return
+        self._ended = True
         try:
             data = framecodec.encode_control(framecodec.Control(framecodec.CONTROL_END, reason))
             self._control.put(data)
             self.c.control_bytes_out += len(data)
-            time.sleep(0.05)  # let the express message leave before the links close
         except Exception:  # noqa: BLE001
             pass
+
+    def close(self, reason: str = "run ended") -> None:
+        """End the run for the agents, then close the session (always safe to call)."""
+        if self.session is None:
+            return
+        if not self._ended:
+            self.end(reason)
+            time.sleep(0.05)  # let the express message leave before the links close
         self._keep.clear()
         self._pubs.clear()
         zs.close(self.session)
@@ -350,7 +360,7 @@ class WorldServer:
     def _now(self) -> float:
         return time.monotonic() - self.wall_start if self.wall_start else 0.0
 
-    def wait_joined(self) -> None:
+    def wait_joined(self, on_wait: Callable[["WorldServer"], None] | None = None) -> None:
         """Block until every robot's agent has joined or join_timeout passed."""
         t0 = time.monotonic()
         deadline = t0 + self.s.join_timeout
@@ -363,6 +373,8 @@ class WorldServer:
             if left <= 0:
                 break
             self._wake.wait(min(left, 0.5))
+            if on_wait is not None:
+                on_wait(self)
         self.wall_join = time.monotonic() - t0
         missing = sorted(self._idset - self.joined)
         if missing and self.s.require_all:
@@ -370,12 +382,23 @@ class WorldServer:
                                 f"{self.s.join_timeout:g} s (robots {_ranges(missing)}): start them "
                                 "or raise --join-timeout")
 
-    def run(self, progress: Callable[[Progress], None] | None = None) -> dict[str, Any]:
-        """Join, run for ``duration`` of simulated time, return the report."""
+    def run(self, progress: Callable[[Progress], None] | None = None,
+            on_tick: Callable[[Any, dict[int, Command]], None] | None = None,
+            on_wait: Callable[["WorldServer"], None] | None = None,
+            on_start: Callable[["WorldServer"], None] | None = None) -> dict[str, Any]:
+        """Join, run for ``duration`` of simulated time, return the report.
+
+        ``progress(Progress)`` every progress_every wall seconds; ``on_tick(world, commands)``
+        before each step (views, recorders); ``on_wait(server)`` about twice a second while
+        waiting for agents to join (may raise to abort, e.g. when an agent process died);
+        ``on_start(server)`` once, after the join and before tick 0."""
         if self.session is None:
             self.open()
-        self.wait_joined()
+        self._on_tick = on_tick
+        self.wait_joined(on_wait)
         self.absent_at_start = sorted(self._idset - self.joined)
+        if on_start is not None:
+            on_start(self)
         self.started = True
         self.wall_start = time.monotonic()
         w = self.world
@@ -385,6 +408,7 @@ class WorldServer:
         else:
             self._run_realtime(n_ticks, progress)
         self.wall_run = time.monotonic() - self.wall_start
+        self.end()
         if progress is not None:
             progress(self._progress(n_ticks))
         return self.report()
@@ -452,6 +476,8 @@ class WorldServer:
                     c.timeouts += 1
                     self._timeouts_by_robot[rid] = self._timeouts_by_robot.get(rid, 0) + 1
                     self.events["frozen"].append({"id": rid, "tick": k, "t_s": w.t, "wall_s": self._now()})
+            if self._on_tick is not None:
+                self._on_tick(w, got)
             w.step(got)
             if progress is not None and time.monotonic() >= next_progress:
                 next_progress = time.monotonic() + self.s.progress_every
@@ -500,6 +526,8 @@ class WorldServer:
                         newest = replace(newest, tick=k, tx=tuple(p for cm in cmds for p in cm.tx))
                     commands[rid] = newest
                 self._pending.clear()
+            if self._on_tick is not None:
+                self._on_tick(w, commands)
             w.step(commands)
             now = time.monotonic()
             if now > deadline + period:
@@ -594,15 +622,20 @@ def _ranges(ids: Sequence[int]) -> str:
 # --- the shell: `python -m world` ------------------------------------------------------------
 
 
-def add_server_arguments(parser: argparse.ArgumentParser) -> None:
-    """The transport flags shared by `python -m world`, `dsa world` and `dsa run`."""
+def add_server_arguments(parser: argparse.ArgumentParser, zenoh_prefix: bool = False) -> None:
+    """The transport flags shared by `python -m world`, `dsa world` and `dsa run`.
+
+    ``zenoh_prefix``: name the endpoint flags --zenoh-listen/--zenoh-connect (for commands
+    whose --connect means the Rerun viewer). Dests are always zenoh_listen / zenoh_connect.
+    """
+    pre = "--zenoh-" if zenoh_prefix else "--"
     g = parser.add_argument_group("zenoh world server")
     g.add_argument("--swarm", default=keys.DEFAULT_SWARM, help="swarm namespace: keys are dsa/<swarm>/...")
     g.add_argument("--clock", choices=CLOCKS, default="lockstep",
                    help="lockstep: wait for every robot each tick (bit-identical to dsa sim); realtime: 60 Hz wall clock")
-    g.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+    g.add_argument(f"{pre}listen", dest="zenoh_listen", action="append", default=None, metavar="ENDPOINT",
                    help="Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:7447)")
-    g.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+    g.add_argument(f"{pre}connect", dest="zenoh_connect", action="append", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router instead of hosting one (repeatable)")
     g.add_argument("--join-timeout", type=float, default=60.0, help="wait this long [s] for all agents before tick 0")
     g.add_argument("--require-all", action="store_true", help="fail if not every agent joined in time")
@@ -612,12 +645,14 @@ def add_server_arguments(parser: argparse.ArgumentParser) -> None:
                    help="Zenoh link lease [ms]: how soon a frozen peer's link drops (default Zenoh's 10000)")
 
 
-def server_settings_from_args(args: argparse.Namespace, duration: float) -> ServerSettings:
-    connect = tuple(args.connect or ())
+def server_settings_from_args(args: argparse.Namespace, duration: float, **over: Any) -> ServerSettings:
+    connect = tuple(args.zenoh_connect or ())
     mode = "client" if connect else "router"
-    return ServerSettings(swarm=args.swarm, clock=args.clock, duration=duration, join_timeout=args.join_timeout,
-                          require_all=args.require_all, cmd_timeout=args.cmd_timeout, mode=mode,
-                          listen=tuple(args.listen or ()), connect=connect, lease_ms=args.lease_ms)
+    kw: dict[str, Any] = dict(swarm=args.swarm, clock=args.clock, duration=duration, join_timeout=args.join_timeout,
+                              require_all=args.require_all, cmd_timeout=args.cmd_timeout, mode=mode,
+                              listen=tuple(args.zenoh_listen or ()), connect=connect, lease_ms=args.lease_ms)
+    kw.update(over)
+    return ServerSettings(**kw)
 
 
 def _parse_kv(items: Sequence[str] | None, what: str) -> dict[str, Any]:
@@ -635,7 +670,7 @@ def _parse_kv(items: Sequence[str] | None, what: str) -> dict[str, Any]:
 
 def progress_line(p: Progress) -> str:
     r = "-" if p.r_error is None else f"{p.r_error:.4f}"
-    return (f"t={p.t:7.1f}/{p.ticks / 60:.0f} s  r_error={r} m  rtf={p.rtf:5.1f}x  "
+    return (f"t={p.t:7.1f} s, tick {p.tick}/{p.ticks}  r_error={r} m  rtf={p.rtf:5.1f}x  "
             f"live={p.live} dead={p.dead}")
 
 
@@ -657,16 +692,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="a WorldParams setting (repeatable)")
     ap.add_argument("--firmware", action="append", metavar="KEY=VALUE",
                     help="a FirmwareParams setting served to the agents (repeatable)")
+    ap.add_argument("--settings", metavar="FILE",
+                    help="run settings as JSON (deploy.settings.RunSettings.to_dict: seed, duration, world, "
+                    "firmware); replaces the flags above")
     ap.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_server_arguments(ap)
     args = ap.parse_args(argv)
     try:
-        wp = WorldParams.from_dict({"n_robots": args.robots, "arena": args.arena, "n_carriers": args.carriers,
-                                    **_parse_kv(args.set, "--set")})
-        fw = {"n_robots": wp.n_robots, "n_carriers": wp.n_carriers, **_parse_kv(args.firmware, "--firmware")}
-        world = World(wp, args.seed)
-        settings = server_settings_from_args(args, args.duration)
-        report = serve(world, settings, {"seed": args.seed, "firmware": fw},
+        if args.settings:
+            with open(args.settings) as fh:
+                d = json.load(fh)
+            wp = WorldParams.from_dict(d["world"])
+            seed, duration, fw = int(d["seed"]), float(d["duration"]), dict(d["firmware"])
+        else:
+            wp = WorldParams.from_dict({"n_robots": args.robots, "arena": args.arena, "n_carriers": args.carriers,
+                                        **_parse_kv(args.set, "--set")})
+            seed, duration = args.seed, args.duration
+            fw = {"n_robots": wp.n_robots, "n_carriers": wp.n_carriers, **_parse_kv(args.firmware, "--firmware")}
+        world = World(wp, seed)
+        settings = server_settings_from_args(args, duration)
+        report = serve(world, settings, {"seed": seed, "firmware": fw},
                        progress=lambda p: print(progress_line(p), file=sys.stderr, flush=True))
     except SettingsError as exc:
         print(f"world: {exc}", file=sys.stderr)

@@ -1,0 +1,293 @@
+"""The local launcher behind `dsa run`: the world in this process, N agent processes.
+
+Rules:
+1. Never fork after a Zenoh session is open (the child hangs). So the agents are spawned
+   first (subprocess.Popen: fork+exec of a fresh `python -m agent`), and only then does this
+   process open its session as the Zenoh router and run the world. The agents keep retrying
+   to connect until the router is up.
+2. Nothing is left behind. Every agent process gets its own session (process group); on any
+   exit path -- the run's end, an error, Ctrl-C -- the launcher closes its Zenoh session
+   (the agents see the world's "end" message and liveliness token go away and exit), waits,
+   then sends SIGTERM to each group, waits, and SIGKILLs what is left.
+3. The result is the same object `dsa sim` prints (deploy/inprocess.py's RunResult.summary),
+   plus the Zenoh figures and the faults, so the lockstep result can be compared with the
+   in-process one field by field.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from protocol import session as zs
+from protocol.errors import SettingsError
+from world.core import World
+from world.server import ServerSettings, WorldServer
+
+from .inprocess import RunResult
+from .report import jsonable
+from .settings import RunSettings
+
+
+@dataclass(frozen=True)
+class LaunchOptions:
+    agents_per_process: int = 1
+    """Robots hosted by one agent process (each keeps its own Firmware and Zenoh session)."""
+    dispatch: str = "inline"
+    """Agent frame dispatch: inline (on Zenoh's receive thread) or loop (asyncio)."""
+    shutdown_timeout: float = 10.0
+    """Wall seconds to wait for agents to exit by themselves, then again after SIGTERM."""
+    log_dir: str | None = None
+    """Where agents' stderr goes (agent-<first id>.log); default: a temporary directory."""
+    python: str = sys.executable
+
+
+def chunk_ids(ids: Sequence[int], per_process: int) -> list[list[int]]:
+    if per_process < 1:
+        raise SettingsError(f"--agents-per-process must be >= 1, not {per_process}")
+    ids = list(ids)
+    return [ids[i:i + per_process] for i in range(0, len(ids), per_process)]
+
+
+def _ids_arg(ids: Sequence[int]) -> str:
+    if list(ids) == list(range(ids[0], ids[-1] + 1)):
+        return f"{ids[0]}-{ids[-1]}" if len(ids) > 1 else str(ids[0])
+    return ",".join(map(str, ids))
+
+
+def _proc_stats(pid: int) -> dict[str, float] | None:
+    """CPU seconds (user+sys) and peak RSS [MiB] of a live process, from /proc."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        ticks = os.sysconf("SC_CLK_TCK")
+        cpu = (int(fields[11]) + int(fields[12])) / ticks
+        rss = hwm = 0.0
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    rss = int(line.split()[1]) / 1024
+                elif line.startswith("VmHWM:"):
+                    hwm = int(line.split()[1]) / 1024
+        return {"cpu_s": cpu, "rss_mib": rss, "peak_rss_mib": hwm}
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+class AgentFleet:
+    """The agent processes of one run. Spawn before any Zenoh session exists; always shut down."""
+
+    def __init__(self, ids: Sequence[int], connect: Sequence[str], swarm: str, opts: LaunchOptions,
+                 lease_ms: int | None = None, config_timeout: float = 120.0) -> None:
+        self.groups = chunk_ids(ids, opts.agents_per_process)
+        self.connect = list(connect)
+        self.swarm = swarm
+        self.opts = opts
+        self.lease_ms = lease_ms
+        self.config_timeout = config_timeout
+        self.procs: list[subprocess.Popen] = []
+        self.logs: list[Path] = []
+        self._tmp: tempfile.TemporaryDirectory | None = None
+
+    def __enter__(self) -> "AgentFleet":
+        self.spawn()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+    def command(self, ids: Sequence[int]) -> list[str]:
+        cmd = [self.opts.python, "-m", "agent", "--ids", _ids_arg(ids), "--swarm", self.swarm,
+               "--dispatch", self.opts.dispatch, "--config-timeout", str(self.config_timeout)]
+        for ep in self.connect:
+            cmd += ["--connect", ep]
+        if self.lease_ms is not None:
+            cmd += ["--lease-ms", str(self.lease_ms)]
+        return cmd
+
+    def spawn(self) -> None:
+        if self.opts.log_dir:
+            log_dir = Path(self.opts.log_dir)
+            log_dir.mkdir(parents=True, exist_ok=True)
+        else:
+            self._tmp = tempfile.TemporaryDirectory(prefix="dsa-agents-")
+            log_dir = Path(self._tmp.name)
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        try:
+            for ids in self.groups:
+                log = log_dir / f"agent-{ids[0]}.log"
+                with open(log, "wb") as fh:
+                    p = subprocess.Popen(self.command(ids), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                         stderr=fh, env=env, start_new_session=True)
+                self.procs.append(p)
+                self.logs.append(log)
+        except BaseException:
+            self.shutdown()
+            raise
+
+    def pids(self) -> dict[int, int]:
+        """robot id -> pid of the process that hosts it."""
+        return {rid: p.pid for ids, p in zip(self.groups, self.procs) for rid in ids}
+
+    def check(self, *_: Any) -> None:
+        """Raise if an agent process has already exited with an error (while joining)."""
+        for ids, p, log in zip(self.groups, self.procs, self.logs):
+            rc = p.poll()
+            if rc not in (None, 0):
+                tail = _tail(log)
+                raise SettingsError(f"agent process for robots {_ids_arg(ids)} exited with {rc}"
+                                    + (f": {tail}" if tail else ""))
+
+    def stats(self) -> list[dict[str, Any]]:
+        """Per process: robots, pid, CPU so far, RSS now and peak (live processes only)."""
+        out = []
+        for ids, p in zip(self.groups, self.procs):
+            st = _proc_stats(p.pid) if p.poll() is None else None
+            if st is not None:
+                out.append({"robots": len(ids), "pid": p.pid, **st})
+        return out
+
+    def shutdown(self) -> None:
+        """Wait for the agents to exit; SIGTERM their groups; SIGKILL what is left. Idempotent."""
+        t = self.opts.shutdown_timeout
+        _wait_all(self.procs, t)
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            alive = [p for p in self.procs if p.poll() is None]
+            if not alive:
+                break
+            for p in alive:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(p.pid, sig)
+            _wait_all(alive, t if sig == signal.SIGTERM else 5.0)
+        # the agents' own children, if any, share their process group
+        for p in self.procs:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def exit_codes(self) -> list[int | None]:
+        return [p.poll() for p in self.procs]
+
+
+def _wait_all(procs: Sequence[subprocess.Popen], timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    for p in procs:
+        left = deadline - time.monotonic()
+        try:
+            p.wait(timeout=max(left, 0.01))
+        except subprocess.TimeoutExpired:
+            pass
+
+
+def _tail(path: Path, n: int = 300) -> str:
+    try:
+        return path.read_text(errors="replace").strip().splitlines()[-1][-n:]
+    except (OSError, IndexError):
+        return ""
+
+
+def run_config(settings: RunSettings) -> dict[str, Any]:
+    """What the world serves to joining agents: the seed and the firmware settings."""
+    return {"seed": settings.seed, "firmware": jsonable(settings.to_dict()["firmware"]),
+            "scenario": settings.scenario}
+
+
+def default_join_timeout(n_agents_processes: int) -> float:
+    """Agent processes import numpy and open a session: ~0.5-1 s of CPU each on 2 cores."""
+    return max(60.0, 1.0 * n_agents_processes)
+
+
+def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = LaunchOptions(),
+           progress: Callable[[Any], None] | None = None,
+           on_tick: Callable[[Any, dict], None] | None = None,
+           on_fleet: Callable[[AgentFleet], None] | None = None) -> tuple[RunResult, dict[str, Any]]:
+    """Run one swarm: agents as processes, the world here. Returns (RunResult, world report).
+
+    ``server.listen`` empty: a free port on 127.0.0.1 is chosen. ``server.mode == "client"``:
+    world and agents join the routers in ``server.connect``. ``on_fleet(fleet)`` is called
+    once the agents are spawned (tests use it to find pids)."""
+    import dataclasses
+
+    world = World(settings.world, settings.seed)  # fails fast on impossible settings
+    if server.mode == "router":
+        listen = list(server.listen) or [zs.endpoint(port=zs.free_port())]
+        server = dataclasses.replace(server, listen=tuple(listen))
+        connect = [_reachable(ep) for ep in listen]
+    else:
+        connect = list(server.connect)
+    fleet = AgentFleet(world.robot_ids, connect, server.swarm, opts, server.lease_ms,
+                       config_timeout=max(120.0, server.join_timeout + 30))
+    extra: dict[str, Any] = {}
+    c_self0 = time.process_time()
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    with fleet:  # spawned now, before this process opens any Zenoh session
+        if on_fleet is not None:
+            on_fleet(fleet)
+        marks: dict[str, Any] = {}
+
+        def on_start(srv: WorldServer) -> None:
+            marks["cpu_world0"] = time.process_time()
+            marks["agents0"] = {s["pid"]: s for s in fleet.stats()}
+
+        with WorldServer(world, server, run_config(settings)) as srv:
+            report = srv.run(progress=progress, on_tick=on_tick, on_wait=fleet.check, on_start=on_start)
+            cpu_world = time.process_time() - marks.get("cpu_world0", c_self0)
+            agents1 = fleet.stats()
+        # closing the session told the agents to exit; the fleet reaps them
+    ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    a0 = marks.get("agents0", {})
+    per_proc = []
+    for s in agents1:
+        s0 = a0.get(s["pid"])
+        per_proc.append({**s, "cpu_run_s": s["cpu_s"] - (s0["cpu_s"] if s0 else 0.0)})
+    z = report["zenoh"]
+    z["agent_processes"] = len(fleet.procs)
+    z["agents_per_process"] = opts.agents_per_process
+    z["agent_dispatch"] = opts.dispatch
+    z["cpu_world_run_s"] = cpu_world
+    z["cpu_agents_run_s"] = sum(p["cpu_run_s"] for p in per_proc)
+    z["cpu_agents_total_s"] = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
+    z["agent_peak_rss_mib_max"] = max((p["peak_rss_mib"] for p in per_proc), default=None)
+    z["agent_peak_rss_mib_mean"] = (sum(p["peak_rss_mib"] for p in per_proc) / len(per_proc)) if per_proc else None
+    z["world_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    z["agent_exit_codes"] = sorted(set(c for c in fleet.exit_codes() if c is not None))
+    extra.update(summary_extra(report))
+    extra["agent_process_stats"] = per_proc
+    wall = z["wall_run_s"]
+    cpu_total = cpu_world + z["cpu_agents_run_s"]
+    result = RunResult(settings, world, None, wall, extra, cpu_total if cpu_total > 0 else None)
+    return result, report
+
+
+def summary_extra(report: dict[str, Any]) -> dict[str, Any]:
+    """The fields `dsa run` and `dsa world` add to the `dsa sim` result object."""
+    z = report["zenoh"]
+    out: dict[str, Any] = {"backend": "zenoh", "clock": z["clock"], "swarm": z["swarm"],
+                           "zenoh_bytes_per_s_per_robot": z["zenoh_bytes_per_s_per_robot"],
+                           "zenoh": z, "faults": report["faults"]}
+    if z["clock"] == "realtime":
+        out["late_commands"] = z["late_commands"]
+    return out
+
+
+def _reachable(listen_ep: str) -> str:
+    """Where a local agent connects for a listen endpoint (0.0.0.0 / [::] -> loopback)."""
+    proto, _, rest = listen_ep.partition("/")
+    host, _, port = rest.rpartition(":")
+    if host in ("0.0.0.0", "[::]", "::", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"

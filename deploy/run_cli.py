@@ -1,0 +1,83 @@
+"""`dsa run`: the swarm as separate processes over Zenoh (the main job).
+
+Starts the world in this process as the Zenoh router, spawns one `python -m agent` process
+per robot (or per --agents-per-process robots), waits until every agent has joined, runs the
+scenario with a progress bar, prints the same summary (or --json object) as `dsa sim` plus
+what Zenoh carried, writes the same --out files, and leaves no process behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+
+from .settings import add_run_arguments, settings_from_args
+from .viewer import add_viewer_arguments
+
+HELP = "run the swarm as one process per robot over Zenoh (world + N agents), with a summary"
+DESCRIPTION = (
+    "Every robot is its own OS process running the unchanged firmware; they talk only through "
+    "Zenoh; this process is the world (physics, ground truth, radio gate, byte counter) and the "
+    "Zenoh router. --clock lockstep (default) is bit-identical to `dsa sim` with the same seed and "
+    "settings; --clock realtime runs at 60 Hz of wall clock and reports late commands."
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from world.server import add_server_arguments
+
+    add_run_arguments(p, duration=120.0)
+    add_server_arguments(p, zenoh_prefix=True)
+    g = p.add_argument_group("agent processes")
+    g.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help="robots per agent process (each keeps its own firmware and Zenoh session)")
+    g.add_argument("--agent-dispatch", choices=("inline", "loop"), default="inline",
+                   help="agents step frames on Zenoh's receive thread (inline) or on their asyncio loop")
+    g.add_argument("--agent-logs", metavar="DIR", help="keep the agents' stderr here (default: discarded)")
+    g = p.add_argument_group("output")
+    g.add_argument("--out", metavar="DIR", help="write metrics.json, timeseries.csv, robots.csv here")
+    g.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    add_viewer_arguments(p)
+    p.set_defaults(join_timeout=None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from world.server import server_settings_from_args
+
+    from .launch import LaunchOptions, chunk_ids, default_join_timeout, launch
+    from .progress import RunProgress
+    from .report import print_result, write_outputs
+    from .viewer import open_recorder
+
+    settings = settings_from_args(args)
+    n_procs = len(chunk_ids(range(settings.world.n_robots), args.agents_per_process))
+    join_timeout = args.join_timeout if args.join_timeout is not None else default_join_timeout(n_procs)
+    server = server_settings_from_args(args, settings.duration, join_timeout=join_timeout, require_all=True)
+    opts = LaunchOptions(agents_per_process=args.agents_per_process, dispatch=args.agent_dispatch,
+                         log_dir=args.agent_logs)
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    recorder = None
+    try:
+        recorder = open_recorder(args, settings)
+        with RunProgress(settings.duration, args.progress) as bar:
+            result, _ = launch(settings, server, opts, progress=lambda pr: bar.update(pr.t, pr.r_error),
+                               on_tick=recorder.log_tick if recorder is not None else None)
+    except BaseException:
+        if recorder is not None:
+            recorder.close(run_callbacks=False)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+    summary = result.summary()
+    if args.out:
+        write_outputs(args.out, summary, result.world.timeseries(), result.world.robot_rows())
+    print_result(summary, args.json)
+    if recorder is not None:
+        recorder.close()
+    return 0
+
+
+def _raise_interrupt(signum, frame):  # SIGTERM: clean up exactly as on Ctrl-C
+    raise KeyboardInterrupt

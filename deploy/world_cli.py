@@ -1,0 +1,56 @@
+"""`dsa world`: the world process alone (agents started elsewhere with `dsa agent`).
+
+The same settings as `dsa sim` / `dsa run`; by default this process hosts the Zenoh router
+on tcp/127.0.0.1:7447 (use --zenoh-listen tcp/0.0.0.0:7447 for agents on other machines, or
+--zenoh-connect to join an existing router). Agents fetch the seed and firmware settings
+from the world, so `dsa agent --ids 0-9 --connect tcp/HOST:7447` needs no other flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .settings import add_run_arguments, settings_from_args
+
+HELP = "run only the world process over Zenoh; start the robots with `dsa agent`"
+DESCRIPTION = __doc__.strip().splitlines()[0]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from world.server import add_server_arguments
+
+    add_run_arguments(p, duration=120.0)
+    add_server_arguments(p, zenoh_prefix=True)
+    g = p.add_argument_group("output")
+    g.add_argument("--out", metavar="DIR", help="write metrics.json, timeseries.csv, robots.csv here")
+    g.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from world.core import World
+    from world.server import serve, server_settings_from_args
+
+    from .inprocess import RunResult
+    from .launch import run_config, summary_extra
+    from .progress import RunProgress
+    from .report import print_result, write_outputs
+
+    settings = settings_from_args(args)
+    server = server_settings_from_args(args, settings.duration)
+    world = World(settings.world, settings.seed)
+    eps = ", ".join(server.session_settings().listen or server.session_settings().connect)
+    print(f"dsa world: swarm {server.swarm!r}, {settings.world.n_robots} robots, "
+          f"{'listening on' if server.mode == 'router' else 'connecting to'} {eps}; waiting for agents",
+          file=sys.stderr, flush=True)
+    with RunProgress(settings.duration, args.progress) as bar:
+        report = serve(world, server, run_config(settings), progress=lambda pr: bar.update(pr.t, pr.r_error))
+    result = RunResult(settings, world, None, report["zenoh"]["wall_run_s"], summary_extra(report))
+    summary = result.summary()
+    if args.out:
+        write_outputs(args.out, summary, world.timeseries(), world.robot_rows())
+    print_result(summary, args.json)
+    return 0
