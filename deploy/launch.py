@@ -243,10 +243,15 @@ def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = 
             marks["cpu_world0"] = time.process_time()
             marks["agents0"] = {s["pid"]: s for s in fleet.stats()}
 
+        def on_finish(srv: WorldServer) -> None:
+            marks["cpu_world"] = time.process_time() - marks.get("cpu_world0", c_self0)
+            marks["agents1"] = fleet.stats()
+
         with WorldServer(world, server, run_config(settings)) as srv:
-            report = srv.run(progress=progress, on_tick=on_tick, on_wait=fleet.check, on_start=on_start)
-            cpu_world = time.process_time() - marks.get("cpu_world0", c_self0)
-            agents1 = fleet.stats()
+            report = srv.run(progress=progress, on_tick=on_tick, on_wait=fleet.check, on_start=on_start,
+                             on_finish=on_finish)
+        cpu_world = marks["cpu_world"]
+        agents1 = marks["agents1"]
         # closing the session told the agents to exit; the fleet reaps them
     ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     a0 = marks.get("agents0", {})

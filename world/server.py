@@ -385,13 +385,15 @@ class WorldServer:
     def run(self, progress: Callable[[Progress], None] | None = None,
             on_tick: Callable[[Any, dict[int, Command]], None] | None = None,
             on_wait: Callable[["WorldServer"], None] | None = None,
-            on_start: Callable[["WorldServer"], None] | None = None) -> dict[str, Any]:
+            on_start: Callable[["WorldServer"], None] | None = None,
+            on_finish: Callable[["WorldServer"], None] | None = None) -> dict[str, Any]:
         """Join, run for ``duration`` of simulated time, return the report.
 
         ``progress(Progress)`` every progress_every wall seconds; ``on_tick(world, commands)``
         before each step (views, recorders); ``on_wait(server)`` about twice a second while
         waiting for agents to join (may raise to abort, e.g. when an agent process died);
-        ``on_start(server)`` once, after the join and before tick 0."""
+        ``on_start(server)`` once, after the join and before tick 0; ``on_finish(server)`` once
+        after the last tick, before the agents are told the run is over."""
         if self.session is None:
             self.open()
         self._on_tick = on_tick
@@ -408,6 +410,8 @@ class WorldServer:
         else:
             self._run_realtime(n_ticks, progress)
         self.wall_run = time.monotonic() - self.wall_start
+        if on_finish is not None:
+            on_finish(self)
         self.end()
         if progress is not None:
             progress(self._progress(n_ticks))
