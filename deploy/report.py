@@ -62,13 +62,29 @@ def summary_table(result: Mapping[str, Any]) -> str:
     if res.get("dead"):
         res["dead_robots"] = ", ".join(f"{d['id']} at {d['t_s']:.1f} s" for d in res["dead"])
     for key, label, fmt in SUMMARY_ROWS:
-        if key in res and (res[key] is not None or key.startswith("t_")):
+        if key == "shape_formation" and res.get(key):
+            lines.append(f"  {label:30s} time to form [s] (in-shape fraction: random -> steady, final)")
+            lines.extend(_shape_line(o) for o in res[key])
+        elif key in res and (res[key] is not None or key.startswith("t_")):
             lines.append(f"  {label:30s} {_fmt(fmt, res[key])}")
     bw = res.get("bandwidth_by_type") or {}
     for k, v in bw.items():
         if v:
             lines.append(f"    {k:28s} {v:.1f} B/s/robot")
     return "\n".join(lines)
+
+
+def _shape_line(o: Mapping[str, Any]) -> str:
+    """One shape occurrence of the summary table."""
+    head = f"{o['name']} @ {o['t_start_s']:g} s"
+    if o.get("t_from_s") is None:
+        tail = "not formed: the swarm had not converged"
+    else:
+        formed = "never" if o.get("t_form_s") is None else f"{o['t_form_s']:.1f}"
+        fr = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+        tail = (f"{formed:>6s}  ({fr(o.get('fraction_random'))} -> {fr(o.get('fraction_steady'))}, "
+                f"final {fr(o.get('fraction_final'))}{'' if o.get('complete') else ', cut short'})")
+    return f"    {head:28s} {tail}"
 
 
 def print_result(result: Mapping[str, Any], as_json: bool) -> None:

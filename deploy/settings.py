@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from agent.behaviours import BEHAVIOURS
 from agent.params import FirmwareParams
 from protocol import paper, shapes
 from protocol.errors import SettingsError
@@ -52,6 +53,7 @@ class RunSettings:
             "rw_collision": f.rw_collision,
             "carriers": w.n_carriers,
             "carrier_v_agg_m_s": w.carrier_v_agg,
+            **({"shapes": [name for name, _ in w.shapes], "shape_interval_s": w.shape_interval} if w.shapes else {}),
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -82,8 +84,9 @@ def add_run_arguments(p: argparse.ArgumentParser, *, duration: float) -> None:
     g.add_argument("--arena", type=float, default=paper.DEFAULT_ARENA, help="arena side [m]")
     g.add_argument("--duration", type=float, default=duration, help="simulated seconds")
     g.add_argument("--seed", type=int, default=1, help="run seed (world and every robot derive theirs from it)")
-    g.add_argument("--behaviour", choices=("rw", "sf", "ke"), default=None,
-                   help="robot behaviour (default: the scenario's: convergence rw, shapes sf, logistics ke)")
+    g.add_argument("--behaviour", default=None,
+                   help="robot behaviour: rw, sf or ke (default: the scenario's: convergence rw, shapes sf, "
+                   "logistics ke)")
     g = p.add_argument_group("GBP (paper Table 2 defaults)")
     g.add_argument("--t-message", type=float, default=paper.T_MESSAGE, help="GBP update and exchange period [s]")
     g.add_argument("--t-node", type=float, default=paper.T_NODE, help="variable creation interval [s]")
@@ -111,16 +114,22 @@ def settings_from_args(args: argparse.Namespace) -> RunSettings:
         raise SettingsError(f"--robots must be at least 1, not {args.robots}")
     if args.seed < 0:
         raise SettingsError(f"--seed must be >= 0, not {args.seed}")
-    overrides: dict[str, Any] = {"n_robots": args.robots, "arena": args.arena, "carrier_v_agg": args.v_agg}
+    behaviour = args.behaviour or scen.behaviour
+    if behaviour not in BEHAVIOURS:
+        raise SettingsError(f"unknown behaviour '{behaviour}': choose from {', '.join(BEHAVIOURS)}")
+    schedule = shapes.parse_schedule(args.shapes)
+    overrides: dict[str, Any] = {"n_robots": args.robots, "arena": args.arena, "carrier_v_agg": args.v_agg,
+                                 "shape_interval": args.shape_interval}
     if args.carriers is not None:
         overrides["n_carriers"] = args.carriers
+    if args.scenario == "shapes" or behaviour == "sf":  # the world scores what the robots form
+        overrides["shapes"] = shapes.schedule_or_default(schedule)
     world = scen.params(overrides)
-    behaviour = args.behaviour or scen.behaviour
     firmware = FirmwareParams(
         n_robots=args.robots, t_message=args.t_message, t_node=args.t_node, n_window=args.n_window,
         comms_dwell=args.comms_dwell, eager=args.eager, reanchor=args.reanchor, behaviour=behaviour,
         rw_collision=args.rw_collision,
-        n_carriers=world.n_carriers, shapes=shapes.parse_schedule(args.shapes),
+        n_carriers=world.n_carriers, shapes=schedule,
         shape_interval=args.shape_interval,
     )
     return RunSettings(args.scenario, args.seed, float(args.duration), world, firmware)

@@ -34,7 +34,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 from tqdm import tqdm
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 """Bump when a change of the code makes old cached results wrong."""
 
 Spec = Mapping[str, Any]

@@ -18,6 +18,23 @@ Definitions:
   metrics_hz.
 - bandwidth: delivered payload bytes / n_robots / elapsed time, by type; this equals requests
   plus the responses they bring back, charged to the requester, up to dropped requests.
+- t_all_converged: the first sample at which every live robot reports its proxy `converged`
+  flag (when the applications are in force for the whole swarm); None if never.
+- s_error_mean: the mean of the s_error samples from the warm-up end on, the later of t_conv
+  and t_all_converged: before that the frame, and the knowledge gathered in it, means nothing
+  shared (docs/decisions.md, "Logistics metrics"). None if either never happens;
+  s_error_mean_all is the mean over the whole run.
+- shapes (when WorldParams.shapes is set): every sample, the robots' true positions in the
+  shared frame q_i = GT_i - mean_j o_j (the swarm's mean origin, over the robots in r_error)
+  are tested against the shape in force (protocol/shapes.py): in_shape_fraction. Beside it,
+  shape_believed_fraction tests each robot's own p_robot (what the behaviour acts on) and
+  shape_random_fraction is the share of the reachable arena (robot centres, mapped into the
+  shared frame) inside the shape: the fraction a uniform random placement would give.
+  shape_formation (summary): per shape occurrence, the time from its effective start (the
+  later of its scheduled start and t_all_converged) until in_shape_fraction first reaches
+  random + shape_form_level * (steady - random), steady being the mean over the last quarter
+  of the occurrence; None when the steady level is not clearly above random (3 binomial
+  standard deviations: sqrt(f (1 - f) / n)). See shape_formation_of.
 
 Rule: cheap per tick. One numpy pass per tick for r_error; everything else at metrics_hz.
 """
@@ -30,6 +47,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from protocol import shapes as _shapes
 from protocol.frames import Telemetry
 from world.params import WorldParams
 from world.radio import TYPE_NAMES, Radio
@@ -37,9 +55,19 @@ from world.radio import TYPE_NAMES, Radio
 TIMESERIES_COLUMNS: tuple[str, ...] = (
     "t", "r_error", "converged_fraction", "bandwidth", *(f"bandwidth_{n}" for n in TYPE_NAMES),
     "flops", "damping_ops", "s_error", "s_coverage", "n_alive",
+    "shape_index", "in_shape_fraction", "shape_believed_fraction", "shape_random_fraction",
 )
 """Columns of World.timeseries(): bandwidth* in bytes/s/robot so far, flops and damping_ops
-in ops/s/robot so far, s_error [m] (NaN without carrier estimates), s_coverage in 0..1."""
+in ops/s/robot so far, s_error [m] (NaN without carrier estimates), s_coverage in 0..1;
+shape_index (position in the schedule of the shape in force) and the three shape fractions
+in 0..1 (all NaN without a shape schedule)."""
+
+SHAPE_GRID = 80
+"""Grid points per side for the random-placement level (cell 0.09 m in a 7.5 m arena)."""
+SHAPE_STEADY_SHARE = 0.25
+"""The steady level of a shape is the mean in-shape fraction over this last share of it."""
+SHAPE_SIGNIFICANCE = 3.0
+"""A shape counts as formed only if its steady level beats random by this many binomial sd."""
 
 ROBOT_COLUMNS: tuple[str, ...] = ("t", "id", "gt_x", "gt_y", "est_x", "est_y", "converged")
 """Columns of World.robot_rows(): est is the robot's p_robot in its own swarm frame (NaN
@@ -91,6 +119,87 @@ def proxy_after_conv_fraction(t_met_half: Iterable[float | None], beta: float, t
     return ok / len(vals)
 
 
+class ShapeScore:
+    """The shape in force and its three fractions, from ground truth and p_robot (see top)."""
+
+    def __init__(self, p: WorldParams) -> None:
+        self.schedule = p.shapes
+        self.interval = p.shape_interval
+        self.fns = [_shapes.shape_function(n, dict(kv)) for n, kv in p.shapes]
+        b = 0.5 * p.arena - p.robot_radius  # robot centres stay within [-b, b]^2
+        g = (np.arange(SHAPE_GRID) + 0.5) / SHAPE_GRID * 2.0 * b - b
+        gx, gy = np.meshgrid(g, g)
+        self.gx, self.gy = gx.ravel(), gy.ravel()
+
+    def index(self, t: float) -> int:
+        return _shapes.shape_at(self.schedule, self.interval, t)
+
+    def sample(self, t: float, gt: np.ndarray, p_robot: np.ndarray) -> tuple[int, float, float, float]:
+        """(shape index, in-shape, believed, random) for robots gt (n, 2) with estimates p_robot."""
+        k = self.index(t)
+        fn = self.fns[k]
+        ok = np.isfinite(p_robot).all(axis=1)
+        if not ok.any():
+            return k, math.nan, math.nan, math.nan
+        gt, p_robot = gt[ok], p_robot[ok]
+        origin = (gt - p_robot).mean(axis=0)  # the swarm's mean origin in world coordinates
+        q = gt - origin
+        inside = float(np.count_nonzero(fn(q[:, 0], q[:, 1]))) / len(q)
+        believed = float(np.count_nonzero(fn(p_robot[:, 0], p_robot[:, 1]))) / len(q)
+        rand = float(np.count_nonzero(fn(self.gx - origin[0], self.gy - origin[1]))) / len(self.gx)
+        return k, inside, believed, rand
+
+
+def shape_formation_of(ts: Mapping[str, np.ndarray], schedule, interval: float, level: float,
+                       t_all_converged: float | None, t_end: float) -> list[dict[str, Any]]:
+    """Per shape occurrence in [0, t_end): when it formed (see the module docstring).
+
+    ts needs the columns t, shape_index, in_shape_fraction, shape_random_fraction, n_alive.
+    """
+    t = np.asarray(ts["t"])
+    frac = np.asarray(ts["in_shape_fraction"])
+    rand = np.asarray(ts["shape_random_fraction"])
+    n_alive = np.asarray(ts["n_alive"])
+    out: list[dict[str, Any]] = []
+    k = 0
+    while k * interval < t_end:
+        start, end = k * interval, min((k + 1) * interval, t_end)
+        name = schedule[k % len(schedule)][0]
+        rec: dict[str, Any] = {"occurrence": k, "name": name, "t_start_s": start, "t_end_s": end,
+                               "complete": end >= (k + 1) * interval - 1e-9, "t_from_s": None,
+                               "t_form_s": None, "fraction_random": None, "fraction_steady": None,
+                               "fraction_final": None, "threshold": None}
+        out.append(rec)
+        k += 1
+        m = (t >= start) & (t < end) & np.isfinite(frac)
+        if m.any():
+            rec["fraction_final"] = float(frac[m][-1])
+        if t_all_converged is None or t_all_converged >= end:
+            continue
+        t_from = max(start, t_all_converged)
+        rec["t_from_s"] = t_from
+        w = m & (t >= t_from)
+        if not w.any():
+            continue
+        tw, fw, rw = t[w], frac[w], rand[w]
+        f_rand = float(np.mean(rw))
+        last = tw >= end - SHAPE_STEADY_SHARE * (end - t_from)
+        last[-1] = True  # a window shorter than one sample still has its last sample
+        steady = float(np.mean(fw[last]))
+        n = float(np.mean(n_alive[w]))
+        rec["fraction_random"] = f_rand
+        rec["fraction_steady"] = steady
+        sd = math.sqrt(max(f_rand * (1.0 - f_rand), 0.0) / max(n, 1.0))
+        if steady - f_rand <= SHAPE_SIGNIFICANCE * sd:
+            continue  # no shape to speak of
+        thr = f_rand + level * (steady - f_rand)
+        rec["threshold"] = thr
+        hit = np.flatnonzero(fw >= thr)
+        if len(hit):
+            rec["t_form_s"] = float(tw[hit[0]] - t_from)
+    return out
+
+
 def write_csv(path: str, columns: Mapping[str, np.ndarray | list]) -> None:
     """Write columnar data (as returned by World.timeseries / robot_rows) to a CSV file."""
     names = list(columns)
@@ -130,6 +239,8 @@ class Metrics:
         self._ts: list[list[float]] = []
         self._rows: list[np.ndarray] = []
         self.s_error_samples: list[tuple[float, float, float]] = []  # (t, s_error, coverage)
+        self.t_all_converged: float | None = None
+        self.shape = ShapeScore(p) if p.shapes else None
 
     def telemetry_in(self, rid: int, tel: Telemetry) -> None:
         if self.telemetry[rid] is None:
@@ -229,8 +340,15 @@ class Metrics:
         if self.n_carriers:
             self.s_error_samples.append((t, s_err, cov))
         conv_frac = float(conv[ids].sum()) / n_alive if n_alive else 0.0
+        if self.t_all_converged is None and n_alive and conv_frac >= 1.0:
+            self.t_all_converged = t
+        if self.shape is not None:
+            use = alive & self.known
+            shape_cols = self.shape.sample(t, gt[use], self.p_robot[use])
+        else:
+            shape_cols = (math.nan,) * 4
         self._ts.append([t, r, conv_frac, sum(by_type), *by_type, flops * per, damp * per, s_err, cov,
-                         float(n_alive)])
+                         float(n_alive), *shape_cols])
         block = np.empty((n_alive, len(ROBOT_COLUMNS)))
         block[:, 0] = t
         block[:, 1] = ids
@@ -262,6 +380,9 @@ class Metrics:
         flops, damp = self._ops()
         s_now, cov_now = self.s_error_now(gt, alive, carriers)
         s_vals = [s for _, s, _ in self.s_error_samples if math.isfinite(s)]
+        warm = None if self.t_conv is None or self.t_all_converged is None else max(self.t_conv, self.t_all_converged)
+        s_warm = [s for t, s, _ in self.s_error_samples if warm is not None and t >= warm and math.isfinite(s)]
+        c_warm = [c for t, _, c in self.s_error_samples if warm is not None and t >= warm]
         # Charged to the requester: its requests sent plus the responses delivered to it.
         charged = (tot["sent_bytes"][:, [0, 2]].sum(axis=1) + tot["delivered_bytes"][:, [1, 3]].sum(axis=1))
         return {
@@ -286,8 +407,15 @@ class Metrics:
                 (tel.t_met_half if tel is not None else None for tel in self.telemetry), p.beta, self.t_conv),
             "protocol_errors": sum(tel.protocol_errors for tel in self.telemetry if tel is not None),
             "s_error_m": _f(s_now) if self.n_carriers else None,
-            "s_error_mean_m": float(np.mean(s_vals)) if s_vals else None,
+            "s_error_mean_m": float(np.mean(s_warm)) if s_warm else None,
+            "s_error_mean_all_m": float(np.mean(s_vals)) if s_vals else None,
+            "s_error_warmup_end_s": warm if self.n_carriers else None,
             "s_coverage": float(cov_now) if self.n_carriers else None,
+            "s_coverage_mean": float(np.mean(c_warm)) if c_warm else None,
+            "t_all_converged_s": self.t_all_converged,
+            **({"shape_formation": shape_formation_of(
+                self.timeseries(), p.shapes, p.shape_interval, p.shape_form_level, self.t_all_converged,
+                elapsed)} if self.shape is not None else {}),
         }
 
 

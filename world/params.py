@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
-from protocol import paper
+from protocol import paper, shapes as _shapes
 from protocol.errors import SettingsError
 
 GRAVITY = 9.81
@@ -75,6 +75,16 @@ class WorldParams:
     carrier_move_distance: float = paper.CARRIER_MOVE_DISTANCE
     """Distance of one carrier relocation [m]."""
 
+    # --- shapes (shape-formation application) ----------------------------------------
+    shapes: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
+    """DSA-SF schedule the world scores against: ((shape name, ((param, value), ...)), ...),
+    the same value the firmware gets (protocol/shapes.py). Empty: no shape metrics."""
+    shape_interval: float = 60.0
+    """Seconds each shape of the schedule is held [s] (shared clock, as in the firmware)."""
+    shape_form_level: float = 0.8
+    """A shape is 'formed' when the in-shape fraction first climbs this share of the way from
+    the random-placement level to the shape's steady level (docs/decisions.md, "Shape metrics")."""
+
     # --- metrics --------------------------------------------------------------------
     metrics_hz: float = 10.0
     """Sample rate of the time series and robot rows [Hz]; r_error is still computed every tick."""
@@ -99,6 +109,11 @@ class WorldParams:
         for name in ("sigma_velocity", "sigma_position", "friction", "placement_gap", "carrier_v_agg"):
             _check_float(self, name, positive=False)
         _check_float(self, "packing_fraction", positive=True)
+        _check_float(self, "shape_interval", positive=True)
+        _check_float(self, "shape_form_level", positive=True)
+        if self.shape_form_level >= 1.0:
+            raise SettingsError(f"world setting shape_form_level={self.shape_form_level:g} must be below 1")
+        object.__setattr__(self, "shapes", _check_schedule(self.shapes))
         if self.packing_fraction > 0.9:
             raise SettingsError(f"packing_fraction {self.packing_fraction:g} is above 0.9: disks cannot pack so densely")
         if self.conv_threshold is not None:
@@ -160,6 +175,19 @@ class WorldParams:
     def replace(self, **changes: Any) -> "WorldParams":
         """A copy with some settings changed; unknown names are a SettingsError."""
         return WorldParams.from_dict({**self.to_dict(), **changes})
+
+
+def _check_schedule(schedule: Any) -> tuple[tuple[str, tuple[tuple[str, float], ...]], ...]:
+    """Normalise a shape schedule (tuples or JSON lists) and check every name and parameter."""
+    if isinstance(schedule, str):
+        return _shapes.parse_schedule(schedule)
+    try:
+        out = tuple((str(name), tuple((str(k), float(v)) for k, v in kv)) for name, kv in schedule)
+    except (TypeError, ValueError):
+        raise SettingsError(f"world setting shapes must be ((name, ((param, value), ...)), ...), not {schedule!r}") from None
+    for name, kv in out:
+        _shapes.shape_function(name, dict(kv))
+    return out
 
 
 def _check_int(p: WorldParams, name: str, lo: int, hi: int | None = None) -> None:
