@@ -9,6 +9,8 @@ Rules:
    `summarise(rows, grid)` -> (our headline numbers, verdict) for docs/results.md.
 3. Presets: `smoke` (seconds; tests only), `quick` (a few minutes on 2 cores), `full` (the
    paper's grid and 50 seeds). `--seeds` and `--set key=v1,v2` override a preset's grid.
+   A quick grid is a subset of its full grid with the same durations, so the quick runs
+   are cached runs of the full sweep (seeds 1..k are shared).
 4. Figures are styled like the paper's: the mean over seeds as a line, +-1 sigma shaded,
    axis labels with units. Runs that did not converge are left out of t_conv means and
    counted in the legend (they are in the CSV with status 'not converged').
@@ -318,10 +320,10 @@ register(Experiment(
           "25 m^2 converges in under 60 s.",
     presets={
         "smoke": {"robots": [4], "density": 0.4, "t_message": [0.1, 0.5], "duration": 4.0, "seeds": 1},
-        "quick": {"robots": [4, 10, 20], "density": 0.4, "t_message": [0.05, 0.1, 0.5], "duration": 300.0,
+        "quick": {"robots": [4, 10, 20], "density": 0.4, "t_message": [0.05, 0.1, 0.5], "duration": 600.0,
                   "seeds": 3},
         "full": {"robots": [4, 10, 20, 40], "density": 0.4, "t_message": [0.05, 0.1, 0.2, 0.5, 1.0],
-                 "duration": 1000.0, "seeds": 50},
+                 "duration": 600.0, "seeds": 50},
     },
     specs=_conv_specs,
     rows=lambda recs: [_conv_row(r) for r in recs],
@@ -391,7 +393,7 @@ register(Experiment(
           "strongly on density, computation weakly.",
     presets={
         "smoke": {"robots": [4, 8], "arena": 5.0, "t_message": 0.1, "duration": 4.0, "seeds": 1},
-        "quick": {"robots": [5, 10, 20], "arena": 5.0, "t_message": 0.1, "duration": 200.0, "seeds": 3},
+        "quick": {"robots": [5, 10, 20], "arena": 5.0, "t_message": 0.1, "duration": 300.0, "seeds": 3},
         "full": {"robots": [5, 10, 15, 20, 30, 40], "arena": 5.0, "t_message": 0.1, "duration": 300.0,
                  "seeds": 50},
     },
@@ -481,7 +483,7 @@ register(Experiment(
     presets={
         "smoke": {"robots": [5, 40], "areas": [4.0], "t_message": 0.1, "duration": 5.0, "seeds": 1,
                   "beta": 3.0},
-        "quick": {"robots": [5, 10, 20], "areas": [4.0, 16.0, 36.0], "t_message": 0.1, "duration": 400.0,
+        "quick": {"robots": [5, 10, 20], "areas": [4.0, 16.0, 36.0], "t_message": 0.1, "duration": 1000.0,
                   "seeds": 2, "beta": 3.0},
         "full": {"robots": [5, 10, 15, 20, 30, 40, 50, 60, 70, 80, 90, 100],
                  "areas": [4.0, 9.0, 16.0, 25.0, 36.0, 64.0, 100.0], "t_message": 0.1, "duration": 1000.0,
@@ -598,10 +600,15 @@ def _shape_rows(recs):
             row["shapes_scored"] = len(ivs)
             row["form_s_mean"] = _mean_sd(times)[0] if any(t is not None for t in times) else None
             sf = r.get("shape_formation")
-            if isinstance(sf, Mapping):  # the world's own shape metrics, when present
-                for k2, v2 in sf.items():
-                    if not isinstance(v2, (dict, list)):
-                        row[f"world_{k2}"] = v2
+            if isinstance(sf, list):  # the world's own scoring (world/metrics.py), beside ours
+                wt = []
+                for occ in sf:
+                    if isinstance(occ, Mapping) and occ.get("complete") and occ.get("t_from_s") is not None:
+                        row[f"world_form_s_{occ['occurrence']}_{occ['name']}"] = occ.get("t_form_s")
+                        wt.append(occ.get("t_form_s"))
+                row["world_form_s_mean"] = _mean_sd(wt)[0] if any(_num(v) is not None for v in wt) else None
+                row["world_shapes_formed"] = sum(_num(v) is not None for v in wt)
+                row["world_shapes_scored"] = len(wt)
             if r.get("t_conv_s") is None:
                 row["status"] = "not converged"
         rows.append(row)
@@ -678,7 +685,7 @@ def _shape_summary(rows, grid):
     ends: dict[str, list] = {}
     for r in ok:
         for k, v in r.items():
-            if k.startswith("form_s_") and k != "form_s_mean":
+            if k.startswith("form_s_") and k != "form_s_mean" and not k.startswith("world_"):
                 by_shape.setdefault(k.split("_", 3)[3], []).append(v)
             if k.startswith("in_shape_end_"):
                 ends.setdefault(k.split("_", 4)[4], []).append(v)
@@ -693,6 +700,12 @@ def _shape_summary(rows, grid):
     mean = float(np.mean(allt)) if allt else math.nan
     text = (f"{len(ok)} run(s), t_conv {conv:.0f} s; time to 80 % of the final in-shape fraction: "
             + "; ".join(parts) + f"; mean {_fmt(mean, '{:.0f}')} s")
+    wm = [r.get("world_form_s_mean") for r in ok if "world_form_s_mean" in r]
+    if wm:
+        formed = sum(int(r.get("world_shapes_formed") or 0) for r in ok)
+        scored = sum(int(r.get("world_shapes_scored") or 0) for r in ok)
+        text += (f". The world's shape_formation metric: {formed}/{scored} occurrences formed, "
+                 f"mean {_fmt(_mean_sd(wm)[0], '{:.0f}')} s")
     tests = [(math.isfinite(mean) and mean <= 60, f"shapes form in {_fmt(mean, '{:.0f}')} s on average (paper: about 40 s)")]
     return text, _verdict(tests)
 
@@ -770,6 +783,8 @@ def _log_rows_for(warmup_frac: float):
             if row["status"] == STATUS_OK:
                 r = rec["result"]
                 row["s_error_mean_m"] = r.get("s_error_mean_m")
+                row["s_error_mean_all_m"] = r.get("s_error_mean_all_m")
+                row["t_all_converged_s"] = r.get("t_all_converged_s")
                 row["s_error_final_m"] = r.get("s_error_m")
                 ts = r.get("timeseries") or {}
                 t = np.asarray(ts.get("t", []), dtype=float)
@@ -785,8 +800,10 @@ def _log_rows_for(warmup_frac: float):
     return rows
 
 
-LOG_METRIC = "s_error_late_m"
-"""The plotted s_error: the run's mean over its second half (docs/decisions.md, 'Logistics s_error')."""
+LOG_METRIC = "s_error_mean_m"
+"""The plotted s_error: the world's run mean from the warm-up end on (the later of t_conv and
+the moment every robot claims convergence; world/metrics.py). None when the warm-up never
+ends: such runs are counted, not averaged (docs/sweeps.md, "Logistics s_error")."""
 
 
 def _log_plot_for(xkey: str, xlabel: str):
@@ -822,7 +839,10 @@ def _log_summary_for(xkey: str, unit: str):
             if math.isfinite(imp):
                 better.append(imp > 0)
         failed = sum(r["status"] != STATUS_OK for r in rows)
-        text = "s_error (mean over the second half of each run), rw / ke (ke's improvement): " + "; ".join(parts)
+        unset = sum(r["status"] == STATUS_OK and _num(r.get(LOG_METRIC)) is None for r in rows)
+        text = "s_error (run mean after the warm-up), rw / ke (ke's improvement): " + "; ".join(parts)
+        if unset:
+            text += f"; {unset} of {len(rows)} runs never ended their warm-up (not averaged)"
         if failed:
             text += f"; {failed} runs failed"
         tests = [(bool(better) and all(better), f"DSA-KE below DSA-RW at {sum(better)}/{len(better)} points")]
@@ -847,7 +867,7 @@ register(Experiment(
     presets={
         "smoke": {**_LOG_BASE, "robots": 4, "arena": 3.0, "carriers": 2, "v_agg": [0.0, 0.05], "duration": 5.0,
                   "seeds": 1},
-        "quick": {**_LOG_BASE, "carriers": 5, "v_agg": [0.0, 0.01, 0.05], "duration": 300.0, "seeds": 3},
+        "quick": {**_LOG_BASE, "carriers": 5, "v_agg": [0.0, 0.01, 0.05], "duration": 400.0, "seeds": 3},
         "full": {**_LOG_BASE, "carriers": 5, "v_agg": [0.0, 0.005, 0.01, 0.02, 0.03, 0.05], "duration": 400.0,
                  "seeds": 50},
     },
@@ -866,7 +886,7 @@ register(Experiment(
     presets={
         "smoke": {**_LOG_BASE, "robots": 4, "arena": 3.0, "carriers": [1, 2], "v_agg": 0.01, "duration": 5.0,
                   "seeds": 1},
-        "quick": {**_LOG_BASE, "carriers": [2, 5, 10], "v_agg": 0.01, "duration": 300.0, "seeds": 3},
+        "quick": {**_LOG_BASE, "carriers": [2, 6, 10], "v_agg": 0.01, "duration": 400.0, "seeds": 3},
         "full": {**_LOG_BASE, "carriers": [1, 2, 4, 6, 8, 10], "v_agg": 0.01, "duration": 400.0, "seeds": 50},
     },
     specs=_log_specs,

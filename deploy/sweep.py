@@ -259,17 +259,16 @@ def _run_pool(n: int, fn, specs, todo, finish: Finish) -> None:
             for fut in done:
                 finish(pending.pop(fut), fut.result())
     except BaseException:
-        # Interrupted (or a worker died): drop what has not started, stop the running
-        # workers now; everything finished is already on disk.
-        for fut in pending:
-            fut.cancel()
-        procs = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
+        # Interrupted (or a worker died): stop the workers now; everything finished is
+        # already on disk. The futures are not cancelled first: the pool's manager thread
+        # then marks them broken quietly (cancelling them makes it raise InvalidStateError).
+        procs = list((getattr(pool, "_processes", None) or {}).values())
         for p in procs:
             if p.is_alive():
                 p.terminate()
         for p in procs:
             p.join(timeout=5)
+        pool.shutdown(wait=False)
         raise
     pool.shutdown(wait=True)
 
