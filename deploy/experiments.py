@@ -886,8 +886,8 @@ register(Experiment(
     presets={
         "smoke": {**_LOG_BASE, "robots": 4, "arena": 3.0, "carriers": [1, 2], "v_agg": 0.01, "duration": 5.0,
                   "seeds": 1},
-        "quick": {**_LOG_BASE, "carriers": [2, 6, 10], "v_agg": 0.01, "duration": 400.0, "seeds": 3},
-        "full": {**_LOG_BASE, "carriers": [1, 2, 4, 6, 8, 10], "v_agg": 0.01, "duration": 400.0, "seeds": 50},
+        "quick": {**_LOG_BASE, "carriers": [2, 5, 10], "v_agg": 0.01, "duration": 400.0, "seeds": 3},
+        "full": {**_LOG_BASE, "carriers": [1, 2, 5, 8, 10], "v_agg": 0.01, "duration": 400.0, "seeds": 50},
     },
     specs=_log_specs,
     rows=_log_rows_for(0.5),
