@@ -35,6 +35,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dask-address", default=None,
                    help="scheduler of an existing Dask cluster, e.g. tcp://host:8786 (default: a LocalCluster)")
     p.add_argument("--retry-failed", action="store_true", help="rerun the runs the cache holds as failed")
+    p.add_argument("--cached-only", action="store_true",
+                   help="run nothing: write the CSV, PNG and row from the runs already in the cache")
     p.add_argument("--out", default="docs/results", help="directory for NAME/PRESET.csv and .png")
     p.add_argument("--results-md", default="docs/results.md", help="the results page whose row is updated ('' for none)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the text summary")
@@ -63,7 +65,7 @@ def _command(args: argparse.Namespace, name: str) -> str:
 
 def run_experiment(args: argparse.Namespace, name: str) -> dict:
     from .experiments import get_experiment, parse_set, results_row, upsert_results_md, write_rows_csv
-    from .sweep import run_sweep
+    from .sweep import load_cached, run_sweep
 
     e = get_experiment(name)
     grid = e.grid(args.preset)
@@ -75,8 +77,14 @@ def run_experiment(args: argparse.Namespace, name: str) -> dict:
         grid["seeds"] = args.seeds
     specs = e.specs(grid)
     print(f"dsa experiment {name} ({args.preset}): {len(specs)} runs, cache {args.cache}", file=sys.stderr)
-    records = run_sweep(specs, args.cache, workers=args.workers, executor=args.executor,
-                        retry_failed=args.retry_failed, dask_address=args.dask_address)
+    if args.cached_only:
+        records = [r for r in (load_cached(Path(args.cache), s) for s in specs) if r is not None]
+    else:
+        records = run_sweep(specs, args.cache, workers=args.workers, executor=args.executor,
+                            retry_failed=args.retry_failed, dask_address=args.dask_address)
+    if not records:
+        from protocol.errors import SettingsError
+        raise SettingsError(f"no finished runs of {name} ({args.preset}) in {args.cache}")
     rows = e.rows(records)
     out_dir = Path(args.out) / name
     csv_path = out_dir / f"{args.preset}.csv"
@@ -91,9 +99,11 @@ def run_experiment(args: argparse.Namespace, name: str) -> dict:
     if args.results_md:
         md = Path(args.results_md)
         rel = [os.path.relpath(f, md.parent) for f in files]
-        upsert_results_md(md, results_row(e, args.preset, grid, ours, verdict, command, rel))
+        upsert_results_md(md, results_row(e, args.preset, grid, ours, verdict, command, rel,
+                                          runs=(len(records), len(specs))))
     failed = sum(1 for r in records if "error" in r)
-    return {"experiment": name, "preset": args.preset, "grid": grid, "runs": len(records), "failed": failed,
+    return {"experiment": name, "preset": args.preset, "grid": grid, "runs": len(records), "of": len(specs),
+            "failed": failed,
             "ours": ours, "verdict": verdict, "command": command, "files": [str(f) for f in files]}
 
 
@@ -113,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(outs[0] if len(outs) == 1 else outs))
         return 0
     for o in outs:
-        print(f"{o['experiment']} ({o['preset']}, {o['runs']} runs, {o['failed']} failed)")
+        print(f"{o['experiment']} ({o['preset']}, {o['runs']} of {o['of']} runs, {o['failed']} failed)")
         print(f"  ours:    {o['ours']}")
         print(f"  verdict: {o['verdict']}")
         print(f"  files:   {', '.join(o['files'])}")

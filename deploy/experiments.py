@@ -927,12 +927,13 @@ RESULTS_TABLE_HEAD = (
 
 
 def results_row(e: Experiment, preset: str, grid: Grid, ours: str, verdict: str, command: str,
-                files: Sequence[str]) -> str:
+                files: Sequence[str], runs: tuple[int, int] | None = None) -> str:
     tag = f"<!-- dsa-experiment:{e.name}:{preset} -->"
     links = ", ".join(f"[{Path(f).suffix[1:].upper() if not f.endswith('-snapshots.csv') else 'snapshots'}]({f})"
                       for f in files)
     cell = lambda s: s.replace("|", "\\|").replace("\n", " ")  # noqa: E731
-    return (f"| {e.figure}: `{e.name}`, {preset} preset, {grid.get('seeds')} seeds | {cell(e.claim)} | {cell(ours)} | "
+    done = "" if runs is None or runs[0] == runs[1] else f" (only {runs[0]} of {runs[1]} runs finished)"
+    return (f"| {e.figure}: `{e.name}`, {preset} preset, {grid.get('seeds')} seeds{done} | {cell(e.claim)} | {cell(ours)} | "
             f"{cell(verdict)} | `{command}`; {links} {tag} |")
 
 

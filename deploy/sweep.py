@@ -12,8 +12,8 @@ Rules:
 3. A failing run is recorded (its error and traceback, in the cache too) and the sweep goes
    on; failed runs are retried on the next sweep only with `retry_failed=True`. An
    interrupt (Ctrl-C) is not a failure: the pool stops, unfinished runs are not recorded.
-4. Executors: local processes by default (concurrent.futures, one per core, the most
-   expensive specs first); `dask` runs the same function on a Dask distributed cluster
+4. Executors: local processes by default (concurrent.futures, one per core; seed by seed,
+   the most expensive specs of a seed first); `dask` runs the same function on a Dask distributed cluster
    (deploy/dask_executor.py; docs/sweeps.md says why Dask). Both write the same cache.
 """
 
@@ -176,6 +176,13 @@ def load_cached(cache: Path, spec: Spec) -> dict | None:
         return None  # a torn file cannot happen (rule 2), but an unreadable one is simply rerun
 
 
+def _seed_of(spec: Spec) -> float:
+    try:
+        return float(spec.get("seed", 0))
+    except (TypeError, ValueError):
+        return 0.0
+
+
 def spec_cost(spec: Spec) -> float:
     """A rough relative cost of a run (robots x simulated seconds), to start big runs first."""
     return float(spec.get("robots", 10)) * float(spec.get("duration", 60.0))
@@ -202,7 +209,8 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
         else:
             records.append(None)
             todo.append(i)
-    todo.sort(key=lambda i: -spec_cost(specs[i]))  # stable: equal costs keep their order
+    # Seed by seed (an interrupted sweep leaves whole seeds), the most expensive first within one.
+    todo.sort(key=lambda i: (_seed_of(specs[i]), -spec_cost(specs[i])))
     show = sys.stderr.isatty() if progress is None else progress
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", file=sys.stderr,
                disable=not show, dynamic_ncols=True)

@@ -82,3 +82,12 @@ def test_list_and_unknown_names(capsys, tmp_path):
         assert name in out
     assert _run(tmp_path, "fig-99") == 2
     assert "unknown experiment 'fig-99'" in capsys.readouterr().err
+
+
+def test_cached_only_writes_from_what_is_done(tmp_path):
+    assert _run(tmp_path, "density", "--cached-only") == 2  # nothing cached yet: a one-line error
+    assert _run(tmp_path, "density") == 0
+    assert _run(tmp_path, "density", "--cached-only", "--seeds", "2") == 0  # seed 2 never ran
+    rows = list(csv.DictReader((tmp_path / "out" / "density" / "smoke.csv").open()))
+    assert len(rows) == 2 and {r["seed"] for r in rows} == {"1"}
+    assert "(only 2 of 4 runs finished)" in (tmp_path / "results.md").read_text()
