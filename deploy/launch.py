@@ -32,7 +32,7 @@ from typing import Any
 from protocol import session as zs
 from protocol.errors import SettingsError
 from world.core import World
-from world.server import ServerSettings, WorldServer
+from world.server import ServerSettings, WorldServer, announce_start
 
 from .inprocess import RunResult
 from .report import jsonable
@@ -214,7 +214,8 @@ def default_join_timeout(n_agents_processes: int) -> float:
 def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = LaunchOptions(),
            progress: Callable[[Any], None] | None = None,
            on_tick: Callable[[Any, dict], None] | None = None,
-           on_fleet: Callable[[AgentFleet], None] | None = None) -> tuple[RunResult, dict[str, Any]]:
+           on_fleet: Callable[[AgentFleet], None] | None = None,
+           announce: bool = True) -> tuple[RunResult, dict[str, Any]]:
     """Run one swarm: agents as processes, the world here. Returns (RunResult, world report).
 
     ``server.listen`` empty: a free port on 127.0.0.1 is chosen. ``server.mode == "client"``:
@@ -240,6 +241,8 @@ def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = 
         marks: dict[str, Any] = {}
 
         def on_start(srv: WorldServer) -> None:
+            if announce:
+                announce_start(srv)
             marks["cpu_world0"] = time.process_time()
             marks["agents0"] = {s["pid"]: s for s in fleet.stats()}
 
@@ -247,8 +250,16 @@ def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = 
             marks["cpu_world"] = time.process_time() - marks.get("cpu_world0", c_self0)
             marks["agents1"] = fleet.stats()
 
+        next_note = [time.monotonic() + 5.0]
+
+        def on_wait(srv: WorldServer) -> None:
+            fleet.check()
+            if announce and time.monotonic() > next_note[0]:
+                next_note[0] = time.monotonic() + 5.0
+                print(f"dsa run: {len(srv.joined)} of {len(srv.ids)} robots joined", file=sys.stderr, flush=True)
+
         with WorldServer(world, server, run_config(settings)) as srv:
-            report = srv.run(progress=progress, on_tick=on_tick, on_wait=fleet.check, on_start=on_start,
+            report = srv.run(progress=progress, on_tick=on_tick, on_wait=on_wait, on_start=on_start,
                              on_finish=on_finish)
         cpu_world = marks["cpu_world"]
         agents1 = marks["agents1"]

@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from world.core import World
-    from world.server import serve, server_settings_from_args
+    from world.server import announce_start, serve, server_settings_from_args
 
     from .inprocess import RunResult
     from .launch import run_config, summary_extra
@@ -47,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
           f"{'listening on' if server.mode == 'router' else 'connecting to'} {eps}; waiting for agents",
           file=sys.stderr, flush=True)
     with RunProgress(settings.duration, args.progress) as bar:
-        report = serve(world, server, run_config(settings), progress=lambda pr: bar.update(pr.t, pr.r_error))
+        report = serve(world, server, run_config(settings), progress=lambda pr: bar.update(pr.t, pr.r_error),
+                       on_start=announce_start)
     result = RunResult(settings, world, None, report["zenoh"]["wall_run_s"], summary_extra(report))
     summary = result.summary()
     if args.out:

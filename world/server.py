@@ -672,6 +672,15 @@ def _parse_kv(items: Sequence[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
+def announce_start(server: WorldServer) -> None:
+    """One stderr line when tick 0 starts: who joined, who is absent."""
+    n, j = len(server.ids), len(server.joined)
+    absent = f" (absent: {_ranges(server.absent_at_start)}; they join when their agents appear)" \
+        if server.absent_at_start else ""
+    print(f"world: starting, {j} of {n} robots joined in {server.wall_join:.1f} s{absent}",
+          file=sys.stderr, flush=True)
+
+
 def progress_line(p: Progress) -> str:
     r = "-" if p.r_error is None else f"{p.r_error:.4f}"
     return (f"t={p.t:7.1f} s, tick {p.tick}/{p.ticks}  r_error={r} m  rtf={p.rtf:5.1f}x  "
@@ -735,7 +744,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def serve(world: Any, settings: ServerSettings, run_config: dict[str, Any],
-          progress: Callable[[Progress], None] | None = None) -> dict[str, Any]:
+          progress: Callable[[Progress], None] | None = None,
+          on_start: Callable[[WorldServer], None] | None = None) -> dict[str, Any]:
     """Run one world over Zenoh to the end and return its report. SIGTERM acts like Ctrl-C;
     the session is closed on every exit path."""
     old = signal.getsignal(signal.SIGTERM)
@@ -748,7 +758,7 @@ def serve(world: Any, settings: ServerSettings, run_config: dict[str, Any],
         signal.signal(signal.SIGTERM, on_term)
     try:
         with WorldServer(world, settings, run_config) as server:
-            return server.run(progress)
+            return server.run(progress, on_start=on_start if on_start is not None else announce_start)
     finally:
         if in_main:
             signal.signal(signal.SIGTERM, old)
