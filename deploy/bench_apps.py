@@ -1,0 +1,212 @@
+"""`dsa bench apps`: the paper's two applications over seeds (in-process, parallel, cached).
+
+Shapes (paper: "150 robots, 7.5 m arena, each shape forms in about 40 s"): DSA-SF with the
+default schedule, one shape every --shape-interval seconds on the shared clock; for every
+shape occurrence that starts after the whole swarm reports `converged` and runs its full
+interval, the world's time to form it (the rise time of the true in-shape fraction from the
+random-placement level to 80 % of the way to its steady level; docs/decisions.md, "Shape
+metrics"). Logistics (paper: "s_error about 0.04 m with static carriers; DSA-KE beats DSA-RW,
+by 38 % at 10 carriers and 0.01 m/s"): 10 robots in the 5 m arena with 10 carriers, DSA-RW
+and DSA-KE at v_agg 0 and 0.01 m/s; s_error is the mean after the warm-up (the later of
+t_conv and every robot converged). Same seed = same placement and the same carrier moves for
+rw and ke, so the ke/rw ratio is also taken per seed. Prints medians and [p25, p75].
+
+Cost (in-process runner, one core each): a 150-robot shapes run does about 1-2x real time on a
+loaded 2-core machine, 10-robot logistics runs about 15-30x. --quick: 2 shape seeds x 3 shapes
+(about 400 simulated s each) and 6 logistics seeds x 600 s. Full (default): 5 shape seeds x 6
+shapes (760 s each: 6 CPU-hours at 1.5x... see --help of the options) and 20 logistics seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+
+import numpy as np
+
+from protocol import shapes as shape_lib
+from protocol.errors import SettingsError
+
+from .sweep import results_only, run_sweep
+
+PRESETS = {
+    # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
+    "quick": {"shape_seeds": 2, "shapes": "circle,horizontal_bar,cross", "shape_duration": 400.0,
+              "logistics_seeds": 6, "logistics_duration": 600.0},
+    "full": {"shape_seeds": 5, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 760.0,
+             "logistics_seeds": 20, "logistics_duration": 600.0},
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true", help="the quick preset (see the module doc)")
+    p.add_argument("--parts", default="shapes,logistics", help="comma list of: shapes, logistics")
+    p.add_argument("--seeds", type=int, default=None, help="seeds for both parts (default: the preset's)")
+    p.add_argument("--shape-seeds", type=int, default=None)
+    p.add_argument("--logistics-seeds", type=int, default=None)
+    p.add_argument("--shapes", default=None, help="shape schedule (default: the preset's)")
+    p.add_argument("--shape-interval", type=float, default=60.0, help="seconds each shape is held")
+    p.add_argument("--shape-duration", type=float, default=None, help="simulated seconds per shapes run")
+    p.add_argument("--shape-robots", type=int, default=150)
+    p.add_argument("--shape-arena", type=float, default=7.5)
+    p.add_argument("--logistics-duration", type=float, default=None, help="simulated seconds per logistics run")
+    p.add_argument("--carriers", type=int, default=10)
+    p.add_argument("--v-agg", default="0,0.01", help="comma list of aggregate carrier speeds [m/s]")
+    p.add_argument("--workers", type=int, default=2, help="parallel runs (this machine: 2 at most)")
+    p.add_argument("--cache", default=None, help="sweep cache directory (default: a temporary one)")
+    p.add_argument("--json", action="store_true")
+
+
+def _stats(xs) -> dict:
+    a = np.array([np.nan if x is None else x for x in xs], dtype=float)
+    ok = a[np.isfinite(a)]
+    if not len(ok):
+        return {"median": None, "p25": None, "p75": None, "n": 0}
+    return {"median": float(np.median(ok)), "p25": float(np.percentile(ok, 25)),
+            "p75": float(np.percentile(ok, 75)), "n": int(len(ok))}
+
+
+def _cfg(args: argparse.Namespace) -> dict:
+    c = dict(PRESETS["quick" if args.quick else "full"])
+    for k in ("shapes", "shape_duration", "logistics_duration"):
+        if getattr(args, k) is not None:
+            c[k] = getattr(args, k)
+    for k in ("shape_seeds", "logistics_seeds"):
+        v = getattr(args, k) if getattr(args, k) is not None else args.seeds
+        if v is not None:
+            c[k] = v
+    shape_lib.parse_schedule(c["shapes"])  # fail at start on a bad schedule
+    return c
+
+
+def shape_specs(c: dict, args: argparse.Namespace) -> list[dict]:
+    return [{"scenario": "shapes", "seed": s, "duration": c["shape_duration"], "robots": args.shape_robots,
+             "arena": args.shape_arena, "shapes": c["shapes"], "shape_interval": args.shape_interval}
+            for s in range(1, c["shape_seeds"] + 1)]
+
+
+def logistics_specs(c: dict, args: argparse.Namespace, speeds: list[float]) -> list[dict]:
+    return [{"scenario": "logistics", "seed": s, "duration": c["logistics_duration"], "behaviour": b,
+             "carriers": args.carriers, "v_agg": v}
+            for v in speeds for b in ("rw", "ke") for s in range(1, c["logistics_seeds"] + 1)]
+
+
+def summarise_shapes(results: list[dict]) -> dict:
+    """Per shape name: time to form over the scored occurrences of every run."""
+    by: dict[str, dict] = {}
+    for r in results:
+        for o in r.get("shape_formation") or []:
+            d = by.setdefault(o["name"], {"t_form": [], "steady": [], "random": [], "scored": 0, "formed": 0})
+            # scored: the whole swarm was converged when the shape came in, and it ran its full interval
+            if not o["complete"] or o["t_from_s"] is None or o["t_from_s"] > o["t_start_s"]:
+                continue
+            d["scored"] += 1
+            d["steady"].append(o["fraction_steady"])
+            d["random"].append(o["fraction_random"])
+            if o["t_form_s"] is not None:
+                d["formed"] += 1
+                d["t_form"].append(o["t_form_s"])
+    out = {name: {"t_form_s": _stats(d["t_form"]), "fraction_steady": _stats(d["steady"]),
+                  "fraction_random": _stats(d["random"]), "scored": d["scored"], "formed": d["formed"]}
+           for name, d in by.items()}
+    out["_runs"] = {"runs": len(results), "t_all_converged_s": _stats([r.get("t_all_converged_s") for r in results]),
+                    "t_conv_s": _stats([r.get("t_conv_s") for r in results]),
+                    "rtf": _stats([r.get("rtf") for r in results])}
+    return out
+
+
+def summarise_logistics(results: list[dict], speeds: list[float]) -> dict:
+    out: dict = {}
+    for v in speeds:
+        row: dict = {}
+        per = {b: {r["spec"]["seed"]: r for r in results
+                   if r["spec"]["behaviour"] == b and r["spec"]["v_agg"] == v} for b in ("rw", "ke")}
+        for b in ("rw", "ke"):
+            rs = list(per[b].values())
+            row[b] = {"s_error_m": _stats([r.get("s_error_mean_m") for r in rs]),
+                      "warmup_end_s": _stats([r.get("s_error_warmup_end_s") for r in rs]),
+                      "no_warmup_end": sum(1 for r in rs if r.get("s_error_mean_m") is None), "runs": len(rs)}
+        ratios = [per["ke"][s]["s_error_mean_m"] / per["rw"][s]["s_error_mean_m"] for s in per["ke"]
+                  if s in per["rw"] and per["ke"][s].get("s_error_mean_m") and per["rw"][s].get("s_error_mean_m")]
+        row["ke_over_rw_per_seed"] = _stats(ratios)
+        m_rw, m_ke = row["rw"]["s_error_m"]["median"], row["ke"]["s_error_m"]["median"]
+        row["ke_improvement_of_medians"] = None if not (m_rw and m_ke) else 1.0 - m_ke / m_rw
+        out[str(v)] = row
+    return out
+
+
+def _fmt(s: dict, unit: str = "", digits: int = 3) -> str:
+    if s["median"] is None:
+        return "-"
+    return f"{s['median']:.{digits}f}{unit} [{s['p25']:.{digits}f}, {s['p75']:.{digits}f}] (n={s['n']})"
+
+
+def run(args: argparse.Namespace) -> int:
+    parts = [x.strip() for x in args.parts.split(",") if x.strip()]
+    for x in parts:
+        if x not in ("shapes", "logistics"):
+            raise SettingsError(f"unknown part '{x}': choose from shapes, logistics")
+    if args.workers < 1:
+        raise SettingsError(f"--workers must be >= 1, not {args.workers}")
+    try:
+        speeds = [float(v) for v in args.v_agg.split(",") if v.strip()]
+    except ValueError:
+        raise SettingsError(f"--v-agg must be a comma list of numbers, not '{args.v_agg}'") from None
+    c = _cfg(args)
+    cache = args.cache or tempfile.mkdtemp(prefix="dsa-bench-apps-")
+    out: dict = {"settings": {**c, "shape_interval_s": args.shape_interval, "shape_robots": args.shape_robots,
+                              "shape_arena_m": args.shape_arena, "carriers": args.carriers, "v_agg": speeds,
+                              "cache": cache}}
+    specs: list[dict] = []
+    if "shapes" in parts:
+        specs += shape_specs(c, args)
+    if "logistics" in parts:
+        specs += logistics_specs(c, args, speeds)
+    records = run_sweep(specs, cache, workers=args.workers)
+    failed = [r for r in records if "error" in r]
+    results = results_only(records)
+    if "shapes" in parts:
+        out["shapes"] = summarise_shapes([r for r in results if r["spec"]["scenario"] == "shapes"])
+    if "logistics" in parts:
+        out["logistics"] = summarise_logistics([r for r in results if r["spec"]["scenario"] == "logistics"], speeds)
+    out["failed"] = [{"spec": r["spec"], "error": r["error"]} for r in failed]
+    if args.json:
+        print(json.dumps(out))
+        return 1 if failed else 0
+    _print(out, args)
+    return 1 if failed else 0
+
+
+def _print(out: dict, args: argparse.Namespace) -> None:
+    st = out["settings"]
+    print("median [p25, p75] (n) over seeds")
+    if "shapes" in out:
+        sh = out["shapes"]
+        meta = sh.pop("_runs")
+        print(f"\nshapes: {st['shape_robots']} robots, {st['shape_arena_m']:g} m arena, {st['shape_seeds']} seeds, "
+              f"{st['shape_interval_s']:g} s per shape, {st['shape_duration']:g} s runs (paper: about 40 s each)")
+        print(f"  swarm all converged at   {_fmt(meta['t_all_converged_s'], ' s', 1)}")
+        print(f"  t_conv                   {_fmt(meta['t_conv_s'], ' s', 1)}")
+        print(f"  real-time factor         {_fmt(meta['rtf'], 'x', 1)}")
+        print(f"  {'shape':16s} {'formed/scored':>13s}  {'time to form [s]':32s} {'in-shape: random':24s} steady")
+        for name, d in sh.items():
+            print(f"  {name:16s} {d['formed']:>6d}/{d['scored']:<6d}  {_fmt(d['t_form_s'], '', 1):32s} "
+                  f"{_fmt(d['fraction_random'], '', 2):24s} {_fmt(d['fraction_steady'], '', 2)}")
+        sh["_runs"] = meta
+    if "logistics" in out:
+        print(f"\nlogistics: 10 robots, 5 m arena, {st['carriers']} carriers, {st['logistics_seeds']} seeds, "
+              f"{st['logistics_duration']:g} s runs; s_error mean after warm-up "
+              "(paper: about 0.04 m static; ke 38 % below rw at 0.01 m/s)")
+        for v, row in out["logistics"].items():
+            imp = row["ke_improvement_of_medians"]
+            print(f"  v_agg {float(v):g} m/s")
+            for b in ("rw", "ke"):
+                print(f"    {b}  s_error {_fmt(row[b]['s_error_m'], ' m')}  warm-up ends "
+                      f"{_fmt(row[b]['warmup_end_s'], ' s', 0)}"
+                      + (f"  ({row[b]['no_warmup_end']} runs never warmed up)" if row[b]["no_warmup_end"] else ""))
+            print(f"    ke below rw: {'-' if imp is None else f'{100 * imp:.0f} %'} (medians); "
+                  f"ke/rw per seed {_fmt(row['ke_over_rw_per_seed'], '', 2)}")
+    if out["failed"]:
+        print(f"\n{len(out['failed'])} runs failed, e.g.: {out['failed'][0]['error']}")
+    print(f"\ncache: {st['cache']}")
