@@ -1,0 +1,86 @@
+"""`dsa run` over Zenoh: bit-identical to `dsa sim` in lockstep, realtime works, nothing is
+left behind on Ctrl-C, SIGTERM or when the launcher itself is killed."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+
+from tests.zenoh_helpers import Procs, alive, children_of, comparable, dsa, read_csv, wait_for
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def procs():
+    ps = Procs()
+    try:
+        yield ps
+    finally:
+        ps.kill_all()
+
+
+@pytest.mark.parametrize("per_process", [1, 3])
+def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process):
+    args = ["--robots", "6", "--duration", "30", "--seed", "3"]
+    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(per_process))
+    sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
+    r, s = json.loads(run.stdout), json.loads(sim.stdout)
+    assert r["backend"] == "zenoh" and s["backend"] == "inprocess"
+    assert comparable(r) == comparable(s)
+    assert r["r_error_m"] == s["r_error_m"] and r["bandwidth_bytes_per_s_per_robot"] == s["bandwidth_bytes_per_s_per_robot"]
+    for name in ("robots.csv", "timeseries.csv"):
+        assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
+    z = r["zenoh"]
+    assert z["agent_processes"] == -(-6 // per_process)
+    assert z["frames_out"] == z["commands_in"] == 6 * 1800
+    assert z["cmd_timeouts"] == 0 and z["garbage_dropped_by_world"] == {"cmd": 0, "other": 0}
+    assert z["zenoh_bytes_per_s_per_robot"] > r["bandwidth_bytes_per_s_per_robot"] > 0
+    assert z["agent_exit_codes"] == [0]
+
+
+def test_summary_table_has_the_sim_rows_and_the_zenoh_rows():
+    out = dsa("run", "--robots", "3", "--duration", "3", "--seed", "1").stdout
+    for label in ("r_error final", "bandwidth [B/s/robot]", "zenoh carried [B/s/robot]", "real-time factor"):
+        assert label in out, out
+
+
+def test_realtime_clock_runs_at_wall_speed_and_reports_lateness():
+    t0 = time.monotonic()
+    r = json.loads(dsa("run", "--robots", "4", "--duration", "5", "--clock", "realtime", "--json").stdout)
+    z = r["zenoh"]
+    assert r["ticks"] == 300 and z["clock"] == "realtime"
+    assert 4.5 < z["wall_run_s"] < 30 and time.monotonic() - t0 >= 5
+    for k in ("late_commands", "late_ticks_max", "missed_commands", "overrun_ticks"):
+        assert k in z
+    assert "late_commands" in r
+
+
+def _start_run(procs: Procs, tmp_path, n: int, *extra: str):
+    p = procs.start(["-m", "deploy.cli", "run", "--robots", str(n), "--duration", "3000", *extra], tmp_path, "run")
+    wait_for(lambda: "world: starting" in p.stderr(), 240, "dsa run to start ticking")
+    kids = children_of(p.pid)
+    assert len(kids) >= n, kids
+    return p, kids
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupt_leaves_no_process_behind(procs, tmp_path, sig):
+    p, kids = _start_run(procs, tmp_path, 4)
+    time.sleep(1.0)
+    p.signal(sig)
+    assert p.wait(timeout=60) == 130, p.stderr()
+    wait_for(lambda: not any(alive(k) for k in kids), 30, "every agent process to exit")
+
+
+def test_launcher_killed_hard_agents_exit_by_themselves(procs, tmp_path):
+    """SIGKILL leaves the launcher no chance to clean up: the agents see the world's liveliness
+    token vanish and exit on their own."""
+    p, kids = _start_run(procs, tmp_path, 3)
+    time.sleep(1.0)
+    p.signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    wait_for(lambda: not any(alive(k) for k in kids), 60, "every agent process to exit")
