@@ -127,7 +127,8 @@ def default_blueprint(params: WorldParams | None = None, *, graphs: bool = False
         return rrb.TimeSeriesView(name=name, origin=origin, axis_x=whole,
                                   plot_legend=rrb.PlotLegend("RightTop", visible=legend))
 
-    contents = ["+ world/**", "- world/robots/*/graph/**"]
+    n = params.n_robots if params is not None else 0
+    contents = ["+ world/**", *(f"- world/robots/{i}/graph/**" for i in range(n))]  # no mid-path wildcards
     arena = rrb.Spatial2DView(name="arena (world frame, y up)", origin="/", contents=contents,
                               visual_bounds=rrb.VisualBounds2D(x_range=[-half, half], y_range=[-half, half]))
     plots: list[Any] = [
@@ -144,8 +145,8 @@ def default_blueprint(params: WorldParams | None = None, *, graphs: bool = False
         plots.append(plot("s_error [m]", "plots/s_error"))
     left: Any = arena
     if graphs:
-        left = rrb.Vertical(arena, rrb.GraphView(name="local factor graphs", origin="world/robots",
-                                                 contents=["+ world/robots/*/graph/**"]), row_shares=[3, 1])
+        left = rrb.Vertical(arena, rrb.GraphView(name="local factor graphs (swarm frames)", origin="world/robots"),
+                            row_shares=[3, 1])
     return rrb.Blueprint(
         rrb.Horizontal(left, rrb.Vertical(*plots), column_shares=[3, 2]),
         rrb.TimePanel(timeline="sim_time", state="collapsed"),
@@ -515,10 +516,15 @@ class Recorder:
             self.rec.disconnect()
 
 
+GRAPH_SCALE = 100.0
+"""UI points per metre for the factor-graph view (GraphView positions are not scene metres)."""
+
+
 def log_graph(rec: rr.RecordingStream, graph: Mapping[str, Any], tick: int, dt: float) -> None:
     """One robot's local factor graph (Firmware.export_graph()) under world/robots/<id>/graph.
 
-    Nodes: own variables "x<ts>" placed at their belief mean [m; the robot's swarm frame],
+    Nodes: own variables "x<ts>" placed at their belief mean (the robot's swarm frame, scaled
+    by GRAPH_SCALE),
     remote variables "r<peer>.x<ts>" at own mean + z of the observation factor, and one
     "prior" node per anchor. Edges: odometry (x_a - x_b), observation (x - r<peer>.x), prior.
     Any process may call this (an agent process in `dsa run` opens its own stream with the
@@ -559,8 +565,9 @@ def log_graph(rec: rr.RecordingStream, graph: Mapping[str, Any], tick: int, dt: 
     rec.set_time("tick", sequence=tick)
     rec.set_time("sim_time", duration=tick * dt)
     path = f"world/robots/{rid}/graph"
-    rec.log(path, rr.GraphNodes(ids, positions=np.array(xy).reshape(-1, 2), labels=labels, show_labels=False,
-                                radii=0.03),
+    # GraphView positions are UI points, y down: 1 m -> GRAPH_SCALE points, y mirrored
+    xy_ui = np.array(xy, dtype=np.float64).reshape(-1, 2) * [GRAPH_SCALE, -GRAPH_SCALE]
+    rec.log(path, rr.GraphNodes(ids, positions=xy_ui, labels=labels, show_labels=False, radii=4.0),
             rr.GraphEdges(edges, graph_type="undirected"))
 
 
