@@ -11,10 +11,14 @@ and DSA-KE at v_agg 0 and 0.01 m/s; s_error is the mean after the warm-up (the l
 t_conv and every robot converged). Same seed = same placement and the same carrier moves for
 rw and ke, so the ke/rw ratio is also taken per seed. Prints medians and [p25, p75].
 
-Cost (in-process runner, one core each): a 150-robot shapes run does about 1-2x real time on a
-loaded 2-core machine, 10-robot logistics runs about 15-30x. --quick: 2 shape seeds x 3 shapes
-(about 400 simulated s each) and 6 logistics seeds x 600 s. Full (default): 5 shape seeds x 6
-shapes (760 s each: 6 CPU-hours at 1.5x... see --help of the options) and 20 logistics seeds.
+Cost (in-process runner, one core per run). 150 robots converge slowly: in a 7.5 m arena
+r_error falls below 0.1 m only after about 240 s and the robots' proxy flags (3 x t_met_half,
+meeting 76 robots) take 400-700 s, so a shapes run must be long and only the shape
+occurrences after that are scored. A 150-robot run does 1-3x real time per core (0.7x on a
+2-core machine loaded by other sweeps); 10-robot logistics runs 15-35x.
+--quick: 2 shape seeds x 900 s (the default schedule cycles every 6 x 60 s, so about 3-6
+scored occurrences per run), 6 logistics seeds x 600 s x 4 variants: about 30 CPU-minutes.
+Full (default): 5 shape seeds x 1200 s and 20 logistics seeds: about 3 CPU-hours.
 """
 
 from __future__ import annotations
@@ -32,9 +36,9 @@ from .sweep import results_only, run_sweep
 
 PRESETS = {
     # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
-    "quick": {"shape_seeds": 2, "shapes": "circle,horizontal_bar,cross", "shape_duration": 400.0,
+    "quick": {"shape_seeds": 2, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 900.0,
               "logistics_seeds": 6, "logistics_duration": 600.0},
-    "full": {"shape_seeds": 5, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 760.0,
+    "full": {"shape_seeds": 5, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 1200.0,
              "logistics_seeds": 20, "logistics_duration": 600.0},
 }
 
