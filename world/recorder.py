@@ -78,8 +78,8 @@ import rerun.blueprint as rrb
 
 from protocol import paper
 from protocol.frames import Command, Telemetry
-from world.params import WorldParams
 from protocol.wire import HEADER_SIZE, MessageType
+from world.params import WorldParams
 from world.radio import MALFORMED, TYPE_NAMES
 
 APPLICATION_ID = "dsa_swarm"
@@ -249,9 +249,10 @@ class Recorder:
                                                                   draw_order=11.0), static=True)
         m = p.n_carriers
         if m:
+            colour = [_CARRIER_COLOURS[c % len(_CARRIER_COLOURS)] for c in range(m)]
             rec.log("world/carriers", rr.AnnotationContext(
-                [rr.ClassDescription(info=rr.AnnotationInfo(c, f"carrier {c}", _CARRIER_COLOURS[c % len(_CARRIER_COLOURS)]))
-                 for c in range(m)]), static=True)
+                [rr.ClassDescription(info=rr.AnnotationInfo(c, f"carrier {c}", colour[c])) for c in range(m)]),
+                static=True)
             hs = 0.5 * p.carrier_size
             rec.log("world/carriers/truth", rr.Boxes2D.from_fields(
                 half_sizes=[[hs, hs]] * m, class_ids=list(range(m)), radii=0.015, draw_order=5.0), static=True)
