@@ -69,10 +69,10 @@ def test_small_logistics_run_with_static_carriers_reaches_a_low_s_error():
     estimates, mapped through each robot's own frame, are a few centimetres off (paper:
     about 0.04 m). A sign error in the sighting, a wrong merge or a frame that does not
     converge gives tens of centimetres."""
-    r = run_inprocess(make_settings("logistics", seed=3, duration=110))
+    r = run_inprocess(make_settings("logistics", seed=3, duration=90))
     res = r.summary()
     ts = r.world.timeseries()
-    assert res["t_conv_s"] is not None and res["t_conv_s"] < 90
+    assert res["t_conv_s"] is not None and res["t_conv_s"] < 75
     after = ts["t"] >= res["t_conv_s"]
     assert np.nanmean(ts["s_error"][after]) < 0.15
     assert np.nanmean(ts["s_error"][-100:]) < 0.08
