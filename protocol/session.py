@@ -17,11 +17,20 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import socket
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
-import zenoh
+RUNTIME = ", ".join(f"{name}: (worker_threads: 1)" for name in ("app", "acc", "tx", "rx", "net"))
+"""Zenoh's thread pools, one worker each (the default is 2 each): measured on 2 cores, a round
+trip costs ~55 us of CPU per side instead of ~140 us, because a message no longer hops
+between worker threads. Read by zenoh when the first session opens; ZENOH_RUNTIME in the
+environment overrides it (an empty value would make zenoh panic, so it is replaced)."""
+if not os.environ.get("ZENOH_RUNTIME", "").strip():
+    os.environ["ZENOH_RUNTIME"] = f"({RUNTIME})"
+
+import zenoh  # noqa: E402 -- after ZENOH_RUNTIME is set
 
 DEFAULT_PORT = 7447
 LOOPBACK = "127.0.0.1"
