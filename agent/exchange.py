@@ -18,7 +18,8 @@ from .gaussian import F32, Gaussian
 
 
 def _item(ts: int, g: Gaussian) -> WireItem:
-    return WireItem(ts, (float(g[0]), float(g[1])), float(g[2]), True)
+    ex, ey, lam = g.tolist()  # exact: every float32 is a float64
+    return WireItem(ts, (ex, ey), lam, True)
 
 
 def _gaussian(item: WireItem) -> Gaussian:

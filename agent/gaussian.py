@@ -46,7 +46,7 @@ def is_usable(g: Gaussian, epsilon: float, reference_lam: float = 0.0, relative:
     `reference_lam` and `relative` reject belief-minus-message results whose precision is
     below float32 rounding of the belief they came from: those are noise, not information.
     """
-    lam = float(g[2])
-    if not (math.isfinite(lam) and math.isfinite(float(g[0])) and math.isfinite(float(g[1]))):
-        return False
-    return lam > epsilon and lam > relative * reference_lam
+    ex, ey, lam = g.tolist()
+    # lam > epsilon is False for NaN; the eta checks catch inf/NaN information vectors.
+    return lam > epsilon and lam > relative * reference_lam and lam != math.inf \
+        and math.isfinite(ex) and math.isfinite(ey)
