@@ -38,6 +38,8 @@ from protocol import framecodec, keys
 from protocol import session as zs
 from protocol.wire import ProtocolError
 
+from protocol.frames import Command
+
 from .firmware import Firmware
 from .params import FirmwareParams
 
@@ -62,6 +64,9 @@ class AgentOptions:
     config_timeout: float = 60.0
     """How long to wait for the world's run config [s] (the world may start later)."""
     verbose: bool = False
+    batch: bool = False
+    """Batch the frames and commands of all robots of this process into one message each way
+    per tick (see BatchHost); needs a contiguous id range."""
     dispatch: str = "inline"
     """Where a tick frame is stepped: ``inline`` on Zenoh's receive thread (one wake-up fewer
     per tick: measured ~25% less CPU per agent), or ``loop``: handed to the asyncio loop with
@@ -119,8 +124,9 @@ class AgentNode:
 
     # --- lifecycle (blocking parts run in an executor thread) ------------------------------
 
-    def open(self, loop: asyncio.AbstractEventLoop) -> None:
-        """Open the session, fetch the config, build the firmware, declare everything."""
+    def open(self, loop: asyncio.AbstractEventLoop, token: bool = True) -> None:
+        """Open the session, fetch the config, build the firmware, declare everything
+        (the liveliness token last, and only with ``token``: see :meth:`declare_token`)."""
         self._loop = loop
         o = self.opts
         self.session = zs.open_session(zs.client_settings(o.connect, lease_ms=o.lease_ms,
@@ -142,7 +148,12 @@ class AgentNode:
         self._pub = s.declare_publisher(keys.cmd(self.swarm, self.id), express=True,
                                         congestion_control=zs.CongestionControl.BLOCK)
         self._keep.append(self._pub)
-        self._keep.append(s.liveliness().declare_token(keys.alive(self.swarm, self.id)))
+        if token:
+            self.declare_token()
+
+    def declare_token(self) -> None:
+        """Join: the world drives this robot once it sees the token."""
+        self._keep.append(self.session.liveliness().declare_token(keys.alive(self.swarm, self.id)))
 
     def close(self) -> None:
         zs.close(self.session)
@@ -187,6 +198,29 @@ class AgentNode:
         with self._lock:
             self._handle_locked(key, data)
 
+    def step(self, frame) -> Command | None:
+        """Step the firmware on a decoded frame (any thread); None if the frame is dropped."""
+        with self._lock:
+            return self._step_locked(frame)
+
+    def _step_locked(self, frame) -> Command | None:
+        st = self.stats
+        if frame.robot_id != self.id or frame.tick <= self.last_tick or self.error is not None:
+            st.garbage += 1
+            return None
+        self.last_tick = frame.tick
+        try:
+            cmd = self.firmware.step(frame)
+        except Exception as exc:  # a firmware bug: stop this robot, report, exit non-zero
+            self._fail(frame, exc)
+            return None
+        st.frames += 1
+        return cmd
+
+    def _fail(self, frame, exc: BaseException) -> None:
+        self.error = exc
+        self._end_threadsafe(f"firmware error at tick {frame.tick}: {type(exc).__name__}: {exc}")
+
     def _handle_locked(self, key: str, data: bytes) -> None:
         st = self.stats
         st.bytes_in += len(data)
@@ -196,18 +230,14 @@ class AgentNode:
             except ProtocolError:
                 st.garbage += 1
                 return
-            if frame.robot_id != self.id or frame.tick <= self.last_tick:
-                st.garbage += 1
+            cmd = self._step_locked(frame)
+            if cmd is None:
                 return
-            self.last_tick = frame.tick
             try:
-                cmd = self.firmware.step(frame)
                 out = framecodec.encode_command(cmd, st.garbage)
-            except Exception as exc:  # a firmware bug: stop this robot, report, exit non-zero
-                self.error = exc
-                self._end_threadsafe(f"firmware error at tick {frame.tick}: {type(exc).__name__}: {exc}")
+            except ProtocolError as exc:
+                self._fail(frame, exc)
                 return
-            st.frames += 1
             st.bytes_out += len(out)
             self._pub.put(out)
         elif key == self._control_key:
@@ -220,6 +250,60 @@ class AgentNode:
                 self._end_threadsafe(ctl.reason or "run ended")
         else:
             st.garbage += 1
+
+
+class BatchHost:
+    """The robots of one process, batched: the world sends all their frames in one message
+    (``htick/<first>``) and gets all their commands back in one (``hcmd/<first>``). Each
+    robot keeps its own session, firmware and liveliness token; the host rides on the first
+    robot's session. Needs a contiguous id range."""
+
+    def __init__(self, nodes: Sequence[AgentNode]) -> None:
+        ids = [n.id for n in nodes]
+        if ids != list(range(ids[0], ids[0] + len(ids))):
+            raise ValueError(f"--batch needs a contiguous id range (a-b), not {ids}")
+        self.nodes = {n.id: n for n in nodes}
+        self.first, self.last = ids[0], ids[-1]
+        self.garbage = 0
+        self._lock = threading.Lock()
+        self._pub = None
+        self._keep: list = []
+
+    def declare(self, session: zs.Session, swarm: str) -> None:
+        self._pub = session.declare_publisher(keys.host_cmd(swarm, self.first), express=True,
+                                              congestion_control=zs.CongestionControl.BLOCK)
+        self._keep.append(self._pub)
+        self._keep.append(session.declare_subscriber(keys.host_tick(swarm, self.first),
+                                                     zs.direct_callback(self._on_batch)))
+        self._keep.append(session.liveliness().declare_token(keys.host_alive(swarm, self.first, self.last)))
+
+    def _on_batch(self, sample: zs.Sample) -> None:
+        with self._lock:
+            try:
+                frames = framecodec.decode_tick_batch(zs.payload_bytes(sample))
+            except ProtocolError:
+                self.garbage += 1
+                return
+            cmds = []
+            for f in frames:
+                node = self.nodes.get(f.robot_id)
+                cmd = node.step(f) if node is not None else None
+                if cmd is None:
+                    self.garbage += node is None
+                    continue
+                cmds.append(cmd)
+            if not cmds:
+                return
+            garbage = self.garbage + sum(n.stats.garbage for n in self.nodes.values())
+            try:
+                out = framecodec.encode_command_batch(cmds, garbage)
+            except ProtocolError as exc:
+                self.nodes[cmds[0].robot_id]._fail(frames[0], exc)
+                return
+            self._pub.put(out)
+
+    def close(self) -> None:
+        self._keep.clear()
 
 
 async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
@@ -235,10 +319,11 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, on_signal, sig.name)
     nodes = [AgentNode(i, opts, done) for i in ids]
+    host = BatchHost(nodes) if opts.batch else None
     code = 0
     try:
         for node in nodes:
-            open_task = loop.run_in_executor(None, node.open, loop)
+            open_task = loop.run_in_executor(None, node.open, loop, host is None)
             waiter = asyncio.ensure_future(done.wait())
             finished, _ = await asyncio.wait({open_task, waiter}, return_when=asyncio.FIRST_COMPLETED)
             if open_task not in finished:  # signalled while opening
@@ -248,14 +333,22 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
                 break
             waiter.cancel()
             open_task.result()
-            if opts.verbose:
+            if opts.verbose and host is None:
                 _log(f"robot {node.id} joined swarm {opts.swarm!r}")
         else:
+            if host is not None:  # host token first, so the world batches from the first tick
+                host.declare(nodes[0].session, opts.swarm)
+                for node in nodes:
+                    node.declare_token()
+                if opts.verbose:
+                    _log(f"robots {host.first}-{host.last} joined swarm {opts.swarm!r} (batched)")
             await done.wait()
     except Exception as exc:  # noqa: BLE001 -- one line to stderr, non-zero exit
         _log(f"{type(exc).__name__}: {exc}")
         code = 1
     finally:
+        if host is not None:
+            host.close()
         for node in nodes:
             node.close()
         for node in nodes:
@@ -315,6 +408,9 @@ def add_arguments(parser) -> None:
                         help="wait this long [s] for the router and the world's run config")
     parser.add_argument("--dispatch", choices=DISPATCH, default="inline",
                         help="step frames on Zenoh's receive thread (inline) or on the asyncio loop")
+    parser.add_argument("--batch", action="store_true",
+                        help="one frame message and one command message per tick for all robots of this "
+                        "process (ids must be a range a-b); each robot keeps its own session and token")
     parser.add_argument("-v", "--verbose", action="store_true", help="log joins and counters to stderr")
 
 
@@ -322,10 +418,12 @@ def run_from_args(args) -> int:
     try:
         ids = [args.id] if args.id is not None else parse_ids(args.ids)
         keys.check_swarm(args.swarm)
+        if args.batch and ids != list(range(ids[0], ids[0] + len(ids))):
+            raise ValueError(f"--batch needs a contiguous id range such as {ids[0]}-{ids[0] + len(ids) - 1}")
     except ValueError as exc:
         _log(str(exc))
         return 2
     opts = AgentOptions(swarm=args.swarm, connect=tuple(args.connect or ()), lease_ms=args.lease_ms,
                         config_timeout=args.config_timeout, verbose=args.verbose,
-                        dispatch=args.dispatch)
+                        dispatch=args.dispatch, batch=args.batch)
     return main(ids, opts)

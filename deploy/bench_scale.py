@@ -6,7 +6,8 @@ by `dsa sim --json` with the same settings; both results are also checked for bi
 Arena sides keep the paper's density (0.4 robots per m^2) unless --arena is given.
 
     dsa bench scale                          # N = 10, 50, 100, 150 (one robot per process),
-                                             # and 150 with 10 robots per process
+                                             # 150 with 10 robots per process, and 150 with
+                                             # 10 and 25 per process batched (dsa run --batch)
     dsa bench scale --sizes 10,50 --shared 50:5,50:25 --duration 10
 
 What limits each figure (2 cores): every tick costs each agent process one Zenoh wake-up to
@@ -28,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_SIZES = "10,50,100,150"
-DEFAULT_SHARED = "150:10"
+DEFAULT_SHARED = "150:10,150:10b,150:25b"
 DENSITY = 0.4
 """Robots per m^2: the paper's 10 robots in 25 m^2."""
 
@@ -36,7 +37,8 @@ DENSITY = 0.4
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", default=DEFAULT_SIZES, help="swarm sizes run with one robot per agent process")
     p.add_argument("--shared", default=DEFAULT_SHARED,
-                   help="N:K cases with K robots per agent process, comma-separated ('' for none)")
+                   help="N:K cases with K robots per agent process, comma-separated; N:Kb batches their "
+                   "frames (dsa run --batch); '' for none")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per case")
     p.add_argument("--arena", type=float, default=None,
                    help="arena side [m] for every case (default: sqrt(N / 0.4), the paper's density)")
@@ -48,12 +50,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit per case [s]")
 
 
-def _cases(args: argparse.Namespace) -> list[tuple[int, int]]:
-    cases = [(int(n), 1) for n in str(args.sizes).split(",") if n.strip()]
+def _cases(args: argparse.Namespace) -> list[tuple[int, int, bool]]:
+    cases = [(int(n), 1, False) for n in str(args.sizes).split(",") if n.strip()]
     for item in str(args.shared).split(","):
-        if item.strip():
+        item = item.strip()
+        if item:
             n, _, k = item.partition(":")
-            cases.append((int(n), int(k or 1)))
+            batch = k.endswith("b")
+            cases.append((int(n), int(k.rstrip("b") or 1), batch))
     return cases
 
 
@@ -87,16 +91,18 @@ def bench_scale(args: argparse.Namespace) -> list[dict[str, Any]]:
     """Run every case; return one row per case (and print progress lines on stderr)."""
     rows: list[dict[str, Any]] = []
     sim_cache: dict[tuple[int, float], dict[str, Any]] = {}
-    for n, k in _cases(args):
+    for n, k, batch in _cases(args):
         arena = _arena(args, n)
         common = ["--robots", str(n), "--arena", str(arena), "--duration", str(args.duration),
                   "--seed", str(args.seed)]
-        print(f"bench scale: N={n} K={k} arena {arena} m ...", file=sys.stderr, flush=True)
+        print(f"bench scale: N={n} K={k}{' batched' if batch else ''} arena {arena} m ...", file=sys.stderr,
+              flush=True)
         t0 = time.monotonic()
-        row: dict[str, Any] = {"robots": n, "per_process": k, "processes": -(-n // k), "arena_m": arena,
-                               "clock": args.clock}
+        row: dict[str, Any] = {"robots": n, "per_process": k, "batch": batch, "processes": -(-n // k),
+                               "arena_m": arena, "clock": args.clock}
         try:
-            r = _dsa(["run", *common, "--clock", args.clock, "--agents-per-process", str(k)], args.timeout)
+            r = _dsa(["run", *common, "--clock", args.clock, "--agents-per-process", str(k),
+                      *(["--batch"] if batch else [])], args.timeout)
         except (RuntimeError, subprocess.TimeoutExpired) as exc:
             row["error"] = str(exc)[:200]
             rows.append(row)
@@ -141,12 +147,12 @@ def _f(v: Any, fmt: str) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     if isinstance(v, bool):
-        return "yes" if v else "NO"
+        return "yes" if v else "no"
     return fmt.format(v)
 
 
 COLUMNS = (
-    ("robots", "N", "{}"), ("per_process", "K", "{}"), ("processes", "procs", "{}"),
+    ("robots", "N", "{}"), ("per_process", "K", "{}"), ("batch", "batch", "{}"), ("processes", "procs", "{}"),
     ("rtf", "rtf", "{:.2f}x"), ("inprocess_rtf", "in-proc rtf", "{:.1f}x"),
     ("ratio_vs_inprocess", "ratio", "{:.3f}"),
     ("world_cpu_per_sim_s", "world CPU/sim s", "{:.3f}"),
@@ -161,7 +167,7 @@ COLUMNS = (
 
 def table(rows: list[dict[str, Any]]) -> str:
     head = [c[1] for c in COLUMNS]
-    body = [[_f(r.get(c[0]), c[2]) if "error" not in r or c[0] in ("robots", "per_process", "processes")
+    body = [[_f(r.get(c[0]), c[2]) if "error" not in r or c[0] in ("robots", "per_process", "batch", "processes")
              else "fail" for c in COLUMNS] for r in rows]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths))]

@@ -43,6 +43,8 @@ from .settings import RunSettings
 class LaunchOptions:
     agents_per_process: int = 1
     """Robots hosted by one agent process (each keeps its own Firmware and Zenoh session)."""
+    batch: bool = False
+    """Agent processes batch their robots' frames and commands (one message each way per tick)."""
     dispatch: str = "inline"
     """Agent frame dispatch: inline (on Zenoh's receive thread) or loop (asyncio)."""
     shutdown_timeout: float = 10.0
@@ -113,6 +115,8 @@ class AgentFleet:
             cmd += ["--connect", ep]
         if self.lease_ms is not None:
             cmd += ["--lease-ms", str(self.lease_ms)]
+        if self.opts.batch and len(ids) > 1:
+            cmd.append("--batch")
         return cmd
 
     def spawn(self) -> None:
@@ -274,6 +278,7 @@ def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = 
     z["agent_processes"] = len(fleet.procs)
     z["agents_per_process"] = opts.agents_per_process
     z["agent_dispatch"] = opts.dispatch
+    z["agent_batch"] = opts.batch
     z["cpu_world_run_s"] = cpu_world
     z["cpu_agents_run_s"] = sum(p["cpu_run_s"] for p in per_proc)
     z["cpu_agents_total_s"] = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)

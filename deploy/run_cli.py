@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("agent processes")
     g.add_argument("--agents-per-process", type=int, default=1, metavar="K",
                    help="robots per agent process (each keeps its own firmware and Zenoh session)")
+    g.add_argument("--batch", action="store_true",
+                   help="with K > 1: one frame message and one command message per agent process per tick "
+                   "(fewer Zenoh wake-ups; each robot keeps its own session and liveliness token)")
     g.add_argument("--agent-dispatch", choices=("inline", "loop"), default="inline",
                    help="agents step frames on Zenoh's receive thread (inline) or on their asyncio loop")
     g.add_argument("--agent-logs", metavar="DIR", help="keep the agents' stderr here (default: discarded)")
@@ -55,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     n_procs = len(chunk_ids(range(settings.world.n_robots), args.agents_per_process))
     join_timeout = args.join_timeout if args.join_timeout is not None else default_join_timeout(n_procs)
     server = server_settings_from_args(args, settings.duration, join_timeout=join_timeout, require_all=True)
-    opts = LaunchOptions(agents_per_process=args.agents_per_process, dispatch=args.agent_dispatch,
+    opts = LaunchOptions(agents_per_process=args.agents_per_process, dispatch=args.agent_dispatch, batch=args.batch,
                          log_dir=args.agent_logs)
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     recorder = None

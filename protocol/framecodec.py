@@ -23,6 +23,8 @@ Message layout (msgpack arrays, positional)::
                                                         agent's node has dropped so far
     [VERSION, KIND_CONTROL, SCHEMA, kind, reason]
     [VERSION, KIND_CONFIG,  SCHEMA, {run config}]   what the world serves to joining agents
+    [VERSION, KIND_TICK_BATCH,    SCHEMA, [tickframe, ...]]            the frames of one
+    [VERSION, KIND_COMMAND_BATCH, SCHEMA, [command, ...], garbage]     batching agent host
     dataclass  = [field0, field1, ...] in declaration order
     Vec2       = [x, y]; tuple[X, ...] = [X, ...]; X | None = X or nil; IntEnum = int
 """
@@ -52,6 +54,8 @@ KIND_TICK = 1
 KIND_COMMAND = 2
 KIND_CONTROL = 3
 KIND_CONFIG = 4
+KIND_TICK_BATCH = 5
+KIND_COMMAND_BATCH = 6
 
 MAX_MESSAGE_BYTES = 4 << 20
 """Largest message accepted [bytes]; a frame of 150 robots' packets is far below."""
@@ -476,3 +480,51 @@ def decode_config(data: bytes) -> dict[str, Any]:
         raise FrameError("config must be a map")
     _check_plain(msg[3], "config")
     return msg[3]
+
+
+# --- batches: the frames and commands of all robots of one batching agent host -------------
+
+
+def encode_tick_batch(frames_: list[TickFrame] | tuple[TickFrame, ...]) -> bytes:
+    if len(frames_) > MAX_ITEMS:
+        raise FrameError(f"more than {MAX_ITEMS} frames in a batch")
+    bodies = []
+    for f in frames_:
+        bodies.append(_enc_tick(f))
+        _check_tick(f)
+    return _pack([VERSION, KIND_TICK_BATCH, SCHEMA, bodies])
+
+
+def decode_tick_batch(data: bytes) -> tuple[TickFrame, ...]:
+    msg = _unpack(data, KIND_TICK_BATCH, 4)
+    if type(msg[3]) is not tuple:
+        raise FrameError("tick batch: expected an array of frames")
+    out = tuple(_dec_tick(b) for b in msg[3])
+    for f in out:
+        _check_tick(f)
+    return out
+
+
+def encode_command_batch(cmds: list[Command] | tuple[Command, ...], garbage: int = 0) -> bytes:
+    if len(cmds) > MAX_ITEMS:
+        raise FrameError(f"more than {MAX_ITEMS} commands in a batch")
+    bodies = []
+    for c in cmds:
+        bodies.append(_enc_cmd(c))
+        _check_cmd(c)
+    if isinstance(garbage, bool) or not isinstance(garbage, int) or not 0 <= garbage < _I64:
+        raise FrameError(f"garbage count {garbage!r} must be a non-negative int")
+    return _pack([VERSION, KIND_COMMAND_BATCH, SCHEMA, bodies, garbage])
+
+
+def decode_command_batch(data: bytes) -> tuple[tuple[Command, ...], int]:
+    msg = _unpack(data, KIND_COMMAND_BATCH, 5)
+    if type(msg[3]) is not tuple:
+        raise FrameError("command batch: expected an array of commands")
+    cmds = tuple(_dec_cmd(b) for b in msg[3])
+    for c in cmds:
+        _check_cmd(c)
+    garbage = msg[4]
+    if type(garbage) is not int or garbage < 0:
+        raise FrameError(f"garbage count {garbage!r} must be a non-negative int")
+    return cmds, garbage

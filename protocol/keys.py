@@ -17,6 +17,14 @@ Layout (``<id>`` is a robot id, a decimal integer 0..65535 without leading zeros
     dsa/<swarm>/alive/<id>     liveliness token of agent <id>
     dsa/<swarm>/world          liveliness token of the world process
     dsa/<swarm>/config         queryable of the world: the run config (seed, firmware settings)
+
+Batching agent hosts (one process running robots a..b, ``--batch``): each robot keeps its own
+session and ``alive/<id>`` token; in addition the host holds the liveliness token
+``host/<a>/<a>-<b>`` and the world sends the frames of all its robots as one message::
+
+    dsa/<swarm>/host/<a>/<a>-<b>   liveliness token of the host (its robots: a..b)
+    dsa/<swarm>/htick/<a>          world -> host    the TickFrames of its robots, one message
+    dsa/<swarm>/hcmd/<a>           host -> world    their Commands, one message
 """
 
 from __future__ import annotations
@@ -93,7 +101,7 @@ def config(swarm: str) -> str:
 def parse(swarm: str, key: str) -> tuple[str, int | None]:
     """Classify a concrete key of ``swarm``: ``(kind, robot_id)``.
 
-    kind is one of ``tick``, ``cmd``, ``alive`` (with an id), ``control``, ``world``,
+    kind is one of ``tick``, ``cmd``, ``alive``, ``htick``, ``hcmd`` (with an id), ``control``, ``world``,
     ``config`` (id None). Anything else, including keys of another swarm or a malformed id,
     raises :class:`KeyExprError`.
     """
@@ -103,7 +111,7 @@ def parse(swarm: str, key: str) -> tuple[str, int | None]:
     rest = key[len(pre):].split("/")
     if len(rest) == 1 and rest[0] in ("control", "world", "config"):
         return rest[0], None
-    if len(rest) == 2 and rest[0] in ("tick", "cmd", "alive") and _ID_RE.fullmatch(rest[1]):
+    if len(rest) == 2 and rest[0] in ("tick", "cmd", "alive", "htick", "hcmd") and _ID_RE.fullmatch(rest[1]):
         rid = int(rest[1])
         if rid <= MAX_ID:
             return rest[0], rid
@@ -116,3 +124,38 @@ def robot_of(swarm: str, key: str, kind: str) -> int:
     if k != kind or rid is None:
         raise KeyExprError(f"key {key!r} is not a {kind} key")
     return rid
+
+
+def host_alive(swarm: str, first: int, last: int) -> str:
+    check_id(first)
+    check_id(last)
+    if last < first:
+        raise KeyExprError(f"host range {first}-{last} is empty")
+    return f"{prefix(swarm)}/host/{first}/{first}-{last}"
+
+
+def host_alive_all(swarm: str) -> str:
+    return f"{prefix(swarm)}/host/*/*"
+
+
+def host_tick(swarm: str, first: int) -> str:
+    return f"{prefix(swarm)}/htick/{check_id(first)}"
+
+
+def host_cmd(swarm: str, first: int) -> str:
+    return f"{prefix(swarm)}/hcmd/{check_id(first)}"
+
+
+def parse_host(swarm: str, key: str) -> tuple[int, int, int]:
+    """``dsa/<swarm>/host/<a>/<a>-<b>`` -> (a, a, b); raises KeyExprError otherwise."""
+    pre = prefix(swarm) + "/host/"
+    if not isinstance(key, str) or not key.startswith(pre):
+        raise KeyExprError(f"key {key!r} is not a host token of swarm {swarm!r}")
+    parts = key[len(pre):].split("/")
+    if len(parts) == 2:
+        lo, sep, hi = parts[1].partition("-")
+        if sep and all(_ID_RE.fullmatch(x) for x in (parts[0], lo, hi)):
+            h, a, b = int(parts[0]), int(lo), int(hi)
+            if h == a <= b <= MAX_ID:
+                return h, a, b
+    raise KeyExprError(f"key {key!r} is not a valid host token")

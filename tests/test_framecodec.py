@@ -200,3 +200,21 @@ def test_encode_rejects_what_cannot_be_represented():
         fc.encode_command(Command(1, 1, ("fast", 0.0)))
     with pytest.raises(ProtocolError):
         fc.encode_config({"x": object()})
+
+
+@given(st.lists(frames, max_size=5), st.lists(commands, max_size=5), st.integers(0, 100))
+@settings(max_examples=100, deadline=None)
+def test_batches_round_trip(fs, cs, garbage):
+    assert fc.decode_tick_batch(fc.encode_tick_batch(fs)) == tuple(fs)
+    back, g = fc.decode_command_batch(fc.encode_command_batch(cs, garbage))
+    assert g == garbage and len(back) == len(cs) and all(_same(a, b) for a, b in zip(back, cs))
+
+
+def test_malformed_batches():
+    for data in (fc.encode_tick(FRAME), _raw([fc.VERSION, fc.KIND_TICK_BATCH, fc.SCHEMA, 3]),
+                 _raw([fc.VERSION, fc.KIND_TICK_BATCH, fc.SCHEMA, [_tick_body()[:-1]]])):
+        with pytest.raises(ProtocolError):
+            fc.decode_tick_batch(data)
+    for data in (fc.encode_command(CMD), _raw([fc.VERSION, fc.KIND_COMMAND_BATCH, fc.SCHEMA, [], -1])):
+        with pytest.raises(ProtocolError):
+            fc.decode_command_batch(data)

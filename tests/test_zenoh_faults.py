@@ -159,7 +159,9 @@ def _garbage_samples(swarm: str) -> list[tuple[str, bytes]]:
         (keys.tick(swarm, 0), junk(60)), (keys.tick(swarm, 2), wrong_robot), (keys.tick(swarm, 1), b"\x93\x01\x01\x01"),
         (keys.control(swarm), junk(10)), (keys.control(swarm), fc.encode_tick(TickFrame(0, 0, 0.0, 0.0, (0.0, 0.0)))),
         (keys.alive(swarm, 3), junk(8)), (keys.config(swarm), junk(8)), (f"{p}/foo/bar", junk(100)),
-        (keys.world_alive(swarm), junk(3)),
+        (keys.world_alive(swarm), junk(3)), (keys.host_tick(swarm, 0), junk(30)),
+        (keys.host_cmd(swarm, 0), fc.encode_command_batch([Command(0, 0, (0.0, 0.0))])),
+        (keys.host_cmd(swarm, 0), junk(30)),
     ]
 
 

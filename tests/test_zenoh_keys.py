@@ -49,3 +49,14 @@ def test_swarms_do_not_overlap():
     """No key of swarm a is matched by swarm ab's catch-all and vice versa (prefix is a full chunk)."""
     assert not keys.tick("a", 1).startswith(keys.prefix("ab") + "/")
     assert not keys.tick("ab", 1).startswith(keys.prefix("a") + "/")
+
+
+def test_host_keys():
+    assert keys.host_alive("s", 3, 7) == "dsa/s/host/3/3-7"
+    assert keys.parse_host("s", "dsa/s/host/3/3-7") == (3, 3, 7)
+    assert keys.host_tick("s", 3) == "dsa/s/htick/3" and keys.host_cmd("s", 3) == "dsa/s/hcmd/3"
+    for bad in ("dsa/s/host/3/4-7", "dsa/s/host/3/3-2", "dsa/s/host/3/3", "dsa/s/host/x/x-y", "dsa/t/host/3/3-7"):
+        with pytest.raises(keys.KeyExprError):
+            keys.parse_host("s", bad)
+    with pytest.raises(keys.KeyExprError):
+        keys.host_alive("s", 5, 4)

@@ -23,10 +23,11 @@ def procs():
         ps.kill_all()
 
 
-@pytest.mark.parametrize("per_process", [1, 3])
-def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process):
+@pytest.mark.parametrize("per_process,batch", [(1, False), (3, False), (3, True)])
+def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch):
     args = ["--robots", "6", "--duration", "30", "--seed", "3"]
-    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(per_process))
+    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(per_process),
+              *(["--batch"] if batch else []))
     sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
     r, s = json.loads(run.stdout), json.loads(sim.stdout)
     assert r["backend"] == "zenoh" and s["backend"] == "inprocess"
@@ -36,7 +37,8 @@ def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process):
         assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
     z = r["zenoh"]
     assert z["agent_processes"] == -(-6 // per_process)
-    assert z["frames_out"] == z["commands_in"] == 6 * 1800
+    assert z["frames_out"] == z["commands_in"] == (2 if batch else 6) * 1800  # messages: a batch is one
+    assert z["batching_hosts"] == (2 if batch else 0)
     assert z["cmd_timeouts"] == 0 and z["garbage_dropped_by_world"] == {"cmd": 0, "other": 0}
     assert z["zenoh_bytes_per_s_per_robot"] > r["bandwidth_bytes_per_s_per_robot"] > 0
     assert z["agent_exit_codes"] == [0]

@@ -188,6 +188,13 @@ class WorldServer:
         self.wall_join = 0.0
         self.wall_run = 0.0
         self._cmd_prefix = keys.prefix(self.swarm) + "/cmd/"
+        self._hcmd_prefix = keys.prefix(self.swarm) + "/hcmd/"
+        self._host_prefix = keys.prefix(self.swarm) + "/host/"
+        self.hosts: dict[int, frozenset[int]] = {}
+        """Batching agent hosts: first id -> its robots (under _lock)."""
+        self.host_of: dict[int, int] = {}
+        self.host_garbage: dict[int, int] = {}
+        self._host_pubs: dict[int, Any] = {}
         self._alive_prefix = keys.prefix(self.swarm) + "/alive/"
         self._world_key = keys.world_alive(self.swarm)
 
@@ -221,6 +228,8 @@ class WorldServer:
                                                allowed_origin=zs.Locality.REMOTE))
         self._keep.append(s.liveliness().declare_subscriber(
             keys.alive_all(self.swarm), zs.direct_callback(on_live), history=True))
+        self._keep.append(s.liveliness().declare_subscriber(
+            keys.host_alive_all(self.swarm), zs.direct_callback(on_live), history=True))
         self._keep.append(s.declare_queryable(cfg_key, zs.direct_callback(on_query)))
         for rid in self.ids:
             self._pubs[rid] = s.declare_publisher(keys.tick(self.swarm, rid), express=False,
@@ -249,6 +258,7 @@ class WorldServer:
             time.sleep(0.05)  # let the express message leave before the links close
         self._keep.clear()
         self._pubs.clear()
+        self._host_pubs.clear()
         zs.close(self.session)
         self.session = None
 
@@ -266,48 +276,73 @@ class WorldServer:
         key = str(sample.key_expr)
         data = sample.payload.to_bytes()
         c = self.c
-        if not key.startswith(self._cmd_prefix):
+        if key.startswith(self._cmd_prefix):
+            rid = self._id_from(key, self._cmd_prefix)
+            try:
+                cmd, agent_garbage = framecodec.decode_command_report(data)
+            except ProtocolError:
+                cmd = None
+            with self._lock:
+                c.commands_in += 1
+                c.command_bytes_in += len(data)
+                if cmd is None or rid is None or cmd.robot_id != rid:
+                    c.garbage["cmd"] += 1
+                    return
+                if agent_garbage > self.agent_garbage.get(rid, 0):
+                    self.agent_garbage[rid] = agent_garbage
+                self._file(rid, cmd)
+        elif key.startswith(self._hcmd_prefix):
+            h = self._id_from(key, self._hcmd_prefix)
+            try:
+                cmds, agent_garbage = framecodec.decode_command_batch(data)
+            except ProtocolError:
+                cmds = None
+            with self._lock:
+                c.commands_in += 1
+                c.command_bytes_in += len(data)
+                members = self.hosts.get(h) if h is not None else None
+                if cmds is None or members is None:
+                    c.garbage["cmd"] += 1
+                    return
+                if agent_garbage > self.host_garbage.get(h, 0):
+                    self.host_garbage[h] = agent_garbage
+                for cmd in cmds:
+                    if cmd.robot_id in members:
+                        self._file(cmd.robot_id, cmd)
+                    else:
+                        c.garbage["cmd"] += 1
+        else:
             with self._lock:
                 c.garbage["other"] += 1
+
+    def _file(self, rid: int, cmd: Command) -> None:
+        """(under _lock) One well-formed command from robot rid's agent."""
+        c = self.c
+        if rid not in self.joined or rid in self.dead:
+            c.unexpected_commands += 1
             return
-        rid = self._id_from(key, self._cmd_prefix)
-        try:
-            cmd, agent_garbage = framecodec.decode_command_report(data)
-        except ProtocolError:
-            cmd = None
-        with self._lock:
-            c.commands_in += 1
-            c.command_bytes_in += len(data)
-            if cmd is None or rid is None or cmd.robot_id != rid:
-                c.garbage["cmd"] += 1
-                return
-            if rid not in self.joined or rid in self.dead:
-                c.unexpected_commands += 1
-                return
-            if agent_garbage > self.agent_garbage.get(rid, 0):
-                self.agent_garbage[rid] = agent_garbage
-            k = self._k
-            if cmd.tick > k:
-                c.garbage["cmd"] += 1  # a command for a tick that has not been sent
-            elif self.s.clock == "realtime":
-                if cmd.tick <= self._applied.get(rid, -1):
-                    c.stale_commands += 1
-                else:
-                    self._pending.setdefault(rid, []).append(cmd)
-            elif cmd.tick == k and self._open:
-                if rid in self._got:
-                    c.duplicate_commands += 1
-                    return
-                self._got[rid] = cmd
-                if rid in self.unresponsive:
-                    self._recover(rid)
-                self._waiting.discard(rid)
-                if not self._waiting:
-                    self._wake.set()
-            else:
+        k = self._k
+        if cmd.tick > k:
+            c.garbage["cmd"] += 1  # a command for a tick that has not been sent
+        elif self.s.clock == "realtime":
+            if cmd.tick <= self._applied.get(rid, -1):
                 c.stale_commands += 1
-                if rid in self.unresponsive and cmd.tick >= k - 1:
-                    self._recover(rid)  # caught up: waited for again from the next tick
+            else:
+                self._pending.setdefault(rid, []).append(cmd)
+        elif cmd.tick == k and self._open:
+            if rid in self._got:
+                c.duplicate_commands += 1
+                return
+            self._got[rid] = cmd
+            if rid in self.unresponsive:
+                self._recover(rid)
+            self._waiting.discard(rid)
+            if not self._waiting:
+                self._wake.set()
+        else:
+            c.stale_commands += 1
+            if rid in self.unresponsive and cmd.tick >= k - 1:
+                self._recover(rid)  # caught up: waited for again from the next tick
 
     def _recover(self, rid: int) -> None:
         """(under _lock)"""
@@ -326,7 +361,30 @@ class WorldServer:
                 return
             self._on_live(key, present)
 
+    def _on_host(self, key: str, present: bool) -> None:
+        try:
+            h, a, b = keys.parse_host(self.swarm, key)
+        except ProtocolError:
+            self.c.unknown_tokens += 1
+            return
+        members = frozenset(range(a, b + 1)) & self._idset
+        with self._lock:
+            if present:
+                if h in self.hosts or any(m in self.host_of for m in members):
+                    self.c.unknown_tokens += 1  # a second host claiming the same robots
+                    return
+                self.hosts[h] = members
+                for m in members:
+                    self.host_of[m] = h
+            elif self.hosts.get(h) == members:
+                del self.hosts[h]
+                for m in members:
+                    self.host_of.pop(m, None)
+
     def _on_live(self, key: str, present: bool) -> None:
+        if key.startswith(self._host_prefix):
+            self._on_host(key, present)
+            return
         if not key.startswith(self._alive_prefix):
             return
         rid = self._id_from(key, self._alive_prefix)
@@ -418,16 +476,33 @@ class WorldServer:
         return self.report()
 
     def _publish(self, frames: list, to: set[int]) -> None:
+        """Send each frame to its robot: alone on tick/<id>, or with its host's other robots."""
         c = self.c
         pubs = self._pubs
         enc = framecodec.encode_tick
         n = nbytes = 0
+        with self._lock:
+            host_of = dict(self.host_of) if self.host_of else None
+        batches: dict[int, list] = {}
         for f in frames:
-            if f.robot_id in to:
+            rid = f.robot_id
+            if rid in to:
+                if host_of is not None and rid in host_of:
+                    batches.setdefault(host_of[rid], []).append(f)
+                    continue
                 data = enc(f)
-                pubs[f.robot_id].put(data)
+                pubs[rid].put(data)
                 n += 1
                 nbytes += len(data)
+        for h, fs in batches.items():
+            pub = self._host_pubs.get(h)
+            if pub is None:
+                pub = self._host_pubs[h] = self.session.declare_publisher(
+                    keys.host_tick(self.swarm, h), express=False, congestion_control=zs.CongestionControl.DROP)
+            data = framecodec.encode_tick_batch(fs)
+            pub.put(data)
+            n += 1
+            nbytes += len(data)
         with self._lock:
             c.frames_out += n
             c.frame_bytes_out += nbytes
@@ -564,7 +639,8 @@ class WorldServer:
             "mean_frame_bytes": c.frame_bytes_out / c.frames_out if c.frames_out else None,
             "mean_command_bytes": c.command_bytes_in / c.commands_in if c.commands_in else None,
             "garbage_dropped_by_world": dict(c.garbage),
-            "garbage_dropped_by_agents": sum(self.agent_garbage.values()),
+            "garbage_dropped_by_agents": sum(self.agent_garbage.values()) + sum(self.host_garbage.values()),
+            "batching_hosts": len(self.hosts),
             "stale_commands": c.stale_commands,
             "duplicate_commands": c.duplicate_commands,
             "unexpected_commands": c.unexpected_commands,
