@@ -14,6 +14,10 @@ import signal
 from .settings import add_run_arguments, settings_from_args
 from .viewer import add_viewer_arguments
 
+DEFAULT_DURATION = 180.0
+"""Long enough for the default seed to converge (t_conv 129 s; the median over 20 seeds is
+~90 s, docs/convergence.md)."""
+
 HELP = "run the swarm as one process per robot over Zenoh (world + N agents), with a summary"
 DESCRIPTION = (
     "Every robot is its own OS process running the unchanged firmware; they talk only through "
@@ -26,7 +30,7 @@ DESCRIPTION = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from world.server import add_server_arguments
 
-    add_run_arguments(p, duration=120.0)
+    add_run_arguments(p, duration=DEFAULT_DURATION)
     add_server_arguments(p, zenoh_prefix=True)
     g = p.add_argument_group("agent processes")
     g.add_argument("--agents-per-process", type=int, default=1, metavar="K",

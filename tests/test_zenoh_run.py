@@ -23,11 +23,12 @@ def procs():
         ps.kill_all()
 
 
-@pytest.mark.parametrize("per_process,batch", [(1, False), (3, False), (3, True)])
-def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch):
+@pytest.mark.parametrize("per_process,batch,dispatch", [(1, False, "inline"), (3, False, "inline"),
+                                                        (3, True, "inline"), (2, False, "loop")])
+def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispatch):
     args = ["--robots", "6", "--duration", "30", "--seed", "3"]
     run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(per_process),
-              *(["--batch"] if batch else []))
+              "--agent-dispatch", dispatch, *(["--batch"] if batch else []))
     sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
     r, s = json.loads(run.stdout), json.loads(sim.stdout)
     assert r["backend"] == "zenoh" and s["backend"] == "inprocess"
