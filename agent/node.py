@@ -246,8 +246,8 @@ class AgentNode:
             except ProtocolError:
                 st.garbage += 1
                 return
-            if ctl.kind == framecodec.CONTROL_END:
-                self._end_threadsafe(ctl.reason or "run ended")
+            if ctl.kind == framecodec.CONTROL_END:  # control samples always come through the loop
+                self._end(ctl.reason or "run ended")
         else:
             st.garbage += 1
 
@@ -358,10 +358,10 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.remove_signal_handler(sig)
     if opts.verbose:
+        why = next((n.end_reason for n in nodes if n.end_reason), interrupted[0] if interrupted else "-")
         for node in nodes:
             s = node.stats
-            _log(f"robot {node.id}: {s.frames} frames, {s.garbage} garbage dropped, "
-                 f"end: {node.end_reason or (interrupted[0] if interrupted else '-')}")
+            _log(f"robot {node.id}: {s.frames} frames, {s.garbage} garbage dropped, end: {node.end_reason or why}")
     return code
 
 

@@ -161,6 +161,7 @@ class WorldServer:
         self._pubs: dict[int, Any] = {}
         self._on_tick: Callable[[Any, dict[int, Command]], None] | None = None
         self._ended = False
+        self._ended_at = 0.0
         # shared with the receive threads, under _lock:
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -242,6 +243,7 @@ class WorldServer:
         if self.session is None or self._ended:
             return
         self._ended = True
+        self._ended_at = time.monotonic()
         try:
             data = framecodec.encode_control(framecodec.Control(framecodec.CONTROL_END, reason))
             self._control.put(data)
@@ -255,7 +257,9 @@ class WorldServer:
             return
         if not self._ended:
             self.end(reason)
-            time.sleep(0.05)  # let the express message leave before the links close
+        linger = 0.05 - (time.monotonic() - self._ended_at)
+        if linger > 0:
+            time.sleep(linger)  # let the "end" message leave before the links close
         self._keep.clear()
         self._pubs.clear()
         self._host_pubs.clear()
@@ -705,17 +709,19 @@ def _ranges(ids: Sequence[int]) -> str:
 def add_server_arguments(parser: argparse.ArgumentParser, zenoh_prefix: bool = False) -> None:
     """The transport flags shared by `python -m world`, `dsa world` and `dsa run`.
 
-    ``zenoh_prefix``: name the endpoint flags --zenoh-listen/--zenoh-connect (for commands
-    whose --connect means the Rerun viewer). Dests are always zenoh_listen / zenoh_connect.
+    ``zenoh_prefix``: only --zenoh-listen/--zenoh-connect (for commands whose --connect means
+    the Rerun viewer); else --listen/--connect as well. Dests are zenoh_listen / zenoh_connect.
     """
-    pre = "--zenoh-" if zenoh_prefix else "--"
+    def names(what: str) -> list[str]:
+        return [f"--zenoh-{what}"] if zenoh_prefix else [f"--{what}", f"--zenoh-{what}"]
+
     g = parser.add_argument_group("zenoh world server")
     g.add_argument("--swarm", default=keys.DEFAULT_SWARM, help="swarm namespace: keys are dsa/<swarm>/...")
     g.add_argument("--clock", choices=CLOCKS, default="lockstep",
                    help="lockstep: wait for every robot each tick (bit-identical to dsa sim); realtime: 60 Hz wall clock")
-    g.add_argument(f"{pre}listen", dest="zenoh_listen", action="append", default=None, metavar="ENDPOINT",
+    g.add_argument(*names("listen"), dest="zenoh_listen", action="append", default=None, metavar="ENDPOINT",
                    help="Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:7447)")
-    g.add_argument(f"{pre}connect", dest="zenoh_connect", action="append", default=None, metavar="ENDPOINT",
+    g.add_argument(*names("connect"), dest="zenoh_connect", action="append", default=None, metavar="ENDPOINT",
                    help="join an existing Zenoh router instead of hosting one (repeatable)")
     g.add_argument("--join-timeout", type=float, default=60.0, help="wait this long [s] for all agents before tick 0")
     g.add_argument("--require-all", action="store_true", help="fail if not every agent joined in time")
