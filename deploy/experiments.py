@@ -117,6 +117,7 @@ def _band(ax, x: Sequence[float], groups: Sequence[Sequence[Any]], label: str, c
     xs, m, s, _ = (np.array(v, dtype=float) for v in zip(*pts))
     (line,) = ax.plot(xs, m, marker=marker, ms=4, lw=1.6, label=label, color=color)
     ax.fill_between(xs, m - s, m + s, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_ylim(bottom=0)  # every figure here is a time, a rate or a distance
     return line
 
 
