@@ -17,7 +17,7 @@ DESCRIPTION = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_run_arguments(p, duration=120.0)
+    add_run_arguments(p, duration=180.0)
     g = p.add_argument_group("output")
     g.add_argument("--out", metavar="DIR", help="write metrics.json, timeseries.csv, robots.csv here")
     g.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
