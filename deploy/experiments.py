@@ -117,7 +117,7 @@ def _band(ax, x: Sequence[float], groups: Sequence[Sequence[Any]], label: str, c
     xs, m, s, _ = (np.array(v, dtype=float) for v in zip(*pts))
     (line,) = ax.plot(xs, m, marker=marker, ms=4, lw=1.6, label=label, color=color)
     ax.fill_between(xs, m - s, m + s, color=line.get_color(), alpha=0.2, lw=0)
-    ax.set_ylim(bottom=0)  # every figure here is a time, a rate or a distance
+    _ZERO_BASED.add(id(ax))  # every banded figure here is a time, a rate or a distance: y from 0
     return line
 
 
@@ -133,7 +133,14 @@ def _figure(ncols: int = 1, nrows: int = 1, w: float = 5.0, h: float = 3.6):
     return fig, axes
 
 
+_ZERO_BASED: set[int] = set()
+
+
 def _save(fig, path: Path) -> None:
+    for ax in fig.axes:
+        if id(ax) in _ZERO_BASED:
+            ax.set_ylim(bottom=0)
+            _ZERO_BASED.discard(id(ax))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -241,14 +248,30 @@ def _conv_plot(rows, grid, path, records=()):
     fig, axes = _figure()
     ax = axes[0, 0]
     tms = sorted({float(t) for t in grid["t_message"]})
-    for n in grid["robots"]:
+    for j, n in enumerate(grid["robots"]):
         sel = [r for r in rows if r["robots"] == n]
         if not sel:
             continue
         g = _group(sel, lambda r: float(r["t_message"]), "t_conv_s")
         conv = sum(1 for r in sel if r["status"] == STATUS_OK)
-        _band(ax, tms, [g.get(t, []) for t in tms], f"{_area(sel[0]):g} m$^2$ ({n} robots; {conv}/{len(sel)} conv.)")
+        line = _band(ax, tms, [g.get(t, []) for t in tms], f"{_area(sel[0]):g} m$^2$ ({n} robots; {conv}/{len(sel)} conv.)")
+        # runs that never converged: an open triangle at the cap, with the count
+        color = line.get_color() if line is not None else None
+        for t in tms:
+            nc = sum(1 for r in sel if r["status"] == "not converged" and abs(float(r["t_message"]) - t) < 1e-9)
+            if nc:
+                xt = t * (1 + 0.06 * (j - (len(grid["robots"]) - 1) / 2))  # side by side, not on top
+                (m,) = ax.plot([xt], [float(grid["duration"])], marker="^", mfc="none", ms=8, ls="none", color=color)
+                color = m.get_color()
+                ax.annotate(str(nc), (xt, float(grid["duration"])), textcoords="offset points", xytext=(-3, -16),
+                            fontsize=7, color=color)
     ax.set_xscale("log")
+    ax.set_xticks(tms)
+    ax.set_xticklabels([f"{t:g}" for t in tms])
+    ax.minorticks_off()
+    if any(r["status"] == "not converged" for r in rows):
+        ax.plot([], [], marker="^", mfc="none", ls="none", color="gray",
+                label=f"not converged by {float(grid['duration']):g} s (count)")
     ax.set_xlabel("update period $t_{message}$ [s]")
     ax.set_ylabel("convergence time $t_{conv}$ [s]")
     ax.set_title(f"density {grid['density']:g} m$^{{-2}}$, {grid['seeds']} seeds", fontsize=10)
