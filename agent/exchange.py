@@ -5,25 +5,20 @@ Responder: (a) its beliefs of those variables, invalid where the variable is gon
 (b) the latest messages of its own outward factors that point at the requester's
 variables. Sending (b) is what *delivers* them: the responder records each as the message
 last delivered, which its factor subtracts from the requester's belief next time.
+
+The firmware works on response *rows* (protocol.wire.ITEM_DTYPE: u32 timestep with the
+invalid flag, float32 eta_x, eta_y, lam), which are the wire bytes themselves; the
+dataclass forms (GbpResponse of WireItems) are thin wrappers for tests and tools.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from protocol.wire import GbpRequest, GbpResponse, WireItem
+from protocol import wire
+from protocol.wire import INVALID_FLAG, GbpRequest, GbpResponse
 
 from .factor_graph import LocalGraph, Variable
-from .gaussian import F32, Gaussian
-
-
-def _item(ts: int, g: Gaussian) -> WireItem:
-    ex, ey, lam = g.tolist()  # exact: every float32 is a float64
-    return WireItem(ts, (ex, ey), lam, True)
-
-
-def _gaussian(item: WireItem) -> Gaussian:
-    return np.array([item.eta[0], item.eta[1], item.lam], dtype=F32)
 
 
 def make_request(graph: LocalGraph, me: int, peer: int, seq: int) -> GbpRequest:
@@ -31,36 +26,63 @@ def make_request(graph: LocalGraph, me: int, peer: int, seq: int) -> GbpRequest:
     return GbpRequest(src=me, dst=peer, seq=seq, timesteps=timesteps)
 
 
-def answer_request(graph: LocalGraph, me: int, req: GbpRequest) -> GbpResponse:
-    beliefs = []
+def _answer_flat(graph: LocalGraph, req: GbpRequest) -> tuple[int, list]:
+    """(number of beliefs, flat items) answering `req`; marks the sent messages as delivered."""
+    flat: list = []
     for ts in req.timesteps:
         v = graph.variables.get(ts)
-        beliefs.append(_item(ts, v.belief) if v is not None and v.belief[2] > 0 else WireItem.invalid(ts))
-    messages = []
+        if v is not None and v.belief[2] > 0:
+            flat.append(ts)
+            flat += v.belief.tolist()  # exact: every float32 is a float64
+        else:
+            flat += (ts | INVALID_FLAG, 0.0, 0.0, 0.0)
+    n_beliefs = len(req.timesteps)
     for f in graph.outward_to(req.src):
         if f.remote_computed is not None:
-            messages.append(_item(f.ts, f.remote_computed))
+            flat.append(f.ts)
+            flat += f.remote_computed.tolist()
             f.remote_delivered = f.remote_computed
-    return GbpResponse(src=me, dst=req.src, seq=req.seq, beliefs=tuple(beliefs), messages=tuple(messages))
+    return n_beliefs, flat
 
 
-def apply_response(graph: LocalGraph, resp: GbpResponse, eager: bool) -> None:
+def answer_payload(graph: LocalGraph, me: int, req: GbpRequest) -> bytes:
+    n_beliefs, flat = _answer_flat(graph, req)
+    return wire.encode_response_flat(me, req.src, req.seq, n_beliefs, flat)
+
+
+def answer_request(graph: LocalGraph, me: int, req: GbpRequest) -> GbpResponse:
+    """The response as a dataclass (same effect on the graph as answer_payload)."""
+    resp = wire.decode(answer_payload(graph, me, req))
+    assert isinstance(resp, GbpResponse)
+    return resp
+
+
+def apply_rows(graph: LocalGraph, peer: int, n_beliefs: int, rows: np.ndarray, eager: bool) -> None:
     """Store the peer's beliefs for our outward factors, fold its messages into our beliefs."""
-    peer = resp.src
-    touched: dict[int, Variable] = {}
-    for item in resp.beliefs:
-        f = graph.outward.get((peer, item.ts))
+    ts_list = rows["ts"].tolist()
+    g = rows["g"]
+    outward = graph.outward
+    for k in range(n_beliefs):
+        tsf = ts_list[k]
+        f = outward.get((peer, tsf & ~INVALID_FLAG))
         if f is None:
             continue
-        if not item.valid:
+        if tsf & INVALID_FLAG:
             graph.remove_factor(f)  # the peer's variable is gone: the factor goes too
             continue
-        f.remote_belief = _gaussian(item)
+        f.remote_belief = g[k]
         if eager:
             graph.fire(f)
-    for item in resp.messages:
-        v = graph.set_remote_message(item.ts, peer, _gaussian(item) if item.valid else None)
+    touched: dict[int, Variable] = {}
+    for k in range(n_beliefs, len(ts_list)):
+        tsf = ts_list[k]
+        v = graph.set_remote_message(tsf & ~INVALID_FLAG, peer, None if tsf & INVALID_FLAG else g[k])
         if v is not None:
             touched[v.ts] = v
     for v in touched.values():
         graph.update_belief(v)
+
+
+def apply_response(graph: LocalGraph, resp: GbpResponse, eager: bool) -> None:
+    src, _, _, n_beliefs, rows = wire.decode_response_rows(wire.encode(resp))
+    apply_rows(graph, src, n_beliefs, rows, eager)

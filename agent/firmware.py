@@ -198,26 +198,27 @@ class Firmware:
             tx.append(Packet(self.id, peer, wire.encode(kreq)))
 
     def _receive(self, pkt: Packet, tx: list[Packet]) -> None:
+        me = self.id
         try:
+            if pkt.dst != me:
+                raise wire.ProtocolError(f"packet for robot {pkt.dst}")
+            if wire.peek_type(pkt.payload) is wire.MessageType.GBP_RESPONSE:
+                src, dst, _, n_beliefs, rows = wire.decode_response_rows(pkt.payload)
+                if dst != me or src != pkt.src:
+                    raise wire.ProtocolError("header ids disagree with the radio's")
+                exchange.apply_rows(self.graph, src, n_beliefs, rows, self.p.eager)
+                return
             msg = wire.decode(pkt.payload)
-        except wire.ProtocolError:
-            self.protocol_errors += 1
-            return
-        if msg.dst != self.id or msg.src != pkt.src or pkt.dst != self.id:
-            self.protocol_errors += 1  # not for us, or a sender claiming another's id
-            return
-        try:
+            if msg.dst != me or msg.src != pkt.src:
+                raise wire.ProtocolError("header ids disagree with the radio's")  # a sender claiming another's id
             if isinstance(msg, wire.GbpRequest):
-                resp = exchange.answer_request(self.graph, self.id, msg)
-                tx.append(Packet(self.id, msg.src, wire.encode(resp)))
-            elif isinstance(msg, wire.GbpResponse):
-                exchange.apply_response(self.graph, msg, self.p.eager)
+                tx.append(Packet(me, msg.src, exchange.answer_payload(self.graph, me, msg)))
             elif isinstance(msg, wire.KnowledgeRequest):
                 entries = self.knowledge.newer_than(msg.t_observed)
                 if entries:
-                    kresp = wire.KnowledgeResponse(self.id, msg.src, msg.seq, entries)
-                    tx.append(Packet(self.id, msg.src, wire.encode(kresp)))
-            else:
+                    kresp = wire.KnowledgeResponse(me, msg.src, msg.seq, entries)
+                    tx.append(Packet(me, msg.src, wire.encode(kresp)))
+            elif isinstance(msg, wire.KnowledgeResponse):
                 self.knowledge.merge(msg.entries)
         except wire.ProtocolError:
             self.protocol_errors += 1

@@ -29,6 +29,8 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
+import numpy as np
+
 VERSION = 1
 HEADER = struct.Struct("<BBHHHHH")
 HEADER_SIZE = HEADER.size  # 12
@@ -41,7 +43,12 @@ MAX_TIMESTEP = INVALID_FLAG - 1
 MAX_ID = 0xFFFF
 MAX_COUNT = 0xFFFF
 
-_ITEM = struct.Struct("<Ifff")
+ITEM_DTYPE = np.dtype([("ts", "<u4"), ("g", "<f4", (3,))])
+"""One response item as a numpy row: u32 timestep (bit 31 = invalid), (eta_x, eta_y, lam) f32.
+The single definition of the 16-byte item layout: the dataclass API (encode/decode of
+GbpResponse) and the firmware's row API (encode_response_rows/decode_response_rows) both
+go through it."""
+assert ITEM_DTYPE.itemsize == ITEM_SIZE
 _ENTRY = struct.Struct("<Iffff")
 
 
@@ -158,14 +165,58 @@ def _check_ts(ts: int) -> None:
         raise ProtocolError(f"timestep {ts} out of range 0..{MAX_TIMESTEP}")
 
 
-def _pack_item(item: WireItem) -> bytes:
-    _check_ts(item.ts)
-    if not item.valid:
-        return _ITEM.pack(item.ts | INVALID_FLAG, 0.0, 0.0, 0.0)
-    ex, ey = item.eta
-    if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(item.lam)) or item.lam <= 0:
-        raise ProtocolError(f"cannot encode item for ts {item.ts}: non-finite or lam <= 0")
-    return _ITEM.pack(item.ts, ex, ey, item.lam)
+_ITEM = struct.Struct("<Ifff")
+_ITEMS: dict[int, struct.Struct] = {}
+
+
+def _items_struct(n: int) -> struct.Struct:
+    st = _ITEMS.get(n)
+    if st is None:
+        st = _ITEMS[n] = struct.Struct("<" + "Ifff" * n)
+    return st
+
+
+def _check_item(tsf: int, ex: float, ey: float, lam: float, encoding: bool) -> None:
+    ts = tsf & ~INVALID_FLAG
+    if tsf & INVALID_FLAG:
+        if ex != 0.0 or ey != 0.0 or lam != 0.0:
+            raise ProtocolError(f"invalid item for ts {ts} carries non-zero numbers")
+    elif not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(lam)):
+        raise ProtocolError(f"{'cannot encode' if encoding else 'non-finite number in'} item for ts {ts}"
+                            + (": non-finite or lam <= 0" if encoding else ""))
+    elif lam <= 0.0:
+        raise ProtocolError(f"{'cannot encode' if encoding else 'precision <= 0 in'} item for ts {ts}"
+                            + (": non-finite or lam <= 0" if encoding else ""))
+
+
+def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: list) -> bytes:
+    """A GBP_RESPONSE from a flat list (ts | flag, eta_x, eta_y, lam, ts | flag, ...): the
+    firmware's path, and the one encode() of a GbpResponse goes through."""
+    n = len(flat) // 4
+    if len(flat) != 4 * n or not 0 <= n_beliefs <= n:
+        raise ProtocolError(f"{len(flat)} numbers are not {n_beliefs} beliefs and some messages")
+    _check_header(src, dst, seq, n_beliefs, n - n_beliefs)
+    for k in range(0, len(flat), 4):
+        tsf = flat[k]
+        if not 0 <= tsf <= 0xFFFF_FFFF:
+            raise ProtocolError(f"timestep {tsf} out of range")
+        _check_item(tsf, flat[k + 1], flat[k + 2], flat[k + 3], True)
+    head = HEADER.pack(MessageType.GBP_RESPONSE, VERSION, src, dst, n_beliefs, n - n_beliefs, seq)
+    try:
+        return head + _items_struct(n).pack(*flat)
+    except (struct.error, OverflowError) as exc:
+        raise ProtocolError(f"cannot encode response: {exc}") from None
+
+
+def _items_flat(items: tuple[WireItem, ...]) -> list:
+    flat: list = []
+    for item in items:
+        _check_ts(item.ts)
+        if item.valid:
+            flat += (item.ts, item.eta[0], item.eta[1], item.lam)
+        else:
+            flat += (item.ts | INVALID_FLAG, 0.0, 0.0, 0.0)
+    return flat
 
 
 def encode(msg: Message) -> bytes:
@@ -178,10 +229,8 @@ def encode(msg: Message) -> bytes:
         return head + struct.pack(f"<{len(msg.timesteps)}I", *msg.timesteps)
     if isinstance(msg, GbpResponse):
         _check_header(msg.src, msg.dst, msg.seq, len(msg.beliefs), len(msg.messages))
-        head = HEADER.pack(
-            MessageType.GBP_RESPONSE, VERSION, msg.src, msg.dst, len(msg.beliefs), len(msg.messages), msg.seq
-        )
-        return head + b"".join(_pack_item(i) for i in msg.beliefs + msg.messages)
+        return encode_response_flat(msg.src, msg.dst, msg.seq, len(msg.beliefs),
+                                    _items_flat(msg.beliefs + msg.messages))
     if isinstance(msg, KnowledgeRequest):
         _check_header(msg.src, msg.dst, msg.seq, len(msg.t_observed))
         for t in msg.t_observed:
@@ -222,18 +271,34 @@ def _expect_len(payload: bytes, want: int, what: str) -> None:
         raise ProtocolError(f"{what}: header says {want} bytes, got {len(payload)}")
 
 
-def _unpack_item(raw: tuple[int, float, float, float]) -> WireItem:
-    tsf, ex, ey, lam = raw
-    ts = tsf & ~INVALID_FLAG
-    if tsf & INVALID_FLAG:
-        if ex != 0.0 or ey != 0.0 or lam != 0.0:
-            raise ProtocolError(f"invalid item for ts {ts} carries non-zero numbers")
-        return WireItem(ts, (0.0, 0.0), 0.0, False)
-    if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(lam)):
-        raise ProtocolError(f"non-finite number in item for ts {ts}")
-    if lam <= 0.0:
-        raise ProtocolError(f"precision {lam} <= 0 in item for ts {ts}")
-    return WireItem(ts, (ex, ey), lam, True)
+def decode_response_rows(payload: bytes) -> tuple[int, int, int, int, np.ndarray]:
+    """A GBP_RESPONSE as (src, dst, seq, n_beliefs, rows of ITEM_DTYPE); strict like decode.
+
+    The rows are a read-only view of the payload: the firmware keeps slices of them as its
+    stored Gaussians without a copy (beliefs are replaced, never mutated).
+    """
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise ProtocolError(f"payload must be bytes, not {type(payload).__name__}")
+    payload = bytes(payload)
+    if peek_type(payload) is not MessageType.GBP_RESPONSE:
+        raise ProtocolError(f"not a GBP response (type {payload[0]})")
+    _, version, src, dst, na, nb, seq = HEADER.unpack_from(payload)
+    if version != VERSION:
+        raise ProtocolError(f"unsupported protocol version {version} (this is {VERSION})")
+    _expect_len(payload, response_size(na + nb), "response")
+    for tsf, ex, ey, lam in _ITEM.iter_unpack(memoryview(payload)[HEADER_SIZE:]):
+        _check_item(tsf, ex, ey, lam, False)
+    return src, dst, seq, na, np.frombuffer(payload, dtype=ITEM_DTYPE, offset=HEADER_SIZE)
+
+
+def rows_to_items(rows: np.ndarray) -> tuple[WireItem, ...]:
+    out = []
+    for tsf, (ex, ey, lam) in rows.tolist():
+        if tsf & INVALID_FLAG:
+            out.append(WireItem(tsf & ~INVALID_FLAG, (0.0, 0.0), 0.0, False))
+        else:
+            out.append(WireItem(tsf, (ex, ey), lam, True))
+    return tuple(out)
 
 
 def decode(payload: bytes) -> Message:
@@ -252,8 +317,8 @@ def decode(payload: bytes) -> Message:
         _expect_len(payload, request_size(na), "request")
         return GbpRequest(src, dst, seq, struct.unpack(f"<{na}I", body))
     if kind is MessageType.GBP_RESPONSE:
-        _expect_len(payload, response_size(na + nb), "response")
-        items = tuple(_unpack_item(r) for r in _ITEM.iter_unpack(body))
+        _, _, _, _, rows = decode_response_rows(payload)
+        items = rows_to_items(rows)
         return GbpResponse(src, dst, seq, items[:na], items[na:])
     if kind is MessageType.KNOWLEDGE_REQUEST:
         if nb:
