@@ -119,3 +119,14 @@ def test_golden_bytes():
     assert wire.encode(req).hex() == golden[0]
     assert wire.encode(resp).hex() == golden[1]
     assert wire.decode(bytes.fromhex(golden[1])) == resp
+
+
+@settings(max_examples=200)
+@given(st.builds(GbpResponse, ids, ids, seqs, st.lists(items(), max_size=12).map(tuple),
+                 st.lists(items(), max_size=12).map(tuple)))
+def test_row_view_agrees_with_the_dataclasses(msg):
+    """The firmware's fast path (rows viewing the payload) reads what decode() reads."""
+    src, dst, seq, nb, rows = wire.decode_response_rows(wire.encode(msg))
+    assert (src, dst, seq, nb) == (msg.src, msg.dst, msg.seq, len(msg.beliefs))
+    assert wire.rows_to_items(rows) == msg.beliefs + msg.messages
+    assert rows.dtype.itemsize == wire.ITEM_SIZE and not rows.flags.writeable
