@@ -16,9 +16,10 @@ r_error falls below 0.1 m only after about 240 s and the robots' proxy flags (3 
 meeting 76 robots) take 400-700 s, so a shapes run must be long and only the shape
 occurrences after that are scored. A 150-robot run does 1-3x real time per core (0.7x on a
 2-core machine loaded by other sweeps); 10-robot logistics runs 15-35x.
---quick: 2 shape seeds x 900 s (the default schedule cycles every 6 x 60 s, so about 3-6
-scored occurrences per run), 6 logistics seeds x 600 s x 4 variants: about 30 CPU-minutes.
-Full (default): 5 shape seeds x 1200 s and 20 logistics seeds: about 3 CPU-hours.
+--quick: 2 shape seeds x 900 s, 6 logistics seeds x 600 s x 4 variants: measured 50 min wall
+with --workers 2 on a shared, loaded 2-core machine; the whole swarm was converged only at
+about 816 s, so a 900 s run scores one or two shape occurrences. Full (default): 5 shape
+seeds x 1200 s (about 6 scored occurrences each) and 20 logistics seeds: about 4 CPU-hours.
 """
 
 from __future__ import annotations
