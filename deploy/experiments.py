@@ -491,10 +491,15 @@ def _beta_summary(rows, grid):
     run_pass = np.mean([beta * r["t_met_half_mean_s"] > r["t_conv_s"] for r in ok])
     robot_frac = np.mean([r["proxy_after_conv_fraction"] for r in ok if r.get("proxy_after_conv_fraction") is not None])
     b95 = float(np.percentile([r["beta_needed"] for r in ok], 95))
+    by_area = []
+    for a in sorted({r["area_m2"] for r in ok}):
+        sel = [r for r in ok if r["area_m2"] == a]
+        npass = sum(beta * r["t_met_half_mean_s"] > r["t_conv_s"] for r in sel)
+        by_area.append(f"{a:g} m^2 {npass}/{len(sel)}")
     text = (f"{total} runs: {skipped} skipped (robots do not fit), {nc} not converged in {grid['duration']:g} s, "
             f"{len(ok)} used. beta = {beta:g}: t_proxyconv (mean t_met_half) > t_conv in {100 * run_pass:.0f} % "
-            f"of runs; {100 * robot_frac:.0f} % of robots' own t_proxyconv exceed t_conv; "
-            f"the beta that covers 95 % of runs is {b95:.1f}.")
+            f"of runs (by area: {', '.join(by_area)}); {100 * robot_frac:.0f} % of robots' own t_proxyconv "
+            f"exceed t_conv; the beta that covers 95 % of runs is {b95:.1f}.")
     return text, _verdict([(run_pass >= 0.95, f"{100 * run_pass:.0f} % of runs (paper: more than 95 %)")])
 
 
