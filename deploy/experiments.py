@@ -245,7 +245,7 @@ def _area(r: Row) -> float:
 
 
 def _conv_plot(rows, grid, path, records=()):
-    fig, axes = _figure()
+    fig, axes = _figure(w=7.2)
     ax = axes[0, 0]
     tms = sorted({float(t) for t in grid["t_message"]})
     for j, n in enumerate(grid["robots"]):
@@ -260,23 +260,22 @@ def _conv_plot(rows, grid, path, records=()):
         for t in tms:
             nc = sum(1 for r in sel if r["status"] == "not converged" and abs(float(r["t_message"]) - t) < 1e-9)
             if nc:
-                xt = t * (1 + 0.06 * (j - (len(grid["robots"]) - 1) / 2))  # side by side, not on top
-                (m,) = ax.plot([xt], [float(grid["duration"])], marker="^", mfc="none", ms=8, ls="none", color=color)
+                xt = t * (1 + 0.08 * (j - (len(grid["robots"]) - 1) / 2))  # side by side, not on top
+                (m,) = ax.plot([xt], [float(grid["duration"])], marker="^", mfc="none", ms=7, ls="none", color=color)
                 color = m.get_color()
-                ax.annotate(str(nc), (xt, float(grid["duration"])), textcoords="offset points", xytext=(-3, -16),
-                            fontsize=7, color=color)
     ax.set_xscale("log")
     ax.set_xticks(tms)
     ax.set_xticklabels([f"{t:g}" for t in tms])
     ax.minorticks_off()
     if any(r["status"] == "not converged" for r in rows):
         ax.plot([], [], marker="^", mfc="none", ls="none", color="gray",
-                label=f"not converged by {float(grid['duration']):g} s (count)")
+                label=f"some runs not converged\nby {float(grid['duration']):g} s (cap)")
     ax.set_xlabel("update period $t_{message}$ [s]")
     ax.set_ylabel("convergence time $t_{conv}$ [s]")
-    ax.set_title(f"density {grid['density']:g} m$^{{-2}}$, {grid['seeds']} seeds", fontsize=10)
+    ax.set_title(f"density {grid['density']:g} m$^{{-2}}$, {grid['seeds']} seeds; mean of the converged runs "
+                 f"$\\pm\\sigma$", fontsize=9)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     _save(fig, path)
 
 
@@ -962,6 +961,9 @@ def results_row(e: Experiment, preset: str, grid: Grid, ours: str, verdict: str,
                       for f in files)
     cell = lambda s: s.replace("|", "\\|").replace("\n", " ")  # noqa: E731
     done = "" if runs is None or runs[0] == runs[1] else f" (only {runs[0]} of {runs[1]} runs finished)"
+    paper_seeds = e.presets.get("full", {}).get("seeds")
+    if paper_seeds and preset == "full" and int(grid.get("seeds", 0)) < int(paper_seeds):
+        done += f" (the paper: {paper_seeds})"
     return (f"| {e.figure}: `{e.name}`, {preset} preset, {grid.get('seeds')} seeds{done} | {cell(e.claim)} | {cell(ours)} | "
             f"{cell(verdict)} | `{command}`; {links} {tag} |")
 
