@@ -220,7 +220,8 @@ def parse_set(items: Sequence[str], grid: Grid) -> dict[str, Any]:
             raise SettingsError(f"no grid parameter '{k}': use {', '.join(sorted(grid))}")
         cur = grid[k]
         elem = cur[0] if isinstance(cur, (list, tuple)) and cur else cur
-        conv = (lambda s: s) if isinstance(elem, str) else (int if isinstance(elem, int) and not isinstance(elem, bool) else float)
+        is_int = isinstance(elem, int) and not isinstance(elem, bool)
+        conv = (lambda s: s) if isinstance(elem, str) else (int if is_int else float)
         vals = [conv(s.strip()) for s in v.split(",") if s.strip()]
         out[k] = vals if isinstance(cur, (list, tuple)) else vals[0]
     return out
@@ -310,7 +311,7 @@ def _conv_summary(rows, grid):
         if gains:
             g = float(np.mean(gains))
             text += f". Going from {ref:g} s to {lo:g} s shortens t_conv by {100 * g:.0f} % on average"
-            tests.append((g < 0.25, f"gain below {ref:g} s is {100 * g:.0f} % (paper: minimal)"))
+            tests.append((g < 0.25, f"gain below {ref:g} s is {100 * g:.0f} % (paper: minimal; test: under 25 %)"))
     hi = tms[-1]
     if hi > ref:
         slows = [(_conv_stats(rows, n, hi)[0], _conv_stats(rows, n, ref)[0]) for n in grid["robots"]]
@@ -617,7 +618,7 @@ def _shape_rows(recs):
             row["t_conv_s"] = r.get("t_conv_s")
             row["simulated_s"] = r.get("simulated_s")
             row["wall_s"] = r.get("wall_s")
-            grid = {"shapes": r_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
+            grid = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
             ivs = _shape_intervals(r, grid)
             times = []
             for k, name, start, series in ivs:
@@ -643,7 +644,7 @@ def _shape_rows(recs):
     return rows
 
 
-def r_shapes(spec: Mapping[str, Any]) -> list[str]:
+def _spec_shapes(spec: Mapping[str, Any]) -> list[str]:
     return [s for s in str(spec["shapes"]).split(",") if s]
 
 
@@ -659,7 +660,7 @@ def _shape_plot(rows: Sequence[Row], grid: Grid, path: Path, recs: Sequence[dict
         return
     rec = ok[0]
     r = rec["result"]
-    g = {"shapes": r_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
+    g = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
     T = float(g["shape_interval"])
     ivs = _shape_intervals(r, g) or _shape_intervals(r, g, converged_only=False)  # never converged: show it
     latest: dict[str, tuple] = {}
@@ -734,7 +735,8 @@ def _shape_summary(rows, grid):
         scored = sum(int(r.get("world_shapes_scored") or 0) for r in ok)
         text += (f". The world's shape_formation metric: {formed}/{scored} occurrences formed, "
                  f"mean {_fmt(_mean_sd(wm)[0], '{:.0f}')} s")
-    tests = [(math.isfinite(mean) and mean <= 60, f"shapes form in {_fmt(mean, '{:.0f}')} s on average (paper: about 40 s)")]
+    tests = [(math.isfinite(mean) and mean <= 60,
+              f"shapes form in {_fmt(mean, '{:.0f}')} s on average (paper: about 40 s; test: at most 60 s)")]
     return text, _verdict(tests)
 
 
@@ -745,7 +747,7 @@ def _shape_extra(recs, grid, out_dir: Path, preset: str) -> list[Path]:
         return []
     rec = ok[0]
     r = rec["result"]
-    g = {"shapes": r_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
+    g = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
     T = float(g["shape_interval"])
     frames = _swarm_frame(r["robot_rows"])
     sched = _schedule(g)
@@ -880,7 +882,8 @@ def _log_summary_for(xkey: str, unit: str):
         if xkey == "carriers" and 10.0 in xs and abs(float(grid["v_agg"]) - 0.01) < 1e-9:
             rw, ke = _mean_sd(g["rw"].get(10.0, []))[0], _mean_sd(g["ke"].get(10.0, []))[0]
             imp = (1 - ke / rw) * 100 if rw > 0 else math.nan
-            tests.append((math.isfinite(imp) and imp >= 19, f"at 10 carriers and 0.01 m/s ke is {imp:.0f} % better (paper: 38 %)"))
+            tests.append((math.isfinite(imp) and imp >= 19,  # at least half the paper's gain
+                          f"at 10 carriers and 0.01 m/s ke is {imp:.0f} % better (paper: 38 %; test: at least 19 %)"))
         return text + ".", _verdict(tests)
     return summary
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import signal
 import sys
@@ -285,11 +284,3 @@ def results_only(records: Iterable[dict]) -> list[dict]:
     """The results of the records that succeeded, each with its spec under 'spec'."""
     return [{**r["result"], "spec": r["spec"]} for r in records if "result" in r]
 
-
-def finite(x: Any) -> float | None:
-    """x as a float if it is a finite number, else None (CSV and statistics helper)."""
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
