@@ -593,14 +593,17 @@ SHAPE_READY = 0.9
 claiming convergence (only those switch from DSA-RW to DSA-SF)."""
 
 
-def _formation_time(series: Sequence[tuple[float, float]], level: float = 0.8) -> float | None:
-    """First time the in-shape fraction climbs `level` of the way from its start to its final level."""
+def _formation_time(series: Sequence[tuple[float, float]], n: int, level: float = 0.8) -> float | None:
+    """First time the in-shape fraction climbs `level` of the way from its start to its final level.
+
+    None when the climb is not significant: less than 3 binomial standard deviations of the
+    final level over n robots (the shape did not form, the fraction only fluctuated)."""
     if len(series) < 5:
         return None
     f = np.array([v for _, v in series])
     f0 = f[0]
     f_end = float(np.mean(f[-max(2, len(f) // 6):]))
-    if f_end <= f0:
+    if f_end - f0 <= 3.0 * math.sqrt(max(f_end * (1 - f_end), 1e-9) / max(n, 1)):
         return None
     target = f0 + level * (f_end - f0)
     for dt, v in series:
@@ -622,7 +625,7 @@ def _shape_rows(recs):
             ivs = _shape_intervals(r, grid)
             times = []
             for k, name, start, series in ivs:
-                tf = _formation_time(series)
+                tf = _formation_time(series, int(rec["spec"]["robots"]))
                 times.append(tf)
                 row[f"form_s_{k}_{name}"] = tf
                 row[f"in_shape_end_{k}_{name}"] = series[-1][1] if series else None
@@ -723,7 +726,8 @@ def _shape_summary(rows, grid):
     for name, vs in by_shape.items():
         m, s, n = _mean_sd(vs)
         e = _mean_sd(ends.get(name, []))[0]
-        parts.append(f"{name} {_fmt(m, '{:.0f}')} s ({100 * e:.0f} % in shape at the end)" if n else f"{name} never")
+        parts.append(f"{name} {_fmt(m, '{:.0f}')} s ({100 * e:.0f} % in shape at the end)" if n
+                     else f"{name} did not form ({100 * e:.0f} % in shape at the end)")
         allt += [v for v in vs if v is not None]
     conv = _mean_sd([r["t_conv_s"] for r in ok])[0]
     mean = float(np.mean(allt)) if allt else math.nan
@@ -735,8 +739,10 @@ def _shape_summary(rows, grid):
         scored = sum(int(r.get("world_shapes_scored") or 0) for r in ok)
         text += (f". The world's shape_formation metric: {formed}/{scored} occurrences formed, "
                  f"mean {_fmt(_mean_sd(wm)[0], '{:.0f}')} s")
+    formed = sum(1 for vs in by_shape.values() if any(v is not None for v in vs))
     tests = [(math.isfinite(mean) and mean <= 60,
-              f"shapes form in {_fmt(mean, '{:.0f}')} s on average (paper: about 40 s; test: at most 60 s)")]
+              f"shapes form in {_fmt(mean, '{:.0f}')} s on average (paper: about 40 s; test: at most 60 s)"),
+             (formed == len(by_shape), f"{formed} of {len(by_shape)} shapes form")]
     return text, _verdict(tests)
 
 
