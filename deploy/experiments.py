@@ -737,8 +737,12 @@ def _shape_summary(rows, grid):
     if wm:
         formed = sum(int(r.get("world_shapes_formed") or 0) for r in ok)
         scored = sum(int(r.get("world_shapes_scored") or 0) for r in ok)
-        text += (f". The world's shape_formation metric: {formed}/{scored} occurrences formed, "
-                 f"mean {_fmt(_mean_sd(wm)[0], '{:.0f}')} s")
+        if scored:
+            text += (f". The world's shape_formation metric: {formed}/{scored} occurrences formed, "
+                     f"mean {_fmt(_mean_sd(wm)[0], '{:.0f}')} s")
+        else:
+            text += (". The world's shape_formation metric scores no occurrence (it starts when every robot "
+                     "claims convergence, which no complete shape followed)")
     formed = sum(1 for vs in by_shape.values() if any(v is not None for v in vs))
     tests = [(math.isfinite(mean) and mean <= 60,
               f"shapes form in {_fmt(mean, '{:.0f}')} s on average (paper: about 40 s; test: at most 60 s)"),
