@@ -36,6 +36,8 @@ Grid = dict[str, Any]
 Row = dict[str, Any]
 
 STATUS_OK = "ok"
+PAPER_SEEDS = 50
+"""Seeds per data point in the paper (Results section); the shape figure is a single run."""
 
 
 # --- shared helpers ----------------------------------------------------------------------
@@ -974,9 +976,9 @@ def results_row(e: Experiment, preset: str, grid: Grid, ours: str, verdict: str,
                       for f in files)
     cell = lambda s: s.replace("|", "\\|").replace("\n", " ")  # noqa: E731
     done = "" if runs is None or runs[0] == runs[1] else f" (only {runs[0]} of {runs[1]} runs finished)"
-    paper_seeds = e.presets.get("full", {}).get("seeds")
-    if paper_seeds and preset == "full" and int(grid.get("seeds", 0)) < int(paper_seeds):
-        done += f" (the paper: {paper_seeds})"
+    if preset == "full" and e.presets.get("full", {}).get("seeds") == PAPER_SEEDS \
+            and int(grid.get("seeds", 0)) < PAPER_SEEDS:
+        done += f" (the paper: {PAPER_SEEDS})"
     return (f"| {e.figure}: `{e.name}`, {preset} preset, {grid.get('seeds')} seeds{done} | {cell(e.claim)} | {cell(ours)} | "
             f"{cell(verdict)} | `{command}`; {links} {tag} |")
 
