@@ -33,7 +33,7 @@ import numpy as np
 from protocol import shapes as shape_lib
 from protocol.errors import SettingsError
 
-from .sweep import results_only, run_sweep
+from .sweep import median_spread, results_only, run_sweep
 
 PRESETS = {
     # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
@@ -63,13 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true")
 
 
-def _stats(xs) -> dict:
-    a = np.array([np.nan if x is None else x for x in xs], dtype=float)
-    ok = a[np.isfinite(a)]
-    if not len(ok):
-        return {"median": None, "p25": None, "p75": None, "n": 0}
-    return {"median": float(np.median(ok)), "p25": float(np.percentile(ok, 25)),
-            "p75": float(np.percentile(ok, 75)), "n": int(len(ok))}
+_stats = median_spread  # median and 25-75 % spread
 
 
 def _cfg(args: argparse.Namespace) -> dict:

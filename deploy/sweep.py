@@ -280,6 +280,18 @@ def _run_pool(n: int, fn, specs, todo, finish: Finish) -> None:
     pool.shutdown(wait=True)
 
 
+def median_spread(xs: Iterable[float | None]) -> dict:
+    """Median and 25-75 % spread of the finite values (None and NaN are left out), with n."""
+    import numpy as np
+
+    a = np.array([np.nan if x is None else x for x in xs], dtype=float)
+    ok = a[np.isfinite(a)]
+    if not len(ok):
+        return {"median": None, "p25": None, "p75": None, "n": 0}
+    return {"median": float(np.median(ok)), "p25": float(np.percentile(ok, 25)),
+            "p75": float(np.percentile(ok, 75)), "n": int(len(ok))}
+
+
 def results_only(records: Iterable[dict]) -> list[dict]:
     """The results of the records that succeeded, each with its spec under 'spec'."""
     return [{**r["result"], "spec": r["spec"]} for r in records if "result" in r]
