@@ -578,16 +578,6 @@ def run_shell(opts: DotsOptions) -> int:
 # --- command line ------------------------------------------------------------------------------
 
 
-def _setting(text: str) -> tuple[str, object]:
-    name, sep, value = text.partition("=")
-    if not sep or not name:
-        raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE")
-    try:
-        return name, json.loads(value)
-    except json.JSONDecodeError:
-        return name, value
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot-id", type=int, required=True, help="this robot's id (its tag id)")
     p.add_argument("--namespace", default=None, help="ROS namespace of this robot (default /robot_<id>)")
@@ -598,7 +588,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, default=paper.DEFAULT_ROBOTS, help="swarm size")
     p.add_argument("--seed", type=int, default=1, help="firmware seed (with the robot id)")
     p.add_argument("--behaviour", default="rw", help="rw, sf or ke")
-    p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
+    p.add_argument("--set", dest="settings", action="append", type=dk.parse_setting, default=[], metavar="NAME=VALUE",
                    help="a firmware setting (agent/params.py), repeatable, e.g. --set t_message=0.1")
     p.add_argument("--rate", type=float, default=60.0, help="control rate [Hz]")
     p.add_argument("--twist-frame", choices=TWIST_FRAMES, default="body",

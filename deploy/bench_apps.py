@@ -28,7 +28,6 @@ import argparse
 import json
 import tempfile
 
-import numpy as np
 
 from protocol import shapes as shape_lib
 from protocol.errors import SettingsError

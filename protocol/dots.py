@@ -171,3 +171,17 @@ def clock_warnings(estimates: Iterable[OffsetEstimate], max_offset_s: float) -> 
                        f"(+-{e.uncertainty_s * 1e3:.1f} ms), more than {max_offset_s * 1e3:.0f} ms: "
                        f"synchronise the clocks (chrony) or timesteps will not line up")
     return out
+
+
+def parse_setting(text: str) -> tuple[str, object]:
+    """argparse type of --set NAME=VALUE on both DOTS sides: the value as JSON, else a string."""
+    import argparse
+    import json
+
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE")
+    try:
+        return name, json.loads(value)
+    except json.JSONDecodeError:
+        return name, value

@@ -8,8 +8,7 @@ from pathlib import Path
 from tests.zenoh_helpers import Proc, Procs  # noqa: F401  (re-exported for the DOTS tests)
 
 ROOT = Path(__file__).resolve().parent.parent
-# The process helpers are the Zenoh tests' own (tests/zenoh_helpers.py): one implementation
-# of "every child in its own process group, always killed".
+# Child processes: the `procs` fixture in tests/conftest.py (tests/zenoh_helpers.Procs).
 
 
 def wait_until(pred, timeout: float, step: float = 0.05) -> bool:

@@ -10,17 +10,10 @@ import json
 import pytest
 
 from protocol import session as zs
-from tests.dots_helpers import Procs, wait_until
+from tests.dots_helpers import wait_until
 
 N = 5
 ARENA = 2.5
-
-
-@pytest.fixture
-def procs():
-    ps = Procs()
-    yield ps
-    ps.kill_all()
 
 
 @pytest.mark.slow

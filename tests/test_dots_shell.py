@@ -16,16 +16,9 @@ from protocol import dots as dk
 from protocol import ros2
 from protocol import session as zs
 from protocol.frames import ObjectKind, Sighting
-from tests.dots_helpers import Procs, wait_until
+from tests.dots_helpers import wait_until
 
 pytestmark = pytest.mark.timeout(180)
-
-
-@pytest.fixture
-def procs():
-    ps = Procs()
-    yield ps
-    ps.kill_all()
 
 
 @pytest.fixture

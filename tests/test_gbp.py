@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from agent import gaussian as G
 from agent.factor_graph import LocalGraph, ObservationFactor, OdometryFactor, PriorFactor, Variable

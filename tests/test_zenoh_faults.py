@@ -3,7 +3,6 @@ every key, two swarms on one router. Every process is killed at teardown (proces
 
 from __future__ import annotations
 
-import os
 import random
 import signal
 import time
@@ -16,18 +15,9 @@ from protocol import keys
 from protocol import session as zs
 from protocol.frames import Command, ObjectKind, Sighting, TickFrame
 
-from tests.zenoh_helpers import Procs, comparable, endpoint, read_csv, sim_json, wait_for
+from tests.zenoh_helpers import comparable, endpoint, read_csv, sim_json, wait_for
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def procs():
-    ps = Procs()
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
 
 
 class Observer:

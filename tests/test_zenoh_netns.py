@@ -19,7 +19,7 @@ import uuid
 
 import pytest
 
-from tests.zenoh_helpers import Procs, comparable, sim_json
+from tests.zenoh_helpers import comparable, sim_json
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
@@ -62,15 +62,6 @@ def hosts():
     finally:
         for ns in reversed(made):  # deleting a namespace deletes its end of the veth pair, and so the pair
             subprocess.run([IP, "netns", "del", ns], capture_output=True, timeout=30)
-
-
-@pytest.fixture
-def procs():
-    ps = Procs()
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
 
 
 def test_world_and_agents_on_separate_hosts(hosts, procs, tmp_path):

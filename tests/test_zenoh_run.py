@@ -14,15 +14,6 @@ from tests.zenoh_helpers import Procs, alive, children_of, comparable, dsa, read
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture
-def procs():
-    ps = Procs()
-    try:
-        yield ps
-    finally:
-        ps.kill_all()
-
-
 @pytest.mark.parametrize("per_process,batch,dispatch", [(1, False, "inline"), (3, False, "inline"),
                                                         (3, True, "inline"), (2, False, "loop")])
 def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispatch):

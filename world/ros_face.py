@@ -451,22 +451,12 @@ def run_face(o: FaceOptions, json_out: bool = False) -> int:
 # --- command line ------------------------------------------------------------------------------
 
 
-def _setting(text: str) -> tuple[str, object]:
-    name, sep, value = text.partition("=")
-    if not sep or not name:
-        raise argparse.ArgumentTypeError(f"{text!r}: use NAME=VALUE")
-    try:
-        return name, json.loads(value)
-    except json.JSONDecodeError:
-        return name, value
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robots", type=int, default=5,
                    help="simulated robots; 0 = only the arena's services (router, time service, radio count)")
     p.add_argument("--arena", type=float, default=2.5, help="arena side [m]")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--set", dest="settings", action="append", type=_setting, default=[], metavar="NAME=VALUE",
+    p.add_argument("--set", dest="settings", action="append", type=dk.parse_setting, default=[], metavar="NAME=VALUE",
                    help="a world setting (world/params.py), repeatable")
     p.add_argument("--swarm", default=keys.DEFAULT_SWARM)
     p.add_argument("--domain", type=int, default=0, help="ROS_DOMAIN_ID")
