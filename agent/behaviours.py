@@ -152,9 +152,6 @@ class DsaKE(Behaviour):
     v_fast for the carrier whose knowledge is oldest. Only after `converged`."""
 
     name = "ke"
-    ARRIVED = 0.1
-    """Within this distance [m] of a target we cannot see, it has moved: walk randomly until
-    the knowledge of it changes (a newer observation arrives) or another carrier is oldest."""
 
     def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
         super().__init__(p, rng)
@@ -173,7 +170,9 @@ class DsaKE(Behaviour):
             return self._walk(s, self.p.v_fast)
         dx, dy = e.mean[0] - s.p_robot[0], e.mean[1] - s.p_robot[1]
         d = math.hypot(dx, dy)
-        if d < self.ARRIVED and target not in s.carriers_in_view:
+        if d < self.p.ke_verify_range and target not in s.carriers_in_view:
+            # Close enough to see it, and it is not there: it has moved. Walk randomly until the
+            # knowledge of it changes (a newer observation arrives) or another carrier is oldest.
             self.missing = (target, e.t_observed)
             self.state = "search"
             return self._walk(s, self.p.v_fast)

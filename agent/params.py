@@ -81,6 +81,12 @@ class FirmwareParams:
     time is about 0.1 s)."""
     n_carriers: int = 0
     """Carriers in the environment (DSA-KE's table size)."""
+    ke_verify_range: float = paper.R_SENSE - 0.1
+    """DSA-KE: a target carrier whose estimated position is this close [m] but which is not in
+    view has moved. The sensor sees any object whose edge is within r_sense, so an estimate
+    within r_sense would be seen if the carrier were still there; 0.1 m is the margin for the
+    robot's and the estimate's position errors. The paper's Algorithm 2 heads for the estimate
+    and does not say what happens on arrival (docs/decisions.md)."""
     shapes: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
     """DSA-SF schedule: ((shape name, ((param, value), ...)), ...); empty = the default schedule."""
     shape_interval: float = 60.0
@@ -103,6 +109,7 @@ class FirmwareParams:
             (self.reanchor in ("marginal", "belief"), "reanchor must be 'marginal' or 'belief'"),
             (self.rw_collision in ("reflect", "push"), "rw_collision must be 'reflect' or 'push'"),
             (self.n_carriers >= 0, "n_carriers must be >= 0"),
+            (self.ke_verify_range > 0, "ke_verify_range must be > 0"),
         ]
         for ok, msg in checks:
             if not ok:

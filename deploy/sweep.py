@@ -33,8 +33,14 @@ from typing import Any, Callable, Iterable, Mapping
 
 from tqdm import tqdm
 
+from world.scenario import get_scenario
+
 CACHE_VERSION = 2
-"""Bump when a change of the code makes old cached results wrong."""
+"""Bump when a change of the code makes every old cached result wrong."""
+BEHAVIOUR_REVISIONS: dict[str, int] = {"ke": 2}
+"""Bump a behaviour's revision when a change of its code makes only the cached runs of that
+behaviour wrong; runs of the other behaviours stay valid (a behaviour absent here is at 1).
+ke 2: a target within ke_verify_range that is not in view has moved (docs/decisions.md)."""
 
 Spec = Mapping[str, Any]
 Finish = Callable[[int, dict], None]
@@ -51,8 +57,22 @@ RUN_KEYS = ("stop", "skip_impossible", "timeseries", "rows_every_s")
 """
 
 
+def _behaviour_of(spec: Spec) -> str:
+    """The behaviour a spec runs: its own, or its scenario's (world/scenario.py)."""
+    if spec.get("behaviour"):
+        return str(spec["behaviour"])
+    try:
+        return get_scenario(str(spec.get("scenario", "convergence"))).behaviour
+    except Exception:  # noqa: BLE001 -- an unknown scenario fails in run_one, with its message
+        return ""
+
+
 def spec_key(spec: Spec) -> str:
-    canon = json.dumps({"v": CACHE_VERSION, **spec}, sort_keys=True, separators=(",", ":"))
+    head: dict[str, Any] = {"v": CACHE_VERSION}
+    rev = BEHAVIOUR_REVISIONS.get(_behaviour_of(spec), 1)
+    if rev > 1:  # revision 1 adds nothing, so runs cached before revisions existed stay valid
+        head["behaviour_rev"] = rev
+    canon = json.dumps({**head, **spec}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha1(canon.encode()).hexdigest()[:16]
 
 

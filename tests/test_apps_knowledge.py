@@ -11,7 +11,7 @@ from agent.behaviours import DsaKE, Senses
 from agent.firmware import Firmware
 from agent.knowledge import KnowledgeTable
 from agent.params import FirmwareParams
-from protocol import wire
+from protocol import paper, wire
 from protocol.frames import ObjectKind, Packet, Sighting, TickFrame
 from protocol.wire import KnowledgeEntry, KnowledgeRequest, KnowledgeResponse
 
@@ -156,3 +156,20 @@ def test_ke_walks_on_after_finding_its_target_missing_until_knowledge_changes():
     table.merge((KnowledgeEntry(1, 90.0, (2.0, -2.0), 0.01),))  # news of carrier 1: it moved
     ke.command(_senses(table, p_robot=(1.0, -1.0)))       # now carrier 0 (t 50) is the oldest
     assert ke.state == "seek"
+
+
+def test_ke_finds_a_target_missing_from_sensing_range_not_only_on_the_spot():
+    """Regression: robots that cannot reach the stale spot (others jam it) must still see that
+    the carrier is gone. Seen at v_agg 0.03 m/s, seed 5: 8 of 10 robots pushing at one empty
+    point from 134 s to the end, s_error 1.4 m; an estimate within r_sense would be in view."""
+    p = FirmwareParams(n_carriers=3, behaviour="ke")
+    assert p.ke_verify_range < paper.R_SENSE
+    table = _known_table()                                 # carrier 1's estimate at (0, -2)
+    ke = DsaKE(p, np.random.default_rng(0))
+    ke.command(_senses(table, p_robot=(0.0, -2.0 + p.ke_verify_range + 0.05)))
+    assert ke.state == "seek"                              # beyond the range: keep heading there
+    ke.command(_senses(table, p_robot=(0.0, -2.0 + p.ke_verify_range - 0.05)))
+    assert ke.state == "search"                            # within range, not in view: it moved
+    ke2 = DsaKE(p, np.random.default_rng(0))
+    ke2.command(_senses(table, p_robot=(0.0, -2.0 + p.ke_verify_range - 0.05), in_view=(1,)))
+    assert ke2.state == "seek"                             # in view: it is there

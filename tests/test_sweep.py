@@ -187,3 +187,23 @@ def test_unknown_executor_is_a_one_line_error(tmp_path):
 
     with pytest.raises(SettingsError, match="unknown executor"):
         run_sweep([{"x": 1}], tmp_path, executor="ray", fn=_count, progress=False)
+
+
+def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
+    """A KE fix must invalidate cached KE runs and leave RW, SF and convergence runs valid."""
+    import deploy.sweep as sweep
+
+    rw = {"scenario": "logistics", "behaviour": "rw", "seed": 1}
+    ke = {"scenario": "logistics", "behaviour": "ke", "seed": 1}
+    ke_by_scenario = {"scenario": "logistics", "seed": 1}
+    conv = {"scenario": "convergence", "seed": 1}
+    before = {name: spec_key(s) for name, s in
+              {"rw": rw, "ke": ke, "ke_scen": ke_by_scenario, "conv": conv}.items()}
+    monkeypatch.setitem(sweep.BEHAVIOUR_REVISIONS, "ke", sweep.BEHAVIOUR_REVISIONS.get("ke", 1) + 1)
+    assert spec_key(rw) == before["rw"]
+    assert spec_key(conv) == before["conv"]
+    assert spec_key(ke) != before["ke"]
+    assert spec_key(ke_by_scenario) != before["ke_scen"]
+    # revision 1 adds nothing to the key: runs cached before revisions existed stay valid
+    monkeypatch.setitem(sweep.BEHAVIOUR_REVISIONS, "rw", 1)
+    assert spec_key(rw) == before["rw"]
