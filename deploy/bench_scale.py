@@ -13,7 +13,9 @@ Arena sides keep the paper's density (0.4 robots per m^2) unless --arena is give
 What limits each figure (2 cores): every tick costs each agent process one Zenoh wake-up to
 receive its frame and one to send its command (~0.1 ms of CPU each), and the world one
 publish and one receive per robot; lockstep adds a round trip per tick. Sharing a process
-among several robots batches their wake-ups.
+among several robots batches their wake-ups. The "floor" columns measure that directly: the
+same handshake with opaque payloads and nothing else (deploy/bench_floor.py), so
+rtf / floor rtf is the share our own code (codec, firmware, world) leaves.
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--no-inprocess", action="store_true", help="skip the in-process comparison runs")
+    p.add_argument("--no-floor", action="store_true",
+                   help="skip the Zenoh floor runs (deploy/bench_floor.py: the same lockstep handshake with "
+                   "no firmware and no world, the fastest any Python lockstep over Zenoh goes here)")
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
     p.add_argument("--out", metavar="FILE", help="also write the rows as JSON here")
     p.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit per case [s]")
@@ -65,16 +70,21 @@ def _arena(args: argparse.Namespace, n: int) -> float:
     return args.arena if args.arena else round(math.sqrt(n / DENSITY), 2)
 
 
-def _dsa(argv: list[str], timeout: float) -> dict[str, Any]:
+def _module_json(module: str, argv: list[str], timeout: float) -> dict[str, Any]:
+    """Run `python -m module argv` in a fresh process (no Zenoh session here) and parse its JSON."""
     root = str(Path(__file__).resolve().parent.parent)
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    p = subprocess.run([sys.executable, "-m", "deploy.cli", *argv, "--json", "--no-progress"],
-                       capture_output=True, text=True, timeout=timeout, env=env, cwd=root)
+    p = subprocess.run([sys.executable, "-m", module, *argv], capture_output=True, text=True, timeout=timeout,
+                       env=env, cwd=root)
     if p.returncode != 0:
         tail = p.stderr.strip().splitlines()[-1:] or ["?"]
-        raise RuntimeError(f"dsa {' '.join(argv)} failed ({p.returncode}): {tail[0]}")
+        raise RuntimeError(f"{module} {' '.join(argv)} failed ({p.returncode}): {tail[0]}")
     return json.loads(p.stdout)
+
+
+def _dsa(argv: list[str], timeout: float) -> dict[str, Any]:
+    return _module_json("deploy.cli", [*argv, "--json", "--no-progress"], timeout)
 
 
 _NOT_COMPARED = {"wall_s", "rtf", "cpu_s", "rtf_cpu", "backend", "clock", "swarm", "zenoh", "faults",
@@ -136,6 +146,16 @@ def bench_scale(args: argparse.Namespace) -> list[dict[str, Any]]:
             row["inprocess_cpu_per_sim_s"] = s["cpu_s"] / s["simulated_s"] if s.get("cpu_s") else None
             row["ratio_vs_inprocess"] = r["rtf"] / s["rtf"] if s.get("rtf") else None
             row["identical_to_inprocess"] = _identical(r, s) if args.clock == "lockstep" else None
+        if not args.no_floor and args.clock == "lockstep":
+            try:
+                f = _module_json("deploy.bench_floor",
+                                 ["--agents", str(n), "--per-process", str(k), "--ticks", str(r["ticks"]), "--json",
+                                  *(["--batch"] if batch else [])], args.timeout)
+                row["floor_rtf"] = f["rtf_ceiling"]
+                row["floor_world_cpu_us_per_tick"] = f["world_cpu_us_per_tick"]
+                row["share_of_floor"] = r["rtf"] / f["rtf_ceiling"]
+            except (RuntimeError, subprocess.TimeoutExpired) as exc:
+                row["floor_error"] = str(exc)[:200]
         row["bench_wall_s"] = time.monotonic() - t0
         rows.append(row)
         print(f"  rtf {row['rtf']:.2f}x (in-process {row.get('inprocess_rtf') or float('nan'):.1f}x)",
@@ -155,6 +175,7 @@ COLUMNS = (
     ("robots", "N", "{}"), ("per_process", "K", "{}"), ("batch", "batch", "{}"), ("processes", "procs", "{}"),
     ("rtf", "rtf", "{:.2f}x"), ("inprocess_rtf", "in-proc rtf", "{:.1f}x"),
     ("ratio_vs_inprocess", "ratio", "{:.3f}"),
+    ("floor_rtf", "floor rtf", "{:.1f}x"), ("share_of_floor", "of floor", "{:.2f}"),
     ("world_cpu_per_sim_s", "world CPU/sim s", "{:.3f}"),
     ("agent_cpu_per_sim_s_mean", "agent CPU/sim s", "{:.4f}"),
     ("cpu_total_per_sim_s", "total CPU/sim s", "{:.2f}"),
@@ -173,7 +194,8 @@ def table(rows: list[dict[str, Any]]) -> str:
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths)) for b in body]
     lines.append("CPU/sim s: CPU seconds per simulated second (world: its process; agent: mean per agent "
-                 "process; total: world + all agents). MiB: peak RSS.")
+                 "process; total: world + all agents). MiB: peak RSS. floor: the same lockstep over Zenoh with "
+                 "no firmware and no world (deploy/bench_floor.py); of floor = rtf / floor rtf.")
     return "\n".join(lines)
 
 

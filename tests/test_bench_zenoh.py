@@ -1,0 +1,33 @@
+"""The Zenoh benchmarks run end to end and leave no process behind (figures are not asserted:
+they are the benchmark's output, and this machine is shared)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.zenoh_helpers import Procs, children_of
+
+
+@pytest.mark.parametrize("extra", [[], ["--per-process", "2", "--batch"]])
+def test_zenoh_floor_runs_the_lockstep_handshake(procs: Procs, tmp_path, extra):
+    p = procs.start(["-m", "deploy.bench_floor", "--agents", "3", "--ticks", "60", "--json", *extra],
+                    tmp_path, "floor")
+    assert p.wait(timeout=180) == 0, p.stderr()
+    r = json.loads(p.stdout())
+    assert r["ticks"] == 60 and r["agents"] == 3
+    assert r["processes"] == (2 if extra else 3)
+    assert r["ticks_per_s"] > 0 and r["rtf_ceiling"] == pytest.approx(r["ticks_per_s"] / 60)
+    assert r["agent_process_cpu_us_per_tick"] > 0
+    assert not children_of(p.pid)
+
+
+def test_bench_scale_reports_dsa_run_beside_the_floor_and_in_process(procs: Procs, tmp_path):
+    p = procs.start(["-m", "deploy.cli", "bench", "scale", "--sizes", "2", "--shared", "",
+                     "--duration", "0.5", "--json"], tmp_path, "scale")
+    assert p.wait(timeout=300) == 0, p.stderr()
+    (row,) = json.loads(p.stdout())["rows"]
+    assert row["robots"] == 2 and row["processes"] == 2
+    assert row["identical_to_inprocess"] is True
+    assert row["floor_rtf"] > 0 and row["share_of_floor"] == pytest.approx(row["rtf"] / row["floor_rtf"])
