@@ -19,7 +19,8 @@ occurrences after that are scored. A 150-robot run does 1-3x real time per core 
 --quick: 2 shape seeds x 900 s, 6 logistics seeds x 600 s x 4 variants: measured 50 min wall
 with --workers 2 on a shared, loaded 2-core machine; the whole swarm was converged only at
 about 816 s, so a 900 s run scores one or two shape occurrences. Full (default): 5 shape
-seeds x 1200 s (about 6 scored occurrences each) and 20 logistics seeds: about 4 CPU-hours.
+seeds x 1500 s (the runs of `dsa experiment shapes --preset full`, shared through the cache;
+5-12 scored occurrences each) and 20 logistics seeds: about 3 CPU-hours.
 """
 
 from __future__ import annotations
@@ -32,13 +33,14 @@ import tempfile
 from protocol import shapes as shape_lib
 from protocol.errors import SettingsError
 
+from . import experiments
 from .sweep import median_spread, results_only, run_sweep
 
 PRESETS = {
     # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
     "quick": {"shape_seeds": 2, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 900.0,
               "logistics_seeds": 6, "logistics_duration": 600.0},
-    "full": {"shape_seeds": 5, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 1200.0,
+    "full": {"shape_seeds": 3, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 1500.0,
              "logistics_seeds": 20, "logistics_duration": 600.0},
 }
 
@@ -58,7 +60,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--carriers", type=int, default=10)
     p.add_argument("--v-agg", default="0,0.01", help="comma list of aggregate carrier speeds [m/s]")
     p.add_argument("--workers", type=int, default=2, help="parallel runs (this machine: 2 at most)")
-    p.add_argument("--cache", default=None, help="sweep cache directory (default: a temporary one)")
+    p.add_argument("--cache", default="runs/cache",
+                   help="sweep cache directory, shared with `dsa experiment` (a rerun resumes)")
     p.add_argument("--json", action="store_true")
 
 
@@ -79,9 +82,11 @@ def _cfg(args: argparse.Namespace) -> dict:
 
 
 def shape_specs(c: dict, args: argparse.Namespace) -> list[dict]:
-    return [{"scenario": "shapes", "seed": s, "duration": c["shape_duration"], "robots": args.shape_robots,
-             "arena": args.shape_arena, "shapes": c["shapes"], "shape_interval": args.shape_interval}
-            for s in range(1, c["shape_seeds"] + 1)]
+    """The same runs as `dsa experiment shapes` for the same settings: one cache serves both."""
+    grid = {"robots": args.shape_robots, "arena": args.shape_arena, "shapes": c["shapes"].split(","),
+            "shape_interval": args.shape_interval, "duration": c["shape_duration"], "rows_every_s": 1.0,
+            "seeds": c["shape_seeds"]}
+    return experiments.shape_specs(grid)
 
 
 def logistics_specs(c: dict, args: argparse.Namespace, speeds: list[float]) -> list[dict]:
@@ -152,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError:
         raise SettingsError(f"--v-agg must be a comma list of numbers, not '{args.v_agg}'") from None
     c = _cfg(args)
-    cache = args.cache or tempfile.mkdtemp(prefix="dsa-bench-apps-")
+    cache = args.cache or tempfile.mkdtemp(prefix="dsa-bench-apps-")  # '' : a fresh one
     out: dict = {"settings": {**c, "shape_interval_s": args.shape_interval, "shape_robots": args.shape_robots,
                               "shape_arena_m": args.shape_arena, "carriers": args.carriers, "v_agg": speeds,
                               "cache": cache}}

@@ -530,7 +530,8 @@ register(Experiment(
 # --- Fig. shape: shape-formation snapshots ---------------------------------------------------
 
 
-def _shape_specs(grid: Grid) -> list[dict]:
+def shape_specs(grid: Grid) -> list[dict]:
+    """The shapes runs of a grid (also `dsa bench apps`, so both share one cache)."""
     return [{"scenario": "shapes", "seed": s, "duration": float(grid["duration"]), "robots": int(grid["robots"]),
              "arena": float(grid["arena"]), "shapes": ",".join(grid["shapes"]),
              "shape_interval": float(grid["shape_interval"]), "rows_every_s": float(grid["rows_every_s"]),
@@ -790,10 +791,12 @@ register(Experiment(
                   "duration": 6.0, "rows_every_s": 1.0, "seeds": 1},
         "quick": {"robots": 150, "arena": 7.5, "shapes": list(shape_lib.DEFAULT_SCHEDULE), "shape_interval": 40.0,
                   "duration": 720.0, "rows_every_s": 2.0, "seeds": 1},
+        # 1500 s: 150 robots all claim convergence only at 550-800 s, and each of the six shapes
+        # should come round at least once after that
         "full": {"robots": 150, "arena": 7.5, "shapes": list(shape_lib.DEFAULT_SCHEDULE), "shape_interval": 60.0,
-                 "duration": 1020.0, "rows_every_s": 1.0, "seeds": 3},
+                 "duration": 1500.0, "rows_every_s": 1.0, "seeds": 3},
     },
-    specs=_shape_specs,
+    specs=shape_specs,
     rows=_shape_rows,
     plot=_shape_plot,
     summarise=_shape_summary,
