@@ -16,7 +16,8 @@ The codec is derived from the dataclasses of protocol/frames.py by their type hi
 field added there is carried without touching this file; the schema fingerprint (CRC-32 of
 the field names and types) changes with it and a mismatched peer fails loudly. Each
 dataclass's encoder and decoder are generated as source at import, with every check inline
-(2-4x faster than a call per field: this runs for every robot on every tick).
+(about 2-3x faster than a call per field, `python bench/codec.py`: this runs for every
+robot on every tick).
 
 Message layout (msgpack arrays, positional)::
 
