@@ -33,6 +33,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 from tqdm import tqdm
 
+from protocol.errors import SettingsError
 from world.scenario import get_scenario
 
 CACHE_VERSION = 2
@@ -63,7 +64,7 @@ def _behaviour_of(spec: Spec) -> str:
         return str(spec["behaviour"])
     try:
         return get_scenario(str(spec.get("scenario", "convergence"))).behaviour
-    except Exception:  # noqa: BLE001 -- an unknown scenario fails in run_one, with its message
+    except SettingsError:  # an unknown scenario fails in run_one, with its message
         return ""
 
 
