@@ -117,6 +117,7 @@ def floor(n: int, per: int = 1, ticks: int = 3000, broadcast: bool = False, batc
                                "--count", str(min(per, n - first)), "--connect", connect]
                               + (["--broadcast"] if broadcast else []) + (["--batch"] if batch else []))
              for first in range(0, n, per)]
+    finished = False
     try:
         deadline = time.monotonic() + 120
         while state["alive"] < n:
@@ -146,10 +147,11 @@ def floor(n: int, per: int = 1, ticks: int = 3000, broadcast: bool = False, batc
         while len(state["reports"]) < len(procs) and time.monotonic() < deadline:
             wake.wait(0.5)
             wake.clear()
+        finished = True
     finally:
-        for p in procs:
+        for p in procs:  # after "end" they exit by themselves; after a failure, at once
             try:
-                p.wait(timeout=20)
+                p.wait(timeout=20 if finished else 0.1)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
