@@ -29,7 +29,6 @@ import argparse
 import json
 import tempfile
 
-
 from protocol import shapes as shape_lib
 from protocol.errors import SettingsError
 

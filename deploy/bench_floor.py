@@ -51,11 +51,10 @@ def echo(first: int, count: int, connect: str, broadcast: bool = False, batch: b
     reply = b"c" * CMD_BYTES * (count if batch else 1)
     for rid in range(first, first + count):
         s = zs.open_session(zs.client_settings([connect]))
+        sessions.append(s)
         if batch and rid != first:
-            sessions.append(s)
             keep.append(s.liveliness().declare_token(f"{PREFIX}/alive/{rid}"))
             continue
-        sessions.append(s)
         pub = s.declare_publisher(f"{PREFIX}/pong/{rid}", express=True,
                                   congestion_control=zs.CongestionControl.BLOCK)
         keep.append(pub)

@@ -76,7 +76,7 @@ def _module_json(module: str, argv: list[str], timeout: float) -> dict[str, Any]
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     p = subprocess.run([sys.executable, "-m", module, *argv], capture_output=True, text=True, timeout=timeout,
-                       env=env, cwd=root)
+                       env=env, cwd=root, check=False)
     if p.returncode != 0:
         tail = p.stderr.strip().splitlines()[-1:] or ["?"]
         raise RuntimeError(f"{module} {' '.join(argv)} failed ({p.returncode}): {tail[0]}")

@@ -257,6 +257,16 @@ class _Writer:
     # Each method emits the statements that check `x` (a local name) and returns an
     # expression for the result.
 
+    def _optional(self, side: Callable[..., str], inner: Any, x: str, where: str, finite: bool,
+                  ind: int) -> str:
+        """`X | None` for either side (self.dec or self.enc): None stays None."""
+        r = self.var()
+        self.emit(ind, f"if {x} is None:")
+        self.emit(ind + 1, f"{r} = None")
+        self.emit(ind, "else:")
+        self.emit(ind + 1, f"{r} = {side(inner, x, where, finite, ind + 1)}")
+        return r
+
     def dec(self, tp: Any, x: str, where: str, finite: bool, ind: int) -> str:
         inner, kind, args = _shape(tp)
         w = self.const(where)
@@ -264,12 +274,7 @@ class _Writer:
         if kind == "dataclass":
             return f"{self.const(_dataclass_codec(inner)[1])}({x})"
         if kind == "optional":
-            r = self.var()
-            e(ind, f"if {x} is None:")
-            e(ind + 1, f"{r} = None")
-            e(ind, "else:")
-            e(ind + 1, f"{r} = {self.dec(inner, x, where, finite, ind + 1)}")
-            return r
+            return self._optional(self.dec, inner, x, where, finite, ind)
         if kind == "fixed":
             n = len(args)
             e(ind, f"if (type({x}) is not _tuple and type({x}) is not _list) or len({x}) != {n}:")
@@ -309,12 +314,7 @@ class _Writer:
         if kind == "dataclass":
             return f"{self.const(_dataclass_codec(inner)[0])}({x})"
         if kind == "optional":
-            r = self.var()
-            e(ind, f"if {x} is None:")
-            e(ind + 1, f"{r} = None")
-            e(ind, "else:")
-            e(ind + 1, f"{r} = {self.enc(inner, x, where, finite, ind + 1)}")
-            return r
+            return self._optional(self.enc, inner, x, where, finite, ind)
         if kind == "fixed":
             n = len(args)
             e(ind, f"if not isinstance({x}, (_tuple, _list)) or len({x}) != {n}:")

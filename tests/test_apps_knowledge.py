@@ -15,7 +15,6 @@ from protocol import paper, wire
 from protocol.frames import ObjectKind, Packet, Sighting, TickFrame
 from protocol.wire import KnowledgeEntry, KnowledgeRequest, KnowledgeResponse
 
-
 # --- the table ---------------------------------------------------------------------------
 
 

@@ -28,7 +28,7 @@ def test_bench_apps_runs_end_to_end(tmp_path):
     p = subprocess.run([sys.executable, "-m", "deploy.cli", "bench", "apps", "--seeds", "1", "--shape-robots", "12",
                         "--shape-arena", "3", "--shape-duration", "6", "--shape-interval", "3",
                         "--logistics-duration", "5", "--workers", "1", "--cache", str(tmp_path / "cache"), "--json"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+                       capture_output=True, text=True, timeout=600, cwd=ROOT, check=False)
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert set(out) >= {"shapes", "logistics"}

@@ -191,7 +191,7 @@ def test_unknown_executor_is_a_one_line_error(tmp_path):
 
 def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
     """A KE fix must invalidate cached KE runs and leave RW, SF and convergence runs valid."""
-    import deploy.sweep as sweep
+    from deploy import sweep
 
     rw = {"scenario": "logistics", "behaviour": "rw", "seed": 1}
     ke = {"scenario": "logistics", "behaviour": "ke", "seed": 1}
