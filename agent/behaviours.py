@@ -8,19 +8,19 @@ never ground truth; its randomness is the firmware's generator.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from protocol import shapes
 from protocol.errors import SettingsError
+from protocol.record import record
 
 from .knowledge import KnowledgeTable
 from .params import FirmwareParams
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Senses:
     """What a behaviour may use this tick (the paper's Table 1)."""
 
@@ -60,31 +60,39 @@ class RandomWalk:
         self.speed = 0.0
         self.blocked_ticks = 0
         self.reflections = 0
+        self._reflect = p.rw_collision == "reflect"
+        self._unit = (1.0, 0.0)
 
     def direction(self, t: float, v_sense: tuple[float, float] = (0.0, 0.0), speed: float = 0.0) -> tuple[float, float]:
         p = self.p
         if t >= self.leg_end:
-            self.heading = float(self.rng.uniform(-math.pi, math.pi))
+            self._turn(float(self.rng.uniform(-math.pi, math.pi)))
             dur = max(p.rw_duration_min, float(self.rng.normal(p.rw_duration_mean, p.rw_duration_sd)))
             self.leg_end = t + dur
             self._settle(t)
         elif speed != self.speed:
             self._settle(t)
-        elif p.rw_collision == "reflect" and speed > 0 and t >= self.settled_at:
-            cx, cy = speed * math.cos(self.heading), speed * math.sin(self.heading)
+        elif self._reflect and speed > 0 and t >= self.settled_at:
+            ux, uy = self._unit
+            cx, cy = speed * ux, speed * uy
             dx, dy = cx - v_sense[0], cy - v_sense[1]
             if dx * dx + dy * dy > (p.rw_blocked_fraction * speed) ** 2:
                 self.blocked_ticks += 1
                 if self.blocked_ticks >= p.rw_blocked_ticks:
                     rx, ry = 2.0 * v_sense[0] - cx, 2.0 * v_sense[1] - cy
                     if rx * rx + ry * ry > 1e-12:
-                        self.heading = math.atan2(ry, rx)
+                        self._turn(math.atan2(ry, rx))
                         self.reflections += 1
                     self._settle(t)
             else:
                 self.blocked_ticks = 0
         self.speed = speed
-        return math.cos(self.heading), math.sin(self.heading)
+        return self._unit
+
+    def _turn(self, heading: float) -> None:
+        """New heading; its unit vector is kept, since a leg lasts about 120 ticks."""
+        self.heading = heading
+        self._unit = (math.cos(heading), math.sin(heading))
 
     def _settle(self, t: float) -> None:
         self.settled_at = t + self.p.rw_settle

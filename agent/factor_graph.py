@@ -169,7 +169,8 @@ class LocalGraph:
         self.outward: dict[tuple[int, int], ObservationFactor] = {}
         """(peer, ts) -> outward factor."""
         self.ops = OpCounter()
-        self._newest: Variable | None = None
+        self.newest: Variable | None = None
+        """The variable of the current timestep (a plain attribute: it is read every tick)."""
         self._damp = F32(params.r_damp)
         self._keep = F32(1.0) - self._damp
         self._eps = params.lambda_epsilon
@@ -178,10 +179,6 @@ class LocalGraph:
         self._lam_standin = F32(1.0) / (s * s)
 
     # --- queries --------------------------------------------------------------------
-
-    @property
-    def newest(self) -> Variable | None:
-        return self._newest
 
     @property
     def oldest(self) -> Variable | None:
@@ -273,7 +270,7 @@ class LocalGraph:
         """The first variable ever: a weak prior at (0, 0), sigma_prior."""
         v = Variable(ts)
         self.variables[ts] = v
-        self._newest = v
+        self.newest = v
         self._add_factor(PriorFactor(v, G.from_moments(0.0, 0.0, self.p.sigma_prior)))
         self.update_belief(v)
         return v
@@ -285,7 +282,7 @@ class LocalGraph:
         assert prev is not None and ts > prev.ts
         v = Variable(ts)
         self.variables[ts] = v
-        self._newest = v
+        self.newest = v
         f = OdometryFactor(prev, v, odom, odom_sigma)
         self._add_factor(f)
         inc = self._incoming(prev, None)

@@ -33,6 +33,10 @@ from .params import FirmwareParams
 _ROBOT = ObjectKind.ROBOT
 _CARRIER = ObjectKind.CARRIER
 _NOTHING: frozenset[int] = frozenset()
+_NONE: tuple = ()
+_ONE32 = F32(1.0)
+"""_ONE32 * x is np.float32(x) for a Python float x, four times faster: NumPy 2 casts a Python
+scalar to the other operand's type before the operation (NEP 50), and * 1 is exact."""
 _TS_EPS = 1e-9
 """floor(t / t_node + eps): t = k / 60 must land on the boundary it means despite rounding."""
 
@@ -74,17 +78,22 @@ class Firmware:
             self.next_message = t + float(self.rng.uniform(0.0, p.t_message))
 
         # 1. odometry: p_odom = sum of v_sense dt since x_ts was created
-        vx, vy = F32(frame.v_sense[0]), F32(frame.v_sense[1])
+        v0, v1 = frame.v_sense
+        if type(v0) is float and type(v1) is float:
+            vx, vy = _ONE32 * v0, _ONE32 * v1
+        else:  # an int or a NumPy scalar from some shell: the general cast
+            vx, vy = F32(v0), F32(v1)
         if frame.dt != self._dt_seen:
             self._dt_seen, self._dt32 = frame.dt, F32(frame.dt)
         dt = self._dt32
         self.odom_x += vx * dt
         self.odom_y += vy * dt
-        self.path += F32(math.hypot(vx, vy)) * dt
+        self.path += _ONE32 * math.hypot(vx, vy) * dt
 
         # 2. senses
         me = self.id
-        robots = [s for s in frame.sightings if s.kind == _ROBOT and s.id != me]
+        sightings = frame.sightings
+        robots = [s for s in sightings if s.kind == _ROBOT and s.id != me] if sightings else _NONE
         for s in robots:
             if s.id not in self.met:
                 self.met.add(s.id)
@@ -138,28 +147,18 @@ class Firmware:
         # 7. behaviour
         p_robot = self._p_robot()
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
-        senses = Senses(t, p_robot, converged, frame.v_sense, tuple(s.rel for s in robots), carriers_in_view,
-                        self.knowledge)
+        senses = Senses(t, p_robot, converged, frame.v_sense, tuple([s.rel for s in robots]) if robots else _NONE,
+                        carriers_in_view, self.knowledge)
         vx, vy = self.behaviour.command(senses)
         speed = math.hypot(vx, vy)
         if speed > p.v_max:
             vx, vy = vx * p.v_max / speed, vy * p.v_max / speed
 
-        tel = Telemetry(
-            p_robot=p_robot,
-            sigma=self._sigma,
-            converged=converged,
-            n_met=len(self.met),
-            t_met_half=self.t_met_half,
-            flops=g.ops.flops,
-            damping_ops=g.ops.damping_ops,
-            n_variables=len(g.variables),
-            n_factors=len(g.factors),
-            state=self.behaviour.state,
-            protocol_errors=self.protocol_errors,
-            carriers=self.knowledge.estimates() if self._has_carriers else (),
-        )
-        return Command(self.id, frame.tick, (vx, vy), tuple(tx), tel)
+        # Positional, in Telemetry's field order: twelve keywords cost as much as the frame itself.
+        tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.ops.flops,
+                        g.ops.damping_ops, len(g.variables), len(g.factors), self.behaviour.state,
+                        self.protocol_errors, self.knowledge.estimates() if self._has_carriers else ())
+        return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _NONE, tel)
 
     # --- helpers --------------------------------------------------------------------------
 

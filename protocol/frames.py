@@ -1,9 +1,10 @@
 """The two frames of one tick, shared by every transport.
 
-Rule 1: these are plain frozen dataclasses. The in-process runner hands them to the firmware
-as they are; the Zenoh path serialises exactly these (protocol/framecodec.py) and hands the
-decoded copies to the same firmware; the DOTS shell builds them from ROS 2 topics. So the
-firmware cannot tell which transport it is on (DESIGN.md section 2).
+Rule 1: these are plain frozen dataclasses (protocol/record.py: frozen and slotted, with a
+fast constructor). The in-process runner hands them to the firmware as they are; the Zenoh
+path serialises exactly these (protocol/framecodec.py) and hands the decoded copies to the
+same firmware; the DOTS shell builds them from ROS 2 topics. So the firmware cannot tell
+which transport it is on (DESIGN.md section 2).
 
 Rule 2: frames carry sensor readings and radio payloads, never ground truth. Ground truth
 stays in the world.
@@ -15,8 +16,9 @@ is each robot's own estimate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import IntEnum
+
+from .record import record
 
 Vec2 = tuple[float, float]
 
@@ -28,7 +30,7 @@ class ObjectKind(IntEnum):
     CARRIER = 1
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Sighting:
     """One object within r_sense, as the relative position sensor reports it."""
 
@@ -40,7 +42,7 @@ class Sighting:
     """Relative position of the object's centre [m; world-aligned axes, from own centre], noisy."""
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Packet:
     """One radio packet: an opaque payload of the naive wire protocol (protocol/wire.py)."""
 
@@ -52,7 +54,7 @@ class Packet:
     """Encoded wire message; its length is what the bandwidth figures count."""
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class TickFrame:
     """World to robot, once per physics tick: everything the robot senses this tick."""
 
@@ -71,7 +73,7 @@ class TickFrame:
     """Radio packets delivered this tick, in a deterministic order."""
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class CarrierEstimate:
     """A robot's current knowledge of one carrier (DSA-KE table entry), for metrics and views."""
 
@@ -84,7 +86,7 @@ class CarrierEstimate:
     """Time of the observation the entry came from [s]."""
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Telemetry:
     """What the robot reports about itself: read by metrics and views, never by other robots."""
 
@@ -111,7 +113,7 @@ class Telemetry:
     carriers: tuple[CarrierEstimate, ...] = ()
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class Command:
     """Robot to world, once per tick: what to do and what to send."""
 

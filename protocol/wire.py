@@ -26,10 +26,11 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+
+from .record import record
 
 VERSION = 1
 HEADER = struct.Struct("<BBHHHHH")
@@ -63,7 +64,11 @@ class MessageType(IntEnum):
     KNOWLEDGE_RESPONSE = 4
 
 
-@dataclass(frozen=True, slots=True)
+_TYPE_OF = {int(t): t for t in MessageType}
+"""First byte -> type: a dict lookup, where MessageType(b) costs a microsecond a packet."""
+
+
+@record
 class WireItem:
     """A Gaussian for one timestep's variable, in information form, or an invalid marker."""
 
@@ -81,7 +86,7 @@ class WireItem:
         return WireItem(ts, (0.0, 0.0), 0.0, False)
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GbpRequest:
     """'Send me what I need for my outward factors that point at you' (paper, Methods)."""
 
@@ -92,7 +97,7 @@ class GbpRequest:
     """Timesteps of all the requester's outward factors that point at dst."""
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class GbpResponse:
     """Beliefs asked for, then messages from the responder's outward factors to our variables."""
 
@@ -104,7 +109,7 @@ class GbpResponse:
     messages: tuple[WireItem, ...]
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class KnowledgeRequest:
     """DSA-KE: the requester's t_observed per carrier (index = carrier id, 0.0 = never)."""
 
@@ -114,7 +119,7 @@ class KnowledgeRequest:
     t_observed: tuple[float, ...]
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class KnowledgeEntry:
     """DSA-KE: one carrier observation, newer than the requester's."""
 
@@ -126,7 +131,7 @@ class KnowledgeEntry:
     """Isotropic variance [m^2], > 0."""
 
 
-@dataclass(frozen=True, slots=True)
+@record
 class KnowledgeResponse:
     src: int
     dst: int
@@ -152,6 +157,9 @@ def response_size(n_items: int) -> int:
 
 
 def _check_header(src: int, dst: int, seq: int, *counts: int) -> None:
+    if 0 <= src <= MAX_ID and 0 <= dst <= MAX_ID and 0 <= seq <= MAX_COUNT and \
+            (not counts or max(counts) <= MAX_COUNT):
+        return  # the common case, in one expression
     for name, v, hi in (("src", src, MAX_ID), ("dst", dst, MAX_ID), ("seq", seq, MAX_COUNT)):
         if not 0 <= v <= hi:
             raise ProtocolError(f"{name}={v} does not fit the u16 header field")
@@ -167,6 +175,16 @@ def _check_ts(ts: int) -> None:
 
 _ITEM = struct.Struct("<Ifff")
 _ITEMS: dict[int, struct.Struct] = {}
+
+
+_TIMESTEPS: dict[int, struct.Struct] = {}
+
+
+def _timesteps_struct(n: int) -> struct.Struct:
+    st = _TIMESTEPS.get(n)
+    if st is None:
+        st = _TIMESTEPS[n] = struct.Struct(f"<{n}I")
+    return st
 
 
 def _items_struct(n: int) -> struct.Struct:
@@ -196,11 +214,14 @@ def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: lis
     if len(flat) != 4 * n or not 0 <= n_beliefs <= n:
         raise ProtocolError(f"{len(flat)} numbers are not {n_beliefs} beliefs and some messages")
     _check_header(src, dst, seq, n_beliefs, n - n_beliefs)
+    isfinite = math.isfinite
     for k in range(0, len(flat), 4):
-        tsf = flat[k]
+        tsf, ex, ey, lam = flat[k:k + 4]
+        if 0 <= tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey):
+            continue  # a valid item: the common case, in one expression
         if not 0 <= tsf <= 0xFFFF_FFFF:
             raise ProtocolError(f"timestep {tsf} out of range")
-        _check_item(tsf, flat[k + 1], flat[k + 2], flat[k + 3], True)
+        _check_item(tsf, ex, ey, lam, True)
     head = HEADER.pack(MessageType.GBP_RESPONSE, VERSION, src, dst, n_beliefs, n - n_beliefs, seq)
     try:
         return head + _items_struct(n).pack(*flat)
@@ -222,11 +243,13 @@ def _items_flat(items: tuple[WireItem, ...]) -> list:
 def encode(msg: Message) -> bytes:
     """Encode one message; raises ProtocolError if it cannot be represented."""
     if isinstance(msg, GbpRequest):
-        _check_header(msg.src, msg.dst, msg.seq, len(msg.timesteps))
-        for ts in msg.timesteps:
-            _check_ts(ts)
-        head = HEADER.pack(MessageType.GBP_REQUEST, VERSION, msg.src, msg.dst, len(msg.timesteps), 0, msg.seq)
-        return head + struct.pack(f"<{len(msg.timesteps)}I", *msg.timesteps)
+        ts_all = msg.timesteps
+        _check_header(msg.src, msg.dst, msg.seq, len(ts_all))
+        if ts_all and not (0 <= min(ts_all) and max(ts_all) <= MAX_TIMESTEP):
+            for ts in ts_all:
+                _check_ts(ts)
+        head = HEADER.pack(MessageType.GBP_REQUEST, VERSION, msg.src, msg.dst, len(ts_all), 0, msg.seq)
+        return head + _timesteps_struct(len(ts_all)).pack(*ts_all)
     if isinstance(msg, GbpResponse):
         _check_header(msg.src, msg.dst, msg.seq, len(msg.beliefs), len(msg.messages))
         return encode_response_flat(msg.src, msg.dst, msg.seq, len(msg.beliefs),
@@ -260,10 +283,10 @@ def peek_type(payload: bytes) -> MessageType:
     """The message type from the first byte, for byte accounting; strict like decode."""
     if len(payload) < HEADER_SIZE:
         raise ProtocolError(f"{len(payload)} bytes is shorter than the {HEADER_SIZE}-byte header")
-    try:
-        return MessageType(payload[0])
-    except ValueError:
-        raise ProtocolError(f"unknown message type {payload[0]}") from None
+    kind = _TYPE_OF.get(payload[0])
+    if kind is None:
+        raise ProtocolError(f"unknown message type {payload[0]}")
+    return kind
 
 
 def _expect_len(payload: bytes, want: int, what: str) -> None:
@@ -286,8 +309,10 @@ def decode_response_rows(payload: bytes) -> tuple[int, int, int, int, np.ndarray
     if version != VERSION:
         raise ProtocolError(f"unsupported protocol version {version} (this is {VERSION})")
     _expect_len(payload, response_size(na + nb), "response")
+    isfinite = math.isfinite
     for tsf, ex, ey, lam in _ITEM.iter_unpack(memoryview(payload)[HEADER_SIZE:]):
-        _check_item(tsf, ex, ey, lam, False)
+        if not (tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey)):
+            _check_item(tsf, ex, ey, lam, False)
     return src, dst, seq, na, np.frombuffer(payload, dtype=ITEM_DTYPE, offset=HEADER_SIZE)
 
 
@@ -315,7 +340,7 @@ def decode(payload: bytes) -> Message:
         if nb:
             raise ProtocolError("request with a non-zero second count")
         _expect_len(payload, request_size(na), "request")
-        return GbpRequest(src, dst, seq, struct.unpack(f"<{na}I", body))
+        return GbpRequest(src, dst, seq, _timesteps_struct(na).unpack(body))
     if kind is MessageType.GBP_RESPONSE:
         _, _, _, _, rows = decode_response_rows(payload)
         items = rows_to_items(rows)

@@ -7,7 +7,7 @@ import pytest
 
 from protocol.errors import SettingsError
 from protocol.frames import Command
-from world.arena import Arena, place_robots
+from world.arena import Arena, BodyIO, place_robots
 from world.core import World
 from world.params import WorldParams
 
@@ -127,3 +127,23 @@ def test_arena_batch_state_matches_bodies():
     for i, b in enumerate(a.bodies):
         assert tuple(a.pos[i]) == tuple(b.position)
         assert tuple(a.vel[i]) == tuple(b.velocity)
+
+
+def test_fast_body_io_matches_the_public_batch_api():
+    """BodyIO's direct buffers (pymunk internals) give the numbers of pymunk.batch, bit for bit."""
+    p = WorldParams(n_robots=12, arena=4.0)
+    fast, public = Arena(p, np.random.default_rng(5)), Arena(p, np.random.default_rng(5))
+    assert fast._io.fast
+    public._io = BodyIO(public.space, public._force_native.reshape(-1), public._pv_native.reshape(-1),
+                        use_internals=False)
+    rng = np.random.default_rng(1)
+    for k in range(240):  # 4 s with collisions in a crowded arena
+        if k % 30 == 0:
+            for i, (vx, vy) in enumerate(rng.uniform(-1.0, 1.0, size=(12, 2)).tolist()):
+                fast.set_command(i, vx, vy)
+                public.set_command(i, vx, vy)
+        fast.step()
+        public.step()
+        assert np.array_equal(fast._pv, public._pv)
+    for i, b in enumerate(fast.bodies):
+        assert tuple(fast.pos[i]) == tuple(b.position)

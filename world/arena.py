@@ -73,6 +73,74 @@ def place_robots(p: WorldParams, rng: np.random.Generator) -> np.ndarray:
     return pts
 
 
+class BodyIO:
+    """Forces in from one numpy array, positions and velocities out into another, every tick.
+
+    Why: pymunk.batch.get/set_space_bodies build their descriptor on every call and the getter
+    copies out of a native array of its own; at 60 Hz that was 6 of the ~60 us of a world
+    tick. With pymunk's cffi handles (pymunk._chipmunk, pymunk >= 7) the descriptors are
+    built once and the native arrays *are* our numpy buffers: no allocation and no copy.
+    The same batch iterators run, so the numbers are the same (tests/test_arena.py checks
+    against the public API). If a pymunk release moves those handles, the public batch API
+    is used instead.
+    """
+
+    def __init__(self, space: pymunk.Space, forces: np.ndarray, pos_vel: np.ndarray,
+                 use_internals: bool = True) -> None:
+        self.space, self.forces, self.pos_vel = space, forces, pos_vel
+        self._set = pb.Buffer()
+        self._set.set_float_buf(forces)
+        self._get = pb.Buffer()
+        self.fast = False
+        if not use_internals:
+            return
+        try:
+            from pymunk._chipmunk import ffi, lib
+
+            self._get.set_float_buf(pos_vel)
+            self._lib, self._cspace = lib, space._space
+            self._set_fn = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+            self._get_fn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+            self._set_data = self._batched_data(ffi, _FORCE, self._set)
+            self._get_data = self._batched_data(ffi, _POS_VEL, self._get)
+            self._set_arr, self._get_arr = self._set._float_arr, self._get._float_arr
+            self._get_ptr = self._get_arr.arr
+            self.fast = True
+        except (ImportError, AttributeError):  # pragma: no cover - depends on the pymunk release
+            self._get = pb.Buffer()
+
+    @staticmethod
+    def _batched_data(ffi, fields: pb.BodyFields, buf: pb.Buffer):
+        data = ffi.new("pmBatchedData *")
+        data.fields = fields.value
+        data.floatArray = buf._float_arr
+        data.intArray = buf._int_arr
+        return data
+
+    def write(self) -> None:
+        """Set every body's force from `forces` (native body order)."""
+        if not self.fast:
+            pb.set_space_bodies(self.space, _FORCE, self._set)
+            return
+        arr = self._set_arr
+        num, arr.num = arr.num, 0  # the setter reads from the start of the array
+        self._lib.cpSpaceEachBody(self._cspace, self._set_fn, self._set_data)
+        arr.num = num
+
+    def read(self) -> None:
+        """Copy every body's position and velocity into `pos_vel` (native body order)."""
+        if not self.fast:
+            self._get.clear()
+            pb.get_space_bodies(self.space, _POS_VEL, self._get)
+            k = len(self.pos_vel) - 4  # the spare row is not written
+            self.pos_vel[:k] = np.frombuffer(self._get.float_buf(), dtype=np.float64)[:k]
+            return
+        self._get_arr.num = 0  # the getter appends: write from the start, into pos_vel
+        self._lib.cpSpaceEachBody(self._cspace, self._get_fn, self._get_data)
+        if self._get_arr.arr != self._get_ptr:  # pymunk grew its array: no longer ours
+            raise RuntimeError("pymunk reallocated the body buffer; BodyIO needs a spare row")
+
+
 class Arena:
     """pymunk space with walls and n robot disks; state as numpy arrays in robot-id order."""
 
@@ -123,16 +191,16 @@ class Arena:
         if ids[:n] != [b.id for b in self.bodies]:
             raise RuntimeError("pymunk batch API does not list the robots first, in order")
         self._n_native = len(ids)
-        self._get_buf = pb.Buffer()
-        self._force_native = np.zeros((self._n_native, 2))  # shared with pymunk (no copy)
-        self._set_buf = pb.Buffer()
-        self._set_buf.set_float_buf(self._force_native.reshape(-1))
+        self._force_native = np.zeros((self._n_native, 2))  # pymunk reads the forces from here
         self._force_c = self._force_native[:n].view(np.complex128)[:, 0]
+        # pymunk writes positions and velocities into this; one spare row of capacity, since its
+        # growable array reallocates when it becomes full.
+        self._pv_native = np.zeros((self._n_native + 1, 4))
+        self._io = BodyIO(space, self._force_native.reshape(-1), self._pv_native.reshape(-1))
         self._mk = p.robot_mass * p.k_velocity
         # |v_cmd - v| up to this keeps |m k dv + ff| within max_drive_force: no clamp needed.
         self._dv_free = max(0.0, (p.max_drive_force - f_lim) / self._mk)
-        self._pv = np.empty((n, 4))
-        self._pv_flat = self._pv.reshape(-1)
+        self._pv = self._pv_native[:n]
         self.pos = self._pv[:, 0:2]
         """Robot centres (n, 2) [m; world frame], robot-id order (a live view: copy to keep)."""
         self.vel = self._pv[:, 2:4]
@@ -182,10 +250,7 @@ class Arena:
         self._read()
 
     def _read(self) -> None:
-        buf = self._get_buf
-        buf.clear()
-        pb.get_space_bodies(self.space, _POS_VEL, buf)
-        self._pv_flat[:] = np.frombuffer(buf.float_buf(), dtype=np.float64)[: len(self._pv_flat)]
+        self._io.read()
 
     def forces(self) -> np.ndarray:
         """Drive force (n, 2) [N]: m k (v_cmd - v) + feed-forward, limited to max_drive_force."""
@@ -205,7 +270,7 @@ class Arena:
     def step(self) -> None:
         """Apply the drive for the current commands and advance one tick; refresh pos and vel."""
         self.forces()  # written straight into the buffer pymunk reads
-        pb.set_space_bodies(self.space, _FORCE, self._set_buf)
+        self._io.write()
         self.space.step(self.p.dt)
         self._read()
 

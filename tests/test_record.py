@@ -1,0 +1,49 @@
+"""protocol.record: the frames' fast constructor keeps every property of a frozen dataclass."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+
+import pytest
+
+from protocol.frames import Command, Packet, Telemetry
+from protocol.record import record
+
+
+def test_frames_stay_frozen_hashable_and_comparable():
+    c = Command(3, 7, (0.1, 0.2))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.tick = 8  # type: ignore[misc]
+    assert c == Command(3, 7, (0.1, 0.2)) and hash(c) == hash(Command(3, 7, (0.1, 0.2)))
+    assert c != Command(3, 8, (0.1, 0.2))
+    assert (c.tx, c.telemetry) == ((), None)  # the defaults
+    assert dataclasses.replace(c, tick=9).tick == 9
+    assert repr(c) == "Command(robot_id=3, tick=7, cmd_vel=(0.1, 0.2), tx=(), telemetry=None)"
+    assert not hasattr(c, "__dict__")  # still slotted
+
+
+def test_constructor_signature_is_the_dataclass_one():
+    params = inspect.signature(Telemetry).parameters
+    assert list(params) == [f.name for f in dataclasses.fields(Telemetry)]
+    assert params["protocol_errors"].default == 0 and params["carriers"].default == ()
+    assert Packet(src=1, dst=2, payload=b"x") == Packet(1, 2, b"x")
+    with pytest.raises(TypeError):
+        Packet(1, 2)  # type: ignore[call-arg]
+    with pytest.raises(TypeError):
+        Packet(1, 2, b"x", nope=3)  # type: ignore[call-arg]
+
+
+def test_unsupported_dataclass_features_are_refused():
+    with pytest.raises(TypeError, match="default_factory"):
+        @record
+        class WithFactory:
+            xs: list = dataclasses.field(default_factory=list)
+
+    with pytest.raises(TypeError, match="__post_init__"):
+        @record
+        class WithPostInit:
+            x: int
+
+            def __post_init__(self) -> None:
+                pass
