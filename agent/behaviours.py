@@ -8,21 +8,25 @@ never ground truth; its randomness is the firmware's generator.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from protocol import shapes
 from protocol.errors import SettingsError
-from protocol.record import record
 
 from .knowledge import KnowledgeTable
 from .params import FirmwareParams
 
 
-@record
+@dataclass(slots=True)
 class Senses:
-    """What a behaviour may use this tick (the paper's Table 1)."""
+    """What a behaviour may use this tick (the paper's Table 1).
+
+    Built fresh every tick and read only by the behaviour, so it need not be frozen like the
+    frames are: a plain slotted dataclass is twice as fast to build.
+    """
 
     t: float
     """Shared time [s]."""

@@ -1,9 +1,9 @@
 """Cost of building one frame: `@dataclass(frozen=True, slots=True)` against `record`.
 
-Why: the in-process runner builds a TickFrame, a Command, a Telemetry, a Senses and the
-sightings for every robot on every tick, so the constructor's cost is paid ~50 times a
-tick. protocol/record.py keeps the frozen dataclass and swaps only its __init__; this
-prints both on the same fields and arguments, and checks the two build equal objects.
+Why: the in-process runner builds a TickFrame, a Command and a Telemetry for every robot on
+every tick, and the sightings, so the constructor's cost is paid ~40 times a tick.
+protocol/record.py keeps the frozen dataclass and swaps only its __init__; this prints both
+on the same fields and arguments, and checks that the two build equal objects.
 
     python bench/records.py          # median of 5 repeats of 200k calls, per call [ns]
 """
@@ -15,7 +15,6 @@ import dataclasses
 import statistics
 import timeit
 
-from agent.behaviours import Senses
 from protocol.frames import Command, ObjectKind, Sighting, Telemetry, TickFrame
 
 
@@ -31,7 +30,6 @@ CASES = {
     Sighting: (ObjectKind.ROBOT, 3, (0.1, 0.2)),
     Command: (1, 2, (0.1, 0.2), (), None),
     Telemetry: ((1.0, 2.0), 0.1, False, 3, None, 100, 3, 4, 5, "walk", 0, ()),
-    Senses: (0.1, (1.0, 2.0), False, (0.1, 0.2), (), frozenset(), None),
 }
 
 

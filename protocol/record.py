@@ -1,13 +1,13 @@
 """`record`: a frozen, slotted dataclass with a constructor 1.7 times as fast.
 
-Why: the in-process runner builds five frames per robot per tick (TickFrame, Sighting,
-Command, Telemetry, the behaviour's Senses). A `@dataclass(frozen=True, slots=True)`
-constructor stores each field through `object.__setattr__` (about 100 ns a field on
-CPython 3.11), so these frames alone cost a fifth of a tick. `record` keeps everything
-the frozen dataclass gives (assignment raises FrozenInstanceError, __eq__, __hash__,
-__repr__, fields(), replace(), the same signature and defaults) and only swaps the
-generated __init__ for one that stores through the slots' own descriptors, which the
-frozen __setattr__ cannot intercept: 1.6-1.8x faster (`python bench/records.py`).
+Why: the in-process runner builds three frames per robot per tick (TickFrame, Command,
+Telemetry) and the sightings. A `@dataclass(frozen=True, slots=True)` constructor stores
+each field through `object.__setattr__` (about 100 ns a field on CPython 3.11), so with 10
+robots these frames cost ~30 us of a ~230 us tick. `record` keeps everything the frozen
+dataclass gives (assignment raises FrozenInstanceError, __eq__, __hash__, __repr__,
+fields(), replace(), the same signature and defaults) and only swaps the generated
+__init__ for one that stores through the slots' own descriptors, which the frozen
+__setattr__ cannot intercept: 1.6-1.8x faster (`python bench/records.py`).
 
 Limits, checked at decoration time: no default_factory, no __post_init__, no InitVar,
 no init=False fields. None of the frames needs them.
