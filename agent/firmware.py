@@ -120,16 +120,14 @@ class Firmware:
 
         # 4. carriers in view (DSA-KE knowledge; s_error needs it for every behaviour)
         carriers_in_view: frozenset[int] = _NOTHING
-        if self._has_carriers:
+        carriers = [s for s in sightings if s.kind == _CARRIER] if self._has_carriers and sightings else _NONE
+        if carriers:
             p_robot = self._p_robot()
-            seen = set()
             var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
-            for s in frame.sightings:
-                if s.kind == _CARRIER:
-                    seen.add(s.id)
-                    self.knowledge.observe(s.id, (p_robot[0] + s.rel[0], p_robot[1] + s.rel[1]),
-                                           p.sigma_position ** 2 + var, t)
-            carriers_in_view = frozenset(seen)
+            for s in carriers:
+                self.knowledge.observe(s.id, (p_robot[0] + s.rel[0], p_robot[1] + s.rel[1]),
+                                       p.sigma_position ** 2 + var, t)
+            carriers_in_view = frozenset([s.id for s in carriers])
 
         # 5. radio in
         tx: list[Packet] = []

@@ -31,6 +31,14 @@ class CarrierKnowledge:
 class KnowledgeTable:
     def __init__(self, n_carriers: int) -> None:
         self.entries: list[CarrierKnowledge | None] = [None] * n_carriers
+        """Replaced, never mutated: observe and merge are the only writers (they drop the caches)."""
+        # estimates() and oldest() are read every tick (telemetry, DSA-KE), and a sighting
+        # changes one entry: so each CarrierEstimate is built once per change of its entry,
+        # and the tuple and the oldest are recomputed only after a change.
+        self._est: list[CarrierEstimate | None] = [None] * n_carriers
+        self._estimates: tuple[CarrierEstimate, ...] | None = ()
+        self._oldest: int | None = None
+        self._oldest_fresh = False
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -40,6 +48,7 @@ class KnowledgeTable:
         if not 0 <= carrier < len(self.entries):
             return False
         self.entries[carrier] = CarrierKnowledge(mean, variance, max(t, _MIN_T))
+        self._changed(carrier)
         return True
 
     def times(self) -> tuple[float, ...]:
@@ -64,20 +73,34 @@ class KnowledgeTable:
             mine = self.entries[k.carrier]
             if mine is None or k.t_observed > mine.t_observed:
                 self.entries[k.carrier] = CarrierKnowledge(k.mean, k.variance, k.t_observed)
+                self._changed(k.carrier)
                 n += 1
         return n
+
+    def _changed(self, carrier: int) -> None:
+        self._est[carrier] = None
+        self._estimates = None
+        self._oldest_fresh = False
 
     def all_known(self) -> bool:
         return all(e is not None for e in self.entries)
 
     def oldest(self) -> int | None:
         """The carrier we know least recently about (DSA-KE's target)."""
-        if not self.entries or not self.all_known():
-            return None
-        return min(range(len(self.entries)), key=lambda i: self.entries[i].t_observed)  # type: ignore[union-attr]
+        if not self._oldest_fresh:
+            entries = self.entries
+            if not entries or not self.all_known():
+                self._oldest = None
+            else:
+                self._oldest = min(range(len(entries)), key=lambda i: entries[i].t_observed)  # type: ignore[union-attr]
+            self._oldest_fresh = True
+        return self._oldest
 
     def estimates(self) -> tuple[CarrierEstimate, ...]:
-        return tuple(
-            CarrierEstimate(cid, e.mean, e.variance ** 0.5, e.t_observed)
-            for cid, e in enumerate(self.entries) if e is not None
-        )
+        if self._estimates is None:
+            est = self._est
+            for cid, e in enumerate(self.entries):
+                if e is not None and est[cid] is None:
+                    est[cid] = CarrierEstimate(cid, e.mean, e.variance ** 0.5, e.t_observed)
+            self._estimates = tuple([x for x in est if x is not None])
+        return self._estimates

@@ -727,7 +727,7 @@ def _shape_summary(rows, grid):
     parts = []
     allt = []
     for name, vs in by_shape.items():
-        m, s, n = _mean_sd(vs)
+        m, _, n = _mean_sd(vs)
         e = _mean_sd(ends.get(name, []))[0]
         parts.append(f"{name} {_fmt(m, '{:.0f}')} s ({100 * e:.0f} % in shape at the end)" if n
                      else f"{name} did not form ({100 * e:.0f} % in shape at the end)")

@@ -329,7 +329,6 @@ class Recorder:
         self._obs_shown = tick
 
     def _capture_frame(self, tick: int, gt: Mapping[str, Any]) -> None:
-        n = self.n
         if self._obs_shown is not None and self._obs_shown != tick:
             self._obs.append((tick, _NO_SEGMENTS, None))  # observation lines show for one frame
             self._obs_shown = None
