@@ -100,9 +100,11 @@ class World:
         s = self._s
         tick, t, dt = self._tick, self._tick / self._hz, self._dt
         vs = s.v_sense.tolist()
+        v_pairs = list(zip(vs[0::2], vs[1::2]))
         rs = s.r_start.tolist()
         robots = [Sighting(_ROBOT, j, (z.real, z.imag)) for j, z in zip(s.r_tgt.tolist(), s.r_rel.tolist())]
-        if len(s.c_id):
+        has_carriers = len(s.c_id) > 0
+        if has_carriers:
             cs = s.c_start.tolist()
             carriers = [Sighting(_CARRIER, j, (z.real, z.imag)) for j, z in zip(s.c_id.tolist(), s.c_rel.tolist())]
         take = self._radio.take
@@ -113,9 +115,9 @@ class World:
                 continue
             a, b = rs[rid], rs[rid + 1]
             sights = tuple(robots[a:b]) if a != b else ()
-            if len(s.c_id) and cs[rid] != cs[rid + 1]:
+            if has_carriers and cs[rid] != cs[rid + 1]:
                 sights += tuple(carriers[cs[rid]:cs[rid + 1]])
-            out[rid] = TickFrame(rid, tick, t, dt, (vs[2 * rid], vs[2 * rid + 1]), sights, take(rid))
+            out[rid] = TickFrame(rid, tick, t, dt, v_pairs[rid], sights, take(rid))
         return out
 
     def step(self, commands: Mapping[int, Command]) -> None:

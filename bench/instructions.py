@@ -1,0 +1,70 @@
+"""Instructions per tick of the in-process runner, counted by valgrind: a load-free speed figure.
+
+Why: this machine is shared, and the wall-clock speed of the same code varies by 1.5x from
+one minute to the next, so a 5 % change cannot be seen in `dsa sim --json`. The number of
+machine instructions a tick executes does not depend on the load. It is counted with
+callgrind for a short and a long run of the same scenario, so that the difference is the
+ticks alone, without start-up and imports (about 30 s under valgrind each).
+
+    python bench/instructions.py                    # 10 robots, 5 m arena, 600 ticks
+    python bench/instructions.py --robots 40 --arena 10 --ticks 300
+
+Needs valgrind (apt-get install valgrind). Instructions are not time (cache misses and
+branches differ), so quote the wall-clock figures as well; use this one to compare two
+versions of the code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parent.parent
+_RUN = """
+from bench.inprocess_split import split
+split({robots}, {arena}, {ticks} / 60.0, {seed})
+"""
+
+
+def instructions(robots: int, arena: float, ticks: int, seed: int) -> int:
+    """Instructions callgrind counts for a whole process that runs `ticks` ticks."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "callgrind.out"
+        # sys.executable, not a shim script: valgrind must count the interpreter itself.
+        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", os.path.realpath(sys.executable),
+               "-c", _RUN.format(robots=robots, arena=arena, ticks=ticks, seed=seed)]
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(_ROOT), os.environ.get("PYTHONPATH")]))}
+        p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=_ROOT, check=False)
+        m = re.search(r"Collected : (\d+)", p.stderr)
+        if p.returncode or not m:
+            raise SystemExit(f"valgrind failed (exit {p.returncode}): {p.stderr.strip().splitlines()[-1:]}")
+        return int(m.group(1))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robots", type=int, default=10)
+    ap.add_argument("--arena", type=float, default=5.0)
+    ap.add_argument("--ticks", type=int, default=600, help="ticks counted (the long run has this many more)")
+    ap.add_argument("--seed", type=int, default=1)
+    a = ap.parse_args(argv)
+    if shutil.which("valgrind") is None:
+        print("valgrind is not installed: apt-get install valgrind", file=sys.stderr)
+        return 1
+    warm = 60  # the short run: start-up, imports and the first second of the swarm
+    short = instructions(a.robots, a.arena, warm, a.seed)
+    long = instructions(a.robots, a.arena, warm + a.ticks, a.seed)
+    per_tick = (long - short) / a.ticks
+    print(f"in-process, {a.robots} robots, {a.arena:g} m arena, ticks {warm}-{warm + a.ticks}: "
+          f"{per_tick / 1e6:.3f} M instructions per tick")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
