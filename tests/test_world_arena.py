@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pymunk
 import pytest
 
 from protocol.errors import SettingsError
@@ -147,3 +148,13 @@ def test_fast_body_io_matches_the_public_batch_api():
         assert np.array_equal(fast._pv, public._pv)
     for i, b in enumerate(fast.bodies):
         assert tuple(fast.pos[i]) == tuple(b.position)
+
+
+def test_fast_body_io_refuses_a_changed_space():
+    """BodyIO reads into a fixed numpy buffer: a body added behind its back is an error, not a
+    silent overrun."""
+    a = Arena(WorldParams(n_robots=3, arena=4.0), np.random.default_rng(0))
+    extra = pymunk.Body(1.0, 1.0)
+    a.space.add(extra, pymunk.Circle(extra, 0.1))
+    with pytest.raises(RuntimeError, match="bodies were added"):
+        a.step()

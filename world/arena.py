@@ -80,9 +80,13 @@ class BodyIO:
     copies out of a native array of its own; at 60 Hz that was 6 of the ~60 us of a world
     tick. With pymunk's cffi handles (pymunk._chipmunk, pymunk >= 7) the descriptors are
     built once and the native arrays *are* our numpy buffers: no allocation and no copy.
-    The same batch iterators run, so the numbers are the same (tests/test_arena.py checks
-    against the public API). If a pymunk release moves those handles, the public batch API
-    is used instead.
+    The same batch iterators run, so the numbers are the same (tests/test_world_arena.py
+    checks against the public API). If a pymunk release moves those handles, the public
+    batch API is used instead.
+
+    pymunk's getter appends to a growable native array and would realloc() it when full,
+    which must never happen to numpy's memory: `pos_vel` is given twice the rows the
+    bodies need, and a read that finds a different number of bodies raises.
     """
 
     def __init__(self, space: pymunk.Space, forces: np.ndarray, pos_vel: np.ndarray,
@@ -104,7 +108,11 @@ class BodyIO:
             self._set_data = self._batched_data(ffi, _FORCE, self._set)
             self._get_data = self._batched_data(ffi, _POS_VEL, self._get)
             self._set_arr, self._get_arr = self._set._float_arr, self._get._float_arr
-            self._get_ptr = self._get_arr.arr
+            probe = pb.Buffer()
+            pb.get_space_bodies(space, _POS_VEL, probe)
+            self._n_floats = len(probe.float_buf()) // 8  # what one read writes (static body included)
+            if 2 * self._n_floats > len(pos_vel):
+                raise ValueError("pos_vel needs room for twice the bodies' positions and velocities")
             self.fast = True
         except (ImportError, AttributeError):  # pragma: no cover - depends on the pymunk release
             self._get = pb.Buffer()
@@ -132,13 +140,13 @@ class BodyIO:
         if not self.fast:
             self._get.clear()
             pb.get_space_bodies(self.space, _POS_VEL, self._get)
-            k = len(self.pos_vel) - 4  # the spare row is not written
-            self.pos_vel[:k] = np.frombuffer(self._get.float_buf(), dtype=np.float64)[:k]
+            got = np.frombuffer(self._get.float_buf(), dtype=np.float64)
+            self.pos_vel[:len(got)] = got
             return
         self._get_arr.num = 0  # the getter appends: write from the start, into pos_vel
         self._lib.cpSpaceEachBody(self._cspace, self._get_fn, self._get_data)
-        if self._get_arr.arr != self._get_ptr:  # pymunk grew its array: no longer ours
-            raise RuntimeError("pymunk reallocated the body buffer; BodyIO needs a spare row")
+        if self._get_arr.num != self._n_floats:
+            raise RuntimeError("bodies were added to or removed from the space: BodyIO reads a fixed set")
 
 
 class Arena:
@@ -193,9 +201,8 @@ class Arena:
         self._n_native = len(ids)
         self._force_native = np.zeros((self._n_native, 2))  # pymunk reads the forces from here
         self._force_c = self._force_native[:n].view(np.complex128)[:, 0]
-        # pymunk writes positions and velocities into this; one spare row of capacity, since its
-        # growable array reallocates when it becomes full.
-        self._pv_native = np.zeros((self._n_native + 1, 4))
+        # pymunk writes positions and velocities into this (twice the rows: see BodyIO).
+        self._pv_native = np.zeros((2 * self._n_native, 4))
         self._io = BodyIO(space, self._force_native.reshape(-1), self._pv_native.reshape(-1))
         self._mk = p.robot_mass * p.k_velocity
         # |v_cmd - v| up to this keeps |m k dv + ff| within max_drive_force: no clamp needed.
