@@ -33,7 +33,7 @@ from .params import FirmwareParams
 _ROBOT = ObjectKind.ROBOT
 _CARRIER = ObjectKind.CARRIER
 _NOTHING: frozenset[int] = frozenset()
-_NONE: tuple = ()
+_EMPTY: tuple = ()
 _ONE32 = F32(1.0)
 """_ONE32 * x is np.float32(x) for a Python float x, four times faster: NumPy 2 casts a Python
 scalar to the other operand's type before the operation (NEP 50), and * 1 is exact."""
@@ -93,7 +93,7 @@ class Firmware:
         # 2. senses
         me = self.id
         sightings = frame.sightings
-        robots = [s for s in sightings if s.kind == _ROBOT and s.id != me] if sightings else _NONE
+        robots = [s for s in sightings if s.kind == _ROBOT and s.id != me] if sightings else _EMPTY
         for s in robots:
             if s.id not in self.met:
                 self.met.add(s.id)
@@ -120,7 +120,9 @@ class Firmware:
 
         # 4. carriers in view (DSA-KE knowledge; s_error needs it for every behaviour)
         carriers_in_view: frozenset[int] = _NOTHING
-        carriers = [s for s in sightings if s.kind == _CARRIER] if self._has_carriers and sightings else _NONE
+        carriers = _EMPTY
+        if self._has_carriers and sightings:
+            carriers = [s for s in sightings if s.kind == _CARRIER]
         if carriers:
             p_robot = self._p_robot()
             var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
@@ -145,7 +147,7 @@ class Firmware:
         # 7. behaviour
         p_robot = self._p_robot()
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
-        senses = Senses(t, p_robot, converged, frame.v_sense, tuple([s.rel for s in robots]) if robots else _NONE,
+        senses = Senses(t, p_robot, converged, frame.v_sense, tuple([s.rel for s in robots]) if robots else _EMPTY,
                         carriers_in_view, self.knowledge)
         vx, vy = self.behaviour.command(senses)
         speed = math.hypot(vx, vy)
@@ -156,7 +158,7 @@ class Firmware:
         tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.ops.flops,
                         g.ops.damping_ops, len(g.variables), len(g.factors), self.behaviour.state,
                         self.protocol_errors, self.knowledge.estimates() if self._has_carriers else ())
-        return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _NONE, tel)
+        return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _EMPTY, tel)
 
     # --- helpers --------------------------------------------------------------------------
 

@@ -92,7 +92,8 @@ class KnowledgeTable:
             if not entries or not self.all_known():
                 self._oldest = None
             else:
-                self._oldest = min(range(len(entries)), key=lambda i: entries[i].t_observed)  # type: ignore[union-attr]
+                times = [e.t_observed for e in entries]  # type: ignore[union-attr]
+                self._oldest = min(range(len(times)), key=times.__getitem__)
             self._oldest_fresh = True
         return self._oldest
 
