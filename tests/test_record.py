@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import inspect
+import pickle
 
 import pytest
 
@@ -21,6 +23,9 @@ def test_frames_stay_frozen_hashable_and_comparable():
     assert dataclasses.replace(c, tick=9).tick == 9
     assert repr(c) == "Command(robot_id=3, tick=7, cmd_vel=(0.1, 0.2), tx=(), telemetry=None)"
     assert not hasattr(c, "__dict__")  # still slotted
+    tel = Telemetry((1.0, 2.0), 0.1, False, 3, None, 9, 1, 4, 5, "walk")
+    nested = Command(1, 2, (0.0, 0.0), (Packet(1, 2, b"ab"),), tel)
+    assert pickle.loads(pickle.dumps(nested)) == nested == copy.deepcopy(nested)  # Dask and tests copy frames
 
 
 def test_constructor_signature_is_the_dataclass_one():
