@@ -178,19 +178,26 @@ _ITEMS: dict[int, struct.Struct] = {}
 
 
 _TIMESTEPS: dict[int, struct.Struct] = {}
+_CACHED_COUNTS = 256
+"""Structs are cached for counts up to this (a window holds ~40 factors); a larger count, which
+only a malformed or hostile header asks for, gets a fresh Struct, so the caches stay small."""
 
 
 def _timesteps_struct(n: int) -> struct.Struct:
     st = _TIMESTEPS.get(n)
     if st is None:
-        st = _TIMESTEPS[n] = struct.Struct(f"<{n}I")
+        st = struct.Struct(f"<{n}I")
+        if n <= _CACHED_COUNTS:
+            _TIMESTEPS[n] = st
     return st
 
 
 def _items_struct(n: int) -> struct.Struct:
     st = _ITEMS.get(n)
     if st is None:
-        st = _ITEMS[n] = struct.Struct("<" + "Ifff" * n)
+        st = struct.Struct("<" + "Ifff" * n)
+        if n <= _CACHED_COUNTS:
+            _ITEMS[n] = st
     return st
 
 

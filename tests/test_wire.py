@@ -130,3 +130,12 @@ def test_row_view_agrees_with_the_dataclasses(msg):
     assert (src, dst, seq, nb) == (msg.src, msg.dst, msg.seq, len(msg.beliefs))
     assert wire.rows_to_items(rows) == msg.beliefs + msg.messages
     assert rows.dtype.itemsize == wire.ITEM_SIZE and not rows.flags.writeable
+
+
+def test_struct_caches_stay_bounded_against_odd_counts():
+    """A hostile peer sending every count up to the u16 limit must not grow the codec's caches."""
+    for n in (300, 1000, 5000):
+        req = GbpRequest(1, 2, 3, tuple(range(n)))
+        assert wire.decode(wire.encode(req)) == req
+    assert max(wire._TIMESTEPS) <= wire._CACHED_COUNTS
+    assert not wire._ITEMS or max(wire._ITEMS) <= wire._CACHED_COUNTS
