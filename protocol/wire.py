@@ -175,29 +175,21 @@ def _check_ts(ts: int) -> None:
 
 _ITEM = struct.Struct("<Ifff")
 _ITEMS: dict[int, struct.Struct] = {}
-
-
+"""n -> the Struct of n items (Ifff)."""
 _TIMESTEPS: dict[int, struct.Struct] = {}
+"""n -> the Struct of n timesteps (I)."""
 _CACHED_COUNTS = 256
 """Structs are cached for counts up to this (a window holds ~40 factors); a larger count, which
 only a malformed or hostile header asks for, gets a fresh Struct, so the caches stay small."""
 
 
-def _timesteps_struct(n: int) -> struct.Struct:
-    st = _TIMESTEPS.get(n)
+def _counted_struct(cache: dict[int, struct.Struct], unit: str, n: int) -> struct.Struct:
+    """The little-endian Struct of `n` times `unit`, from `cache` when n is small."""
+    st = cache.get(n)
     if st is None:
-        st = struct.Struct(f"<{n}I")
+        st = struct.Struct("<" + unit * n)
         if n <= _CACHED_COUNTS:
-            _TIMESTEPS[n] = st
-    return st
-
-
-def _items_struct(n: int) -> struct.Struct:
-    st = _ITEMS.get(n)
-    if st is None:
-        st = struct.Struct("<" + "Ifff" * n)
-        if n <= _CACHED_COUNTS:
-            _ITEMS[n] = st
+            cache[n] = st
     return st
 
 
@@ -231,7 +223,7 @@ def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: lis
         _check_item(tsf, ex, ey, lam, True)
     head = HEADER.pack(MessageType.GBP_RESPONSE, VERSION, src, dst, n_beliefs, n - n_beliefs, seq)
     try:
-        return head + _items_struct(n).pack(*flat)
+        return head + _counted_struct(_ITEMS, "Ifff", n).pack(*flat)
     except (struct.error, OverflowError) as exc:
         raise ProtocolError(f"cannot encode response: {exc}") from None
 
@@ -256,7 +248,7 @@ def encode(msg: Message) -> bytes:
             for ts in ts_all:
                 _check_ts(ts)
         head = HEADER.pack(MessageType.GBP_REQUEST, VERSION, msg.src, msg.dst, len(ts_all), 0, msg.seq)
-        return head + _timesteps_struct(len(ts_all)).pack(*ts_all)
+        return head + _counted_struct(_TIMESTEPS, "I", len(ts_all)).pack(*ts_all)
     if isinstance(msg, GbpResponse):
         _check_header(msg.src, msg.dst, msg.seq, len(msg.beliefs), len(msg.messages))
         return encode_response_flat(msg.src, msg.dst, msg.seq, len(msg.beliefs),
@@ -347,7 +339,7 @@ def decode(payload: bytes) -> Message:
         if nb:
             raise ProtocolError("request with a non-zero second count")
         _expect_len(payload, request_size(na), "request")
-        return GbpRequest(src, dst, seq, _timesteps_struct(na).unpack(body))
+        return GbpRequest(src, dst, seq, _counted_struct(_TIMESTEPS, "I", na).unpack(body))
     if kind is MessageType.GBP_RESPONSE:
         _, _, _, _, rows = decode_response_rows(payload)
         items = rows_to_items(rows)

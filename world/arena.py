@@ -91,7 +91,8 @@ class BodyIO:
 
     def __init__(self, space: pymunk.Space, forces: np.ndarray, pos_vel: np.ndarray,
                  use_internals: bool = True) -> None:
-        self.space, self.forces, self.pos_vel = space, forces, pos_vel
+        """forces: (2 per body,) in native body order, static body included; pos_vel: (8 per body,)."""
+        self.space, self.pos_vel = space, pos_vel
         self._set = pb.Buffer()
         self._set.set_float_buf(forces)
         self._get = pb.Buffer()
@@ -108,9 +109,7 @@ class BodyIO:
             self._set_data = self._batched_data(ffi, _FORCE, self._set)
             self._get_data = self._batched_data(ffi, _POS_VEL, self._get)
             self._set_arr, self._get_arr = self._set._float_arr, self._get._float_arr
-            probe = pb.Buffer()
-            pb.get_space_bodies(space, _POS_VEL, probe)
-            self._n_floats = len(probe.float_buf()) // 8  # what one read writes (static body included)
+            self._n_floats = 2 * len(forces)  # what one read writes: 4 floats for each body's 2 forces
             if 2 * self._n_floats > len(pos_vel):
                 raise ValueError("pos_vel needs room for twice the bodies' positions and velocities")
             self.fast = True
