@@ -8,8 +8,8 @@ never ground truth; its randomness is the firmware's generator.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

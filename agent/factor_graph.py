@@ -20,8 +20,8 @@ Rules of this module (DESIGN.md section 3):
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 

@@ -23,9 +23,10 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -977,7 +978,7 @@ def results_row(e: Experiment, preset: str, grid: Grid, ours: str, verdict: str,
     tag = f"<!-- dsa-experiment:{e.name}:{preset} -->"
     links = ", ".join(f"[{Path(f).suffix[1:].upper() if not f.endswith('-snapshots.csv') else 'snapshots'}]({f})"
                       for f in files)
-    cell = lambda s: s.replace("|", "\\|").replace("\n", " ")  # noqa: E731
+    cell = lambda s: s.replace("|", "\\|").replace("\n", " ")
     done = "" if runs is None or runs[0] == runs[1] else f" (only {runs[0]} of {runs[1]} runs finished)"
     if preset == "full" and e.presets.get("full", {}).get("seeds") == PAPER_SEEDS \
             and int(grid.get("seeds", 0)) < PAPER_SEEDS:

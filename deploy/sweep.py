@@ -27,9 +27,10 @@ import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
 from tqdm import tqdm
 
@@ -310,7 +311,7 @@ def median_spread(xs: Iterable[float | None]) -> dict:
     if not len(ok):
         return {"median": None, "p25": None, "p75": None, "n": 0}
     return {"median": float(np.median(ok)), "p25": float(np.percentile(ok, 25)),
-            "p75": float(np.percentile(ok, 75)), "n": int(len(ok))}
+            "p75": float(np.percentile(ok, 75)), "n": len(ok)}
 
 
 def results_only(records: Iterable[dict]) -> list[dict]:

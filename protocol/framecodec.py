@@ -455,7 +455,7 @@ def _unpack(data: Any, kind: int, n: int, max_map_len: int = 0) -> tuple:
             data, raw=False, use_list=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES,
             max_str_len=MAX_STR, max_array_len=MAX_ITEMS, max_map_len=max_map_len, max_ext_len=0,
         )
-    except Exception as exc:  # untrusted bytes: any unpacker failure is a malformed message
+    except Exception as exc:  # noqa: BLE001 - untrusted bytes: any unpacker failure is a malformed message
         raise FrameError(f"not msgpack: {type(exc).__name__}: {exc}"[:200]) from None
     if type(msg) is not tuple or len(msg) < 3:
         raise FrameError("not a framecodec message (expected [version, kind, schema, ...])")

@@ -82,7 +82,7 @@ class WireItem:
     """False: the variable no longer exists on the sender (eta and lam are then zero)."""
 
     @staticmethod
-    def invalid(ts: int) -> "WireItem":
+    def invalid(ts: int) -> WireItem:
         return WireItem(ts, (0.0, 0.0), 0.0, False)
 
 

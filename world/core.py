@@ -19,12 +19,13 @@ Rules:
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-from protocol.frames import Command, ObjectKind, Sighting, TickFrame
 from protocol.errors import SettingsError
+from protocol.frames import Command, ObjectKind, Sighting, TickFrame
 from world.arena import Arena, Carriers
 from world.metrics import Metrics
 from world.params import WorldParams

@@ -70,7 +70,8 @@ from __future__ import annotations
 import math
 import time
 import uuid
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import rerun as rr
