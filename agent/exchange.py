@@ -6,19 +6,21 @@ Responder: (a) its beliefs of those variables, invalid where the variable is gon
 variables. Sending (b) is what *delivers* them: the responder records each as the message
 last delivered, which its factor subtracts from the requester's belief next time.
 
-The firmware works on response *rows* (protocol.wire.ITEM_DTYPE: u32 timestep with the
-invalid flag, float32 eta_x, eta_y, lam), which are the wire bytes themselves; the
+The firmware works on *flat* responses (ts | invalid flag, eta_x, eta_y, lam, ...: the
+wire items unpacked by one struct call, protocol.wire.decode_response_flat); the
 dataclass forms (GbpResponse of WireItems) are thin wrappers for tests and tools.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from protocol import wire
 from protocol.wire import INVALID_FLAG, GbpRequest, GbpResponse
 
 from .factor_graph import LocalGraph, Variable
+from .gaussian import F32
+
+_ONE32 = F32(1.0)
+"""_ONE32 * x: the float32 scalar of a Python float that holds a float32 value, exactly."""
 
 
 def make_request(graph: LocalGraph, me: int, peer: int, seq: int) -> GbpRequest:
@@ -32,16 +34,16 @@ def _answer_flat(graph: LocalGraph, req: GbpRequest) -> tuple[int, list]:
     for ts in req.timesteps:
         v = graph.variables.get(ts)
         if v is not None and v.belief[2] > 0:
-            flat.append(ts)
-            flat += v.belief.tolist()  # exact: every float32 is a float64
+            ex, ey, lam = v.belief
+            flat += (ts, float(ex), float(ey), float(lam))  # exact: every float32 is a float64
         else:
             flat += (ts | INVALID_FLAG, 0.0, 0.0, 0.0)
     n_beliefs = len(req.timesteps)
     for f in graph.outward_to(req.src):
-        if f.remote_computed is not None:
-            flat.append(f.ts)
-            flat += f.remote_computed.tolist()
-            f.remote_delivered = f.remote_computed
+        m = f.remote_computed
+        if m is not None:
+            flat += (f.ts, float(m[0]), float(m[1]), float(m[2]))
+            f.remote_delivered = m
     return n_beliefs, flat
 
 
@@ -57,26 +59,26 @@ def answer_request(graph: LocalGraph, me: int, req: GbpRequest) -> GbpResponse:
     return resp
 
 
-def apply_rows(graph: LocalGraph, peer: int, n_beliefs: int, rows: np.ndarray, eager: bool) -> None:
+def apply_flat(graph: LocalGraph, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
     """Store the peer's beliefs for our outward factors, fold its messages into our beliefs."""
-    ts_list = rows["ts"].tolist()
-    g = rows["g"]
+    one = _ONE32
     outward = graph.outward
-    for k in range(n_beliefs):
-        tsf = ts_list[k]
+    for k in range(0, 4 * n_beliefs, 4):
+        tsf = flat[k]
         f = outward.get((peer, tsf & ~INVALID_FLAG))
         if f is None:
             continue
         if tsf & INVALID_FLAG:
             graph.remove_factor(f)  # the peer's variable is gone: the factor goes too
             continue
-        f.remote_belief = g[k]
+        f.remote_belief = (one * flat[k + 1], one * flat[k + 2], one * flat[k + 3])
         if eager:
             graph.fire(f)
     touched: dict[int, Variable] = {}
-    for k in range(n_beliefs, len(ts_list)):
-        tsf = ts_list[k]
-        v = graph.set_remote_message(tsf & ~INVALID_FLAG, peer, None if tsf & INVALID_FLAG else g[k])
+    for k in range(4 * n_beliefs, len(flat), 4):
+        tsf = flat[k]
+        msg = None if tsf & INVALID_FLAG else (one * flat[k + 1], one * flat[k + 2], one * flat[k + 3])
+        v = graph.set_remote_message(tsf & ~INVALID_FLAG, peer, msg)
         if v is not None:
             touched[v.ts] = v
     for v in touched.values():
@@ -84,5 +86,5 @@ def apply_rows(graph: LocalGraph, peer: int, n_beliefs: int, rows: np.ndarray, e
 
 
 def apply_response(graph: LocalGraph, resp: GbpResponse, eager: bool) -> None:
-    src, _, _, n_beliefs, rows = wire.decode_response_rows(wire.encode(resp))
-    apply_rows(graph, src, n_beliefs, rows, eager)
+    src, _, _, n_beliefs, flat = wire.decode_response_flat(wire.encode(resp))
+    apply_flat(graph, src, n_beliefs, flat, eager)

@@ -6,7 +6,8 @@ fragment of the swarm's graph: an *outward-facing* ObservationFactor links one o
 variables to a variable that lives on another robot, identified by (robot id, timestep).
 
 Rules of this module (DESIGN.md section 3):
-1. Every number is float32 (agent/gaussian.py).
+1. Every number is float32: a Gaussian is a tuple of three np.float32 scalars
+   (agent/gaussian.py), and beliefs and messages are replaced, never mutated.
 2. belief(x) = sum of every factor-to-variable message into x: local factors and the
    messages other robots' outward factors sent us (`Variable.remote`).
 3. Variable-to-factor messages are never stored: the factor computes belief - (the last
@@ -78,30 +79,35 @@ class PriorFactor:
 class BetweenFactor:
     """h(x_a, x_b) = x_b - x_a, measurement z with isotropic precision lam_f."""
 
-    __slots__ = ("z3", "lam_f")
+    __slots__ = ("zx", "zy", "lam_f")
 
     def __init__(self, z: tuple[float, float], sigma: float) -> None:
-        self.z3 = np.array([z[0], z[1], 0.0], dtype=F32)
+        self.zx = F32(z[0])
+        self.zy = F32(z[1])
         s = F32(sigma)
         self.lam_f = F32(1.0) / (s * s)
 
     @property
     def z(self) -> tuple[float, float]:
-        return float(self.z3[0]), float(self.z3[1])
+        return float(self.zx), float(self.zy)
 
     @property
     def sigma(self) -> float:
         return float(F32(1.0) / np.sqrt(self.lam_f))
 
+    # The incoming message always passed the guard (finite lam > 0), so its precision term
+    # alpha * (lam + lam * 0) is exactly alpha * lam.
     def to_b(self, inc_a: Gaussian) -> Gaussian:
         """Message to x_b given the message from x_a: mean mu_a + z, precision alpha*lam_a."""
-        alpha = self.lam_f / (self.lam_f + inc_a[2])
-        return alpha * (inc_a + inc_a[2] * self.z3)
+        ex, ey, lam = inc_a
+        alpha = self.lam_f / (self.lam_f + lam)
+        return (alpha * (ex + lam * self.zx), alpha * (ey + lam * self.zy), alpha * lam)
 
     def to_a(self, inc_b: Gaussian) -> Gaussian:
         """Message to x_a given the message from x_b: mean mu_b - z, precision alpha*lam_b."""
-        alpha = self.lam_f / (self.lam_f + inc_b[2])
-        return alpha * (inc_b - inc_b[2] * self.z3)
+        ex, ey, lam = inc_b
+        alpha = self.lam_f / (self.lam_f + lam)
+        return (alpha * (ex - lam * self.zx), alpha * (ey - lam * self.zy), alpha * lam)
 
 
 class OdometryFactor(BetweenFactor):
@@ -193,34 +199,42 @@ class LocalGraph:
 
     def update_belief(self, v: Variable) -> None:
         """belief = sum of every incoming factor-to-variable message (3 ops per message)."""
-        acc = np.zeros(3, dtype=F32)
+        ex = ey = lam = G.ZERO[0]
         n = 0
         for f in v.factors:
             m = f.message_to(v)
             if m is not None:
-                acc += m
+                mx, my, ml = m
+                ex += mx
+                ey += my
+                lam += ml
                 n += 1
-        for m in v.remote.values():
-            acc += m
+        for mx, my, ml in v.remote.values():
+            ex += mx
+            ey += my
+            lam += ml
             n += 1
         self.ops.flops += paper.OPS_BELIEF_PER_FACTOR * n
+        acc = (ex, ey, lam)
         if G.is_usable(acc, self._eps):
             v.belief = acc
 
     def _incoming(self, v: Variable, delivered: Gaussian | None) -> Gaussian | None:
         """Variable-to-factor message by the shortcut b - m, or None where it carries nothing."""
-        inc = v.belief if delivered is None else v.belief - delivered
-        ok = G.is_usable(inc, self._eps, float(v.belief[2]), self._rel)
+        b = v.belief
+        inc = b if delivered is None else (b[0] - delivered[0], b[1] - delivered[1], b[2] - delivered[2])
+        ok = G.is_usable(inc, self._eps, float(b[2]), self._rel)
         return inc if ok else None
 
     def _remote_incoming(self, f: ObservationFactor) -> Gaussian | None:
         if f.remote_belief is None:
             # Weak stand-in until the peer's belief arrives: own belief + z, sigma_standin.
-            mx, my = f.a.mean()
+            bx, by, bl = f.a.belief
             lam = self._lam_standin
-            return np.array([lam * (F32(mx) + f.z3[0]), lam * (F32(my) + f.z3[1]), lam], dtype=F32)
-        inc = f.remote_belief if f.remote_delivered is None else f.remote_belief - f.remote_delivered
-        ok = G.is_usable(inc, self._eps, float(f.remote_belief[2]), self._rel)
+            return (lam * (bx / bl + f.zx), lam * (by / bl + f.zy), lam)
+        rb, rd = f.remote_belief, f.remote_delivered
+        inc = rb if rd is None else (rb[0] - rd[0], rb[1] - rd[1], rb[2] - rd[2])
+        ok = G.is_usable(inc, self._eps, float(rb[2]), self._rel)
         return inc if ok else None
 
     def _damped(self, new: Gaussian, prev: Gaussian | None) -> Gaussian | None:
@@ -229,7 +243,8 @@ class LocalGraph:
         if prev is None:
             return new  # a factor's first message is not damped
         self.ops.damping_ops += paper.OPS_DAMPING_PER_MESSAGE
-        return self._keep * new + self._damp * prev
+        keep, damp = self._keep, self._damp
+        return (keep * new[0] + damp * prev[0], keep * new[1] + damp * prev[1], keep * new[2] + damp * prev[2])
 
     def fire(self, f: Factor) -> None:
         """Send a factor's messages to each connected variable and update their beliefs."""
@@ -348,7 +363,7 @@ class LocalGraph:
         old_ts = next(iter(self.variables))
         old = self.variables.pop(old_ts)
         new_oldest = self.oldest
-        lost = np.zeros(3, dtype=F32)
+        lost = G.ZERO
         for f in list(old.factors):
             self.factors.remove(f)
             if isinstance(f, ObservationFactor):
@@ -357,14 +372,14 @@ class LocalGraph:
                 if v is not old:
                     m = f.message_to(v)
                     if m is not None:
-                        lost += m
+                        lost = G.add(lost, m)
                     v.factors.remove(f)
         if new_oldest is None:
             return
         if self.p.reanchor == "marginal":
-            anchor = lost if G.is_usable(lost, self._eps) else new_oldest.belief.copy()
+            anchor = lost if G.is_usable(lost, self._eps) else new_oldest.belief
         else:
-            anchor = new_oldest.belief.copy()
+            anchor = new_oldest.belief
             for f in new_oldest.factors:
                 if isinstance(f, OdometryFactor) and f.a is new_oldest:
                     f.msg_a = None

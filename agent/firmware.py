@@ -202,10 +202,10 @@ class Firmware:
             if pkt.dst != me:
                 raise wire.ProtocolError(f"packet for robot {pkt.dst}")
             if wire.peek_type(pkt.payload) is wire.MessageType.GBP_RESPONSE:
-                src, dst, _, n_beliefs, rows = wire.decode_response_rows(pkt.payload)
+                src, dst, _, n_beliefs, flat = wire.decode_response_flat(pkt.payload)
                 if dst != me or src != pkt.src:
                     raise wire.ProtocolError("header ids disagree with the radio's")
-                exchange.apply_rows(self.graph, src, n_beliefs, rows, self.p.eager)
+                exchange.apply_flat(self.graph, src, n_beliefs, flat, self.p.eager)
                 return
             msg = wire.decode(pkt.payload)
             if msg.dst != me or msg.src != pkt.src:

@@ -28,8 +28,6 @@ import math
 import struct
 from enum import IntEnum
 
-import numpy as np
-
 from .record import record
 
 VERSION = 1
@@ -44,12 +42,6 @@ MAX_TIMESTEP = INVALID_FLAG - 1
 MAX_ID = 0xFFFF
 MAX_COUNT = 0xFFFF
 
-ITEM_DTYPE = np.dtype([("ts", "<u4"), ("g", "<f4", (3,))])
-"""One response item as a numpy row: u32 timestep (bit 31 = invalid), (eta_x, eta_y, lam) f32.
-The single definition of the 16-byte item layout: the dataclass API (encode/decode of
-GbpResponse) and the firmware's row API (encode_response_rows/decode_response_rows) both
-go through it."""
-assert ITEM_DTYPE.itemsize == ITEM_SIZE
 _ENTRY = struct.Struct("<Iffff")
 
 
@@ -174,6 +166,10 @@ def _check_ts(ts: int) -> None:
 
 
 _ITEM = struct.Struct("<Ifff")
+"""One response item: u32 timestep (bit 31 = invalid), eta_x, eta_y, lam as f32. The single
+definition of the 16-byte item layout: the dataclass API (encode/decode of GbpResponse)
+and the firmware's flat API (encode_response_flat/decode_response_flat) both use it."""
+assert _ITEM.size == ITEM_SIZE
 _ITEMS: dict[int, struct.Struct] = {}
 """n -> the Struct of n items (Ifff)."""
 _TIMESTEPS: dict[int, struct.Struct] = {}
@@ -293,11 +289,12 @@ def _expect_len(payload: bytes, want: int, what: str) -> None:
         raise ProtocolError(f"{what}: header says {want} bytes, got {len(payload)}")
 
 
-def decode_response_rows(payload: bytes) -> tuple[int, int, int, int, np.ndarray]:
-    """A GBP_RESPONSE as (src, dst, seq, n_beliefs, rows of ITEM_DTYPE); strict like decode.
+def decode_response_flat(payload: bytes) -> tuple[int, int, int, int, tuple]:
+    """A GBP_RESPONSE as (src, dst, seq, n_beliefs, flat); strict like decode.
 
-    The rows are a read-only view of the payload: the firmware keeps slices of them as its
-    stored Gaussians without a copy (beliefs are replaced, never mutated).
+    flat = (ts | flag, eta_x, eta_y, lam, ts | flag, ...), the mirror of encode_response_flat:
+    the firmware's path, one struct call for all items. The floats are the payload's float32
+    values, exactly (every float32 is a Python float).
     """
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise ProtocolError(f"payload must be bytes, not {type(payload).__name__}")
@@ -308,16 +305,19 @@ def decode_response_rows(payload: bytes) -> tuple[int, int, int, int, np.ndarray
     if version != VERSION:
         raise ProtocolError(f"unsupported protocol version {version} (this is {VERSION})")
     _expect_len(payload, response_size(na + nb), "response")
+    flat = _counted_struct(_ITEMS, "Ifff", na + nb).unpack_from(payload, HEADER_SIZE)
     isfinite = math.isfinite
-    for tsf, ex, ey, lam in _ITEM.iter_unpack(memoryview(payload)[HEADER_SIZE:]):
+    for k in range(0, len(flat), 4):
+        tsf, ex, ey, lam = flat[k:k + 4]
         if not (tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey)):
             _check_item(tsf, ex, ey, lam, False)
-    return src, dst, seq, na, np.frombuffer(payload, dtype=ITEM_DTYPE, offset=HEADER_SIZE)
+    return src, dst, seq, na, flat
 
 
-def rows_to_items(rows: np.ndarray) -> tuple[WireItem, ...]:
+def flat_to_items(flat: tuple) -> tuple[WireItem, ...]:
     out = []
-    for tsf, (ex, ey, lam) in rows.tolist():
+    for k in range(0, len(flat), 4):
+        tsf, ex, ey, lam = flat[k:k + 4]
         if tsf & INVALID_FLAG:
             out.append(WireItem(tsf & ~INVALID_FLAG, (0.0, 0.0), 0.0, False))
         else:
@@ -341,8 +341,8 @@ def decode(payload: bytes) -> Message:
         _expect_len(payload, request_size(na), "request")
         return GbpRequest(src, dst, seq, _counted_struct(_TIMESTEPS, "I", na).unpack(body))
     if kind is MessageType.GBP_RESPONSE:
-        _, _, _, _, rows = decode_response_rows(payload)
-        items = rows_to_items(rows)
+        _, _, _, _, flat = decode_response_flat(payload)
+        items = flat_to_items(flat)
         return GbpResponse(src, dst, seq, items[:na], items[na:])
     if kind is MessageType.KNOWLEDGE_REQUEST:
         if nb:

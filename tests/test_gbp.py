@@ -17,16 +17,28 @@ def test_between_factor_messages_are_the_exact_marginal_both_ways():
     z, sigma_f = (0.3, -0.7), 0.05
     f = OdometryFactor(Variable(0), Variable(1), z, sigma_f)
     mu_a, sig_a = np.array([1.25, 2.5]), 0.2
-    to_b = f.to_b(G.from_moments(*mu_a, sig_a))
+    to_b = G.as_array(f.to_b(G.from_moments(*mu_a, sig_a)))
     var_b = sig_a**2 + sigma_f**2
     np.testing.assert_allclose(to_b[2], 1 / var_b, rtol=1e-6)
     np.testing.assert_allclose(to_b[:2] / to_b[2], mu_a + z, rtol=1e-6)
 
     mu_b, sig_b = np.array([-0.5, 4.0]), 0.1
-    to_a = f.to_a(G.from_moments(*mu_b, sig_b))
+    to_a = G.as_array(f.to_a(G.from_moments(*mu_b, sig_b)))
     np.testing.assert_allclose(to_a[2], 1 / (sig_b**2 + sigma_f**2), rtol=1e-6)
     np.testing.assert_allclose(to_a[:2] / to_a[2], mu_b - np.array(z), rtol=1e-6)
     assert to_a.dtype == np.float32 and to_b.dtype == np.float32
+
+
+def test_gaussians_are_float32_scalars_and_round_like_an_fpu():
+    """Every component stays np.float32 through the GBP operations, and a sum rounds per step as
+    a float32 FPU does, not once at the end as float64 would."""
+    f = OdometryFactor(Variable(0), Variable(1), (0.1, 0.2), 0.05)
+    g = G.from_moments(0.3, -0.7, 0.2)
+    for m in (g, f.to_a(g), f.to_b(g), G.add(g, g), G.sub(g, G.from_moments(0.0, 0.0, 1.0))):
+        assert len(m) == 3 and all(type(x) is np.float32 for x in m)
+    big, tiny = G.from_info(1.0, 0.0, 1.0), G.from_info(2.0**-25, 0.0, 1.0)
+    assert G.add(G.add(big, tiny), tiny)[0] == np.float32(1.0)  # each 1 + 2^-25 rounds back to 1
+    assert 1.0 + 2.0**-25 + 2.0**-25 != 1.0
 
 
 def test_first_message_undamped_then_damped():
@@ -35,13 +47,13 @@ def test_first_message_undamped_then_damped():
     g.add_first_variable(0)
     b = g.add_variable(1, (0.5, 0.0), 0.05)
     odo = next(f for f in g.factors if isinstance(f, OdometryFactor))
-    first = odo.msg_b.copy()
+    first = G.as_array(odo.msg_b)
     np.testing.assert_allclose(first[:2] / first[2], [0.5, 0.0], atol=1e-6)  # prior mean 0 + z
     # change the source belief, fire: the new message is 0.2 * computed + 0.8 * previous
     g.variables[0].belief = G.from_moments(1.0, 0.0, 1.0)
     g.fire(odo)
     assert g.ops.damping_ops > 0
-    assert not np.allclose(odo.msg_b, first)
+    assert not np.allclose(G.as_array(odo.msg_b), first)
     assert b.belief[2] > 0
 
 
@@ -154,10 +166,10 @@ def test_marginal_reanchoring_keeps_the_belief():
         for f in list(g.factors):
             g.fire(f)
     second = g.variables[1]
-    before = second.belief.copy()
+    before = G.as_array(second.belief)
     g.add_variable(p.n_window, (0.1, 0.05), 0.02)  # prunes x_0: x_1 is re-anchored
     assert 0 not in g.variables and g.oldest is second
-    np.testing.assert_allclose(second.belief, before, rtol=1e-5)
+    np.testing.assert_allclose(G.as_array(second.belief), before, rtol=1e-5)
     assert any(isinstance(f, PriorFactor) and f.var is second for f in g.factors)
 
 

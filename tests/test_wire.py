@@ -124,12 +124,14 @@ def test_golden_bytes():
 @settings(max_examples=200)
 @given(st.builds(GbpResponse, ids, ids, seqs, st.lists(items(), max_size=12).map(tuple),
                  st.lists(items(), max_size=12).map(tuple)))
-def test_row_view_agrees_with_the_dataclasses(msg):
-    """The firmware's fast path (rows viewing the payload) reads what decode() reads."""
-    src, dst, seq, nb, rows = wire.decode_response_rows(wire.encode(msg))
+def test_flat_view_agrees_with_the_dataclasses(msg):
+    """The firmware's fast path (one flat tuple of the items) reads what decode() reads."""
+    payload = wire.encode(msg)
+    src, dst, seq, nb, flat = wire.decode_response_flat(payload)
     assert (src, dst, seq, nb) == (msg.src, msg.dst, msg.seq, len(msg.beliefs))
-    assert wire.rows_to_items(rows) == msg.beliefs + msg.messages
-    assert rows.dtype.itemsize == wire.ITEM_SIZE and not rows.flags.writeable
+    assert wire.flat_to_items(flat) == msg.beliefs + msg.messages
+    assert len(flat) == 4 * (len(payload) - wire.HEADER_SIZE) // wire.ITEM_SIZE
+    assert wire.encode_response_flat(src, dst, seq, nb, list(flat)) == payload  # the two flat forms mirror
 
 
 def test_struct_caches_stay_bounded_against_odd_counts():
