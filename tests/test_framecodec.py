@@ -36,10 +36,10 @@ def _same(a, b) -> bool:
     if isinstance(a, float) and isinstance(b, float):
         return type(a) is type(b) and (math.isnan(a) and math.isnan(b) or
                                        np.float64(a).tobytes() == np.float64(b).tobytes())
+    if hasattr(a, "__dataclass_fields__"):  # first: a record is a tuple underneath (protocol/record.py)
+        return type(a) is type(b) and all(_same(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
     if isinstance(a, tuple) and isinstance(b, tuple):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if hasattr(a, "__dataclass_fields__"):
-        return type(a) is type(b) and all(_same(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
     return type(a) is type(b) and a == b
 
 

@@ -52,3 +52,44 @@ def test_unsupported_dataclass_features_are_refused():
 
             def __post_init__(self) -> None:
                 pass
+
+
+def test_the_tuple_underneath_stays_hidden():
+    """A record acts like the frozen dataclass it replaces: no sequence protocol, no ordering,
+    and equal only to records of its own class (never to a plain tuple of the same values)."""
+    p = Packet(1, 2, b"x")
+    for op in (lambda: iter(p), lambda: len(p), lambda: p[0], lambda: 1 in p, lambda: p + p,
+               lambda: p * 2, lambda: p < p, lambda: list(p)):
+        with pytest.raises(TypeError):
+            op()
+    with pytest.raises(TypeError):
+        src, dst, payload = p  # unpacking needs iteration
+    assert p != (1, 2, b"x") and not p == (1, 2, b"x") and not (1, 2, b"x") == p and (1, 2, b"x") != p
+
+    @record
+    class Other:
+        src: int
+        dst: int
+        payload: bytes
+
+    assert Other(1, 2, b"x") != p and not Other(1, 2, b"x") == p
+    assert dataclasses.asdict(p) == {"src": 1, "dst": 2, "payload": b"x"}
+    assert dataclasses.astuple(p) == (1, 2, b"x") and dataclasses.is_dataclass(p)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        del p.src
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.other = 1  # type: ignore[attr-defined]
+
+
+def test_methods_of_the_class_body_are_kept():
+    from protocol.wire import WireItem
+
+    assert WireItem.invalid(5) == WireItem(5, (0.0, 0.0), 0.0, False)
+
+    with pytest.raises(TypeError, match="super"):
+        @record
+        class WithSuper:
+            x: int
+
+            def __repr__(self) -> str:
+                return super().__repr__()
