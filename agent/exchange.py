@@ -24,8 +24,7 @@ _ONE32 = F32(1.0)
 
 
 def make_request(graph: LocalGraph, me: int, peer: int, seq: int) -> GbpRequest:
-    timesteps = tuple(sorted(f.ts for f in graph.outward_to(peer)))
-    return GbpRequest(src=me, dst=peer, seq=seq, timesteps=timesteps)
+    return GbpRequest(me, peer, seq, graph.outward_timesteps(peer))
 
 
 def _answer_flat(graph: LocalGraph, req: GbpRequest) -> tuple[int, list]:

@@ -21,7 +21,7 @@ Rules of this module (DESIGN.md section 3):
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,6 +161,7 @@ class ObservationFactor(BetweenFactor):
 
 
 Factor = PriorFactor | OdometryFactor | ObservationFactor
+_NONE: dict = {}
 
 
 class LocalGraph:
@@ -174,6 +175,8 @@ class LocalGraph:
         """Every local factor, in creation order (the random pick indexes this list)."""
         self.outward: dict[tuple[int, int], ObservationFactor] = {}
         """(peer, ts) -> outward factor."""
+        self._outward_by_peer: dict[int, dict[int, ObservationFactor]] = {}
+        """peer -> ts -> outward factor, in creation order: every exchange asks for one peer's."""
         self.ops = OpCounter()
         self.newest: Variable | None = None
         """The variable of the current timestep (a plain attribute: it is read every tick)."""
@@ -190,10 +193,13 @@ class LocalGraph:
     def oldest(self) -> Variable | None:
         return self.variables[next(iter(self.variables))] if self.variables else None
 
-    def outward_to(self, peer: int) -> Iterator[ObservationFactor]:
-        for (p, _), f in self.outward.items():
-            if p == peer:
-                yield f
+    def outward_to(self, peer: int) -> Iterable[ObservationFactor]:
+        """The outward factors that point at `peer`, oldest first."""
+        return self._outward_by_peer.get(peer, _NONE).values()
+
+    def outward_timesteps(self, peer: int) -> tuple[int, ...]:
+        """The timesteps of the outward factors that point at `peer`, ascending."""
+        return tuple(sorted(self._outward_by_peer.get(peer, _NONE)))
 
     # --- beliefs and messages -----------------------------------------------------------
 
@@ -317,6 +323,7 @@ class LocalGraph:
         f = ObservationFactor(v, peer, z, self.p.sigma_position)
         self._add_factor(f)
         self.outward[(peer, v.ts)] = f
+        self._outward_by_peer.setdefault(peer, {})[v.ts] = f
         return f
 
     def _add_factor(self, f: Factor) -> None:
@@ -328,11 +335,19 @@ class LocalGraph:
         """Remove a factor and its messages from the beliefs of its remaining variables."""
         self.factors.remove(f)
         if isinstance(f, ObservationFactor):
-            self.outward.pop((f.peer, f.ts), None)
+            self._drop_outward(f)
         for v in f.variables():
             if v.ts in self.variables:
                 v.factors.remove(f)
                 self.update_belief(v)
+
+    def _drop_outward(self, f: ObservationFactor) -> None:
+        self.outward.pop((f.peer, f.ts), None)
+        of_peer = self._outward_by_peer.get(f.peer)
+        if of_peer is not None:
+            of_peer.pop(f.ts, None)
+            if not of_peer:
+                del self._outward_by_peer[f.peer]
 
     def set_remote_message(self, ts: int, peer: int, msg: Gaussian | None) -> Variable | None:
         """Store (or with None, drop) the message peer's outward factor (peer, ts) sent us."""
@@ -367,7 +382,7 @@ class LocalGraph:
         for f in list(old.factors):
             self.factors.remove(f)
             if isinstance(f, ObservationFactor):
-                self.outward.pop((f.peer, f.ts), None)
+                self._drop_outward(f)
             for v in f.variables():
                 if v is not old:
                     m = f.message_to(v)

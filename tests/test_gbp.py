@@ -184,6 +184,9 @@ def test_factors_pointing_at_pruned_variables_disappear_on_both_sides():
                 continue
             pointing_at_i = [ts for (peer, ts) in other.graph.outward if peer == i]
             assert pointing_at_i and min(pointing_at_i) >= oldest
+            # the per-peer index the exchange reads holds the same factors in the same order
+            assert [f.ts for f in other.graph.outward_to(i)] == pointing_at_i
+            assert other.graph.outward_timesteps(i) == tuple(sorted(pointing_at_i))
         # remote messages only for variables we still hold
         for v in g.variables.values():
             assert set(v.remote) <= set(lb.fw) - {i}
@@ -201,6 +204,7 @@ def test_invalid_reply_removes_the_outward_factor():
     assert isinstance(f, ObservationFactor) and (9, 4) in g.outward
     exchange.apply_response(g, GbpResponse(9, 0, 1, (WireItem.invalid(4),), ()), eager=False)
     assert (9, 4) not in g.outward and f not in g.factors and f not in g.variables[4].factors
+    assert list(g.outward_to(9)) == [] and g.outward_timesteps(9) == ()
 
 
 # --- determinism -------------------------------------------------------------------------------

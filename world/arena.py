@@ -262,7 +262,7 @@ class Arena:
         """Drive force (n, 2) [N]: m k (v_cmd - v) + feed-forward, limited to max_drive_force."""
         f = self._force_c
         np.subtract(self._cmd_c, self._vel_c, out=f)
-        if np.abs(f).max() > self._dv_free:
+        if np.maximum.reduce(np.abs(f)) > self._dv_free:  # .max() less its Python wrapper
             f *= self._mk
             f += self._ff_c
             mag = np.abs(f)

@@ -52,6 +52,8 @@ from protocol.frames import Telemetry
 from world.params import WorldParams
 from world.radio import TYPE_NAMES, Radio
 
+_sum = np.add.reduce
+
 TIMESERIES_COLUMNS: tuple[str, ...] = (
     "t", "r_error", "converged_fraction", "bandwidth", *(f"bandwidth_{n}" for n in TYPE_NAMES),
     "flops", "damping_ops", "s_error", "s_coverage", "n_alive",
@@ -264,8 +266,9 @@ class Metrics:
             use = alive & self.known
             o = gz[use] - self._p_c[use]
         if len(o):
-            o -= o.sum() / len(o)
-            r = float(np.abs(o).sum()) / len(o)
+            # np.add.reduce is what ndarray.sum calls, less its Python wrapper (every tick)
+            o -= _sum(o) / len(o)
+            r = float(_sum(np.abs(o))) / len(o)
         else:
             r = 0.0
         if not math.isfinite(r):

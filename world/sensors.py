@@ -110,7 +110,7 @@ def _neighbours(z: np.ndarray, zrow: np.ndarray, zcol: np.ndarray, r_link: float
         link = np.abs(d) <= r_link
         off = _OFFDIAG.get(n)
         link &= off if off is not None else ~np.eye(n, dtype=bool)
-        obs, tgt = np.nonzero(link)  # row-major: sorted by (observer, target)
+        obs, tgt = link.nonzero()  # row-major: sorted by (observer, target)
         return link, obs, tgt, d[link]
     from scipy.spatial import cKDTree  # imported on first use: scipy.spatial costs ~0.5 s to import
 
@@ -172,7 +172,7 @@ class Sensors:
         v_sense = self.v_factor.take(2 * n).reshape(n, 2) * vel
         link, r_obs, r_tgt, r_rel = _neighbours(zc, zrow, zcol, p.r_link)
         r_rel += self.pos_noise.take(2 * len(r_obs)).view(np.complex128)
-        r_start = np.searchsorted(r_obs, self._arange)
+        r_start = r_obs.searchsorted(self._arange)  # the method: np.searchsorted wraps it in Python
         if len(carriers):
             cc = np.ascontiguousarray(carriers).view(np.complex128)[:, 0]
             d = cc[None, :] - zcol  # d[i, c] = carrier c's centre - robot i's centre
@@ -183,10 +183,10 @@ class Sensors:
             dy -= self._half
             np.maximum(dy, 0.0, out=dy)
             seen = np.hypot(dx, dy) <= p.r_sense  # distance to the square (0 inside it)
-            c_obs, c_id = np.nonzero(seen)
+            c_obs, c_id = seen.nonzero()
             c_rel = d[seen]
             c_rel += self.pos_noise.take(2 * len(c_obs)).view(np.complex128)
-            c_start = np.searchsorted(c_obs, self._arange)
+            c_start = c_obs.searchsorted(self._arange)
         else:
             c_obs = c_id = self._empty_i
             c_rel, c_start = self._empty_c, self._zero_start
