@@ -202,6 +202,20 @@ def _check_item(tsf: int, ex: float, ey: float, lam: float, encoding: bool) -> N
                             + (": non-finite or lam <= 0" if encoding else ""))
 
 
+def _all_valid(flat: tuple | list) -> bool:
+    """Every item of a flat response valid (0 <= ts <= MAX_TIMESTEP, finite numbers, lam > 0)?
+
+    The common case, decided by a few C-level calls instead of a Python loop over the items:
+    a sum is finite only if every number in it is (inf and NaN propagate). False sends the
+    caller to its item-by-item check, which raises the precise error or, for an invalid
+    item's zeros or a sum that merely overflowed, passes.
+    """
+    if not flat:
+        return True
+    ts = flat[0::4]
+    return min(ts) >= 0 and max(ts) <= MAX_TIMESTEP and min(flat[3::4]) > 0.0 and math.isfinite(sum(flat))
+
+
 def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: list) -> bytes:
     """A GBP_RESPONSE from a flat list (ts | flag, eta_x, eta_y, lam, ts | flag, ...): the
     firmware's path, and the one encode() of a GbpResponse goes through."""
@@ -209,14 +223,15 @@ def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: lis
     if len(flat) != 4 * n or not 0 <= n_beliefs <= n:
         raise ProtocolError(f"{len(flat)} numbers are not {n_beliefs} beliefs and some messages")
     _check_header(src, dst, seq, n_beliefs, n - n_beliefs)
-    isfinite = math.isfinite
-    for k in range(0, len(flat), 4):
-        tsf, ex, ey, lam = flat[k:k + 4]
-        if 0 <= tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey):
-            continue  # a valid item: the common case, in one expression
-        if not 0 <= tsf <= 0xFFFF_FFFF:
-            raise ProtocolError(f"timestep {tsf} out of range")
-        _check_item(tsf, ex, ey, lam, True)
+    if not _all_valid(flat):
+        isfinite = math.isfinite
+        for k in range(0, len(flat), 4):
+            tsf, ex, ey, lam = flat[k:k + 4]
+            if 0 <= tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey):
+                continue
+            if not 0 <= tsf <= 0xFFFF_FFFF:
+                raise ProtocolError(f"timestep {tsf} out of range")
+            _check_item(tsf, ex, ey, lam, True)
     head = HEADER.pack(MessageType.GBP_RESPONSE, VERSION, src, dst, n_beliefs, n - n_beliefs, seq)
     try:
         return head + _counted_struct(_ITEMS, "Ifff", n).pack(*flat)
@@ -306,11 +321,12 @@ def decode_response_flat(payload: bytes) -> tuple[int, int, int, int, tuple]:
         raise ProtocolError(f"unsupported protocol version {version} (this is {VERSION})")
     _expect_len(payload, response_size(na + nb), "response")
     flat = _counted_struct(_ITEMS, "Ifff", na + nb).unpack_from(payload, HEADER_SIZE)
-    isfinite = math.isfinite
-    for k in range(0, len(flat), 4):
-        tsf, ex, ey, lam = flat[k:k + 4]
-        if not (tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey)):
-            _check_item(tsf, ex, ey, lam, False)
+    if not _all_valid(flat):
+        isfinite = math.isfinite
+        for k in range(0, len(flat), 4):
+            tsf, ex, ey, lam = flat[k:k + 4]
+            if not (tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey)):
+                _check_item(tsf, ex, ey, lam, False)
     return src, dst, seq, na, flat
 
 

@@ -141,3 +141,17 @@ def test_struct_caches_stay_bounded_against_odd_counts():
         assert wire.decode(wire.encode(req)) == req
     assert max(wire._TIMESTEPS) <= wire._CACHED_COUNTS
     assert not wire._ITEMS or max(wire._ITEMS) <= wire._CACHED_COUNTS
+
+
+@settings(max_examples=300)
+@given(st.lists(st.tuples(st.integers(0, 0xFFFF_FFFF), st.floats(width=32), st.floats(width=32),
+                          st.floats(width=32)), max_size=8))
+def test_the_fast_validity_check_agrees_with_the_item_by_item_one(items):
+    """Encoder and decoder accept a response by a few C-level calls; for float32 numbers that
+    must say exactly what checking every item says (NaN, inf, lam <= 0, flagged timesteps)."""
+    def item_ok(tsf, ex, ey, lam):
+        return tsf <= wire.MAX_TIMESTEP and 0.0 < lam < math.inf and math.isfinite(ex) and math.isfinite(ey)
+
+    flat = [x for item in items for x in item]
+    assert wire._all_valid(flat) == all(item_ok(*item) for item in items)
+    assert wire._all_valid(tuple(flat)) == wire._all_valid(flat)

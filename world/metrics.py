@@ -337,7 +337,7 @@ class Metrics:
                 if tel.converged:
                     conv_flags[rid] = 1.0
         conv = np.array(conv_flags)
-        ids = np.flatnonzero(alive)
+        ids = alive.nonzero()[0]  # np.flatnonzero, less its Python wrappers
         n_alive = len(ids)
         s_err, cov = self.s_error_now(gt, alive, carriers) if self.n_carriers else (math.nan, 0.0)
         if self.n_carriers:

@@ -109,8 +109,4 @@ class Radio:
 
     def delivered_by_type(self) -> list[int]:
         """Total delivered payload bytes per type (cheap; for the time series)."""
-        out = [0] * _N_TYPES
-        for row in self.delivered_bytes:
-            for k in range(_N_TYPES):
-                out[k] += row[k]
-        return out
+        return [sum(column) for column in zip(*self.delivered_bytes, [0] * _N_TYPES)]
