@@ -97,9 +97,17 @@ def test_dead_robot_leaves_r_error():
 
     drive_world(w, 10, est, kw=lambda i, k: {})
     assert w.r_error_series()[-1] > 1.0
+    t_dead = w.t
     w.mark_dead(3)
     drive_world(w, 10, est, kw=lambda i, k: {})
     assert w.r_error_series()[-1] == pytest.approx(0.0, abs=1e-9)
+    # the samples before the death list every robot, those after only the live ones
+    rows, ts = w.robot_rows(), w.timeseries()
+    before, after = rows["t"] < t_dead, rows["t"] > t_dead
+    assert set(rows["id"][before]) == {0, 1, 2, 3} and set(rows["id"][after]) == {0, 1, 2}
+    assert after.any() and set(ts["n_alive"][ts["t"] > t_dead]) == {3.0}
+    # each row's estimate is that robot's own (est = gt - 0.1 for the live ones)
+    np.testing.assert_allclose(rows["est_x"][after], rows["gt_x"][after] - 0.1, atol=1e-9)
 
 
 def test_s_error_and_coverage():

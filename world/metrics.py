@@ -226,6 +226,7 @@ class Metrics:
         self.p_robot = np.full((n, 2), np.nan)
         self._p_c = self.p_robot.view(np.complex128)[:, 0]  # same memory, as x + iy
         self.known = np.zeros(n, dtype=bool)
+        self._every_id = np.arange(n)
         self._n_known = 0
         self._all_alive = True
         self._all_use = False
@@ -336,13 +337,19 @@ class Metrics:
                 damp += tel.damping_ops
                 if tel.converged:
                     conv_flags[rid] = 1.0
-        conv = np.array(conv_flags)
-        ids = alive.nonzero()[0]  # np.flatnonzero, less its Python wrappers
-        n_alive = len(ids)
+        if self._all_alive:  # the common case, without the indexing
+            ids, n_alive = self._every_id, self.n
+            gt_alive, p_alive, conv_alive = gt, self.p_robot, conv_flags
+            conv_frac = sum(conv_flags) / n_alive  # a count of 0.0s and 1.0s: exact either way
+        else:
+            conv = np.array(conv_flags)
+            ids = alive.nonzero()[0]
+            n_alive = len(ids)
+            gt_alive, p_alive, conv_alive = gt[ids], self.p_robot[ids], conv[ids]
+            conv_frac = float(conv_alive.sum()) / n_alive if n_alive else 0.0
         s_err, cov = self.s_error_now(gt, alive, carriers) if self.n_carriers else (math.nan, 0.0)
         if self.n_carriers:
             self.s_error_samples.append((t, s_err, cov))
-        conv_frac = float(conv[ids].sum()) / n_alive if n_alive else 0.0
         if self.t_all_converged is None and n_alive and conv_frac >= 1.0:
             self.t_all_converged = t
         if self.shape is not None:
@@ -355,9 +362,9 @@ class Metrics:
         block = np.empty((n_alive, len(ROBOT_COLUMNS)))
         block[:, 0] = t
         block[:, 1] = ids
-        block[:, 2:4] = gt[ids]
-        block[:, 4:6] = self.p_robot[ids]
-        block[:, 6] = conv[ids]
+        block[:, 2:4] = gt_alive
+        block[:, 4:6] = p_alive
+        block[:, 6] = conv_alive
         self._rows.append(block)
 
     # --- outputs --------------------------------------------------------------------
