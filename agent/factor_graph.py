@@ -161,7 +161,8 @@ class ObservationFactor(BetweenFactor):
 
 
 Factor = PriorFactor | OdometryFactor | ObservationFactor
-_NONE: dict = {}
+_NO_FACTORS: dict[int, ObservationFactor] = {}
+"""The default of a peer without outward factors; only ever read."""
 
 
 class LocalGraph:
@@ -195,17 +196,17 @@ class LocalGraph:
 
     def outward_to(self, peer: int) -> Iterable[ObservationFactor]:
         """The outward factors that point at `peer`, oldest first."""
-        return self._outward_by_peer.get(peer, _NONE).values()
+        return self._outward_by_peer.get(peer, _NO_FACTORS).values()
 
     def outward_timesteps(self, peer: int) -> tuple[int, ...]:
         """The timesteps of the outward factors that point at `peer`, ascending."""
-        return tuple(sorted(self._outward_by_peer.get(peer, _NONE)))
+        return tuple(sorted(self._outward_by_peer.get(peer, _NO_FACTORS)))
 
     # --- beliefs and messages -----------------------------------------------------------
 
     def update_belief(self, v: Variable) -> None:
         """belief = sum of every incoming factor-to-variable message (3 ops per message)."""
-        ex = ey = lam = G.ZERO[0]
+        ex, ey, lam = G.ZERO
         n = 0
         for f in v.factors:
             m = f.message_to(v)

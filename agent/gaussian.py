@@ -5,12 +5,12 @@ sigma^2 * I. A Gaussian is then three float32 numbers (eta_x, eta_y, lam) with l
 and eta = lam * mu. We keep them as a tuple of three numpy float32 *scalars*: every operation
 rounds to float32 exactly as a microcontroller with a single-precision FPU would, and
 scalar arithmetic costs a third of what the same operation on a (3,) array does (numpy's
-per-call overhead dominates three-element arrays; docs/decisions.md, "Gaussians"). The
-results are the same bits: elementwise float32 +, -, *, / are IEEE operations either way.
+per-call overhead dominates three-element arrays; docs/decisions.md, "Float32 everywhere").
+The results are the same bits: elementwise float32 +, -, *, / are IEEE operations either way.
 
 Rule: every component is an np.float32, never a Python float. Mixing in a Python float
 would still round to float32 (NumPy 2, NEP 50), but two Python floats would not; keeping
-the type uniform keeps every operation below single precision by construction.
+the type uniform keeps every operation in single precision by construction.
 """
 
 from __future__ import annotations

@@ -9,9 +9,10 @@ ticks alone, without start-up and imports (about 30 s under valgrind each).
     python bench/instructions.py                    # 10 robots, 5 m arena, 600 ticks
     python bench/instructions.py --robots 40 --arena 10 --ticks 300
 
-Needs valgrind (apt-get install valgrind). Instructions are not time (cache misses and
-branches differ), so quote the wall-clock figures as well; use this one to compare two
-versions of the code.
+PYTHONHASHSEED is fixed at 0 (unless set): with salted string hashes the same code counts
+a few per cent apart from run to run. Needs valgrind (apt-get install valgrind).
+Instructions are not time (cache misses and branches differ), so quote the wall-clock
+figures as well; use this one to compare two versions of the code.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ def instructions(robots: int, arena: float, ticks: int, seed: int) -> int:
         cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", os.path.realpath(sys.executable),
                "-c", _RUN.format(robots=robots, arena=arena, ticks=ticks, seed=seed)]
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(_ROOT), os.environ.get("PYTHONPATH")]))}
+        # String hashes are salted per process, and the salt moves dict probing by a few per
+        # cent of the instructions: a fixed salt makes two runs of the same code count alike.
+        env.setdefault("PYTHONHASHSEED", "0")
         p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=_ROOT, check=False)
         m = re.search(r"Collected : (\d+)", p.stderr)
         if p.returncode or not m:

@@ -2,8 +2,9 @@
 
 Why: the in-process runner builds a TickFrame, a Command and a Telemetry for every robot on
 every tick, and the sightings, so the constructor's cost is paid ~40 times a tick.
-protocol/record.py keeps the frozen dataclass and swaps only its __init__; this prints both
-on the same fields and arguments, and checks that the two build equal objects.
+protocol/record.py keeps the frozen dataclass's API on a tuple underneath, built by one
+tuple.__new__ call; this prints both on the same fields and arguments, and checks that the
+two hold the same values.
 
     python bench/records.py          # median of 5 repeats of 200k calls, per call [ns]
 """

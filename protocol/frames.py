@@ -1,7 +1,7 @@
 """The two frames of one tick, shared by every transport.
 
-Rule 1: these are plain frozen dataclasses (protocol/record.py: frozen and slotted, with a
-fast constructor). The in-process runner hands them to the firmware as they are; the Zenoh
+Rule 1: these are frozen dataclasses (protocol/record.py: the dataclass API, built as fast
+as a tuple). The in-process runner hands them to the firmware as they are; the Zenoh
 path serialises exactly these (protocol/framecodec.py) and hands the decoded copies to the
 same firmware; the DOTS shell builds them from ROS 2 topics. So the firmware cannot tell
 which transport it is on (DESIGN.md section 2).

@@ -25,6 +25,7 @@ no init=False fields, no zero-argument super() in methods. None of the frames ne
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from collections.abc import Callable
 from typing import Any, NoReturn, TypeVar
 
@@ -69,7 +70,7 @@ def record(cls: type[T]) -> type[T]:
         "__module__": cls.__module__,
         "__qualname__": cls.__qualname__,
         "__doc__": cls.__doc__,
-        "__annotations__": dict(cls.__dict__.get("__annotations__", {})),
+        "__annotations__": dict(inspect.get_annotations(cls)),
         "__dataclass_fields__": dc.__dataclass_fields__,
         "__dataclass_params__": dc.__dataclass_params__,
         "__match_args__": tuple(names),

@@ -59,12 +59,13 @@ def test_the_tuple_underneath_stays_hidden():
     and equal only to records of its own class (never to a plain tuple of the same values)."""
     p = Packet(1, 2, b"x")
     for op in (lambda: iter(p), lambda: len(p), lambda: p[0], lambda: 1 in p, lambda: p + p,
-               lambda: p * 2, lambda: p < p, lambda: list(p)):
+               lambda: p * 2, lambda: p < p, lambda: list(p)):  # noqa: PLR0124 - ordering must raise
         with pytest.raises(TypeError):
             op()
     with pytest.raises(TypeError):
-        src, dst, payload = p  # unpacking needs iteration
-    assert p != (1, 2, b"x") and not p == (1, 2, b"x") and not (1, 2, b"x") == p and (1, 2, b"x") != p
+        src, dst, payload = p  # noqa: RUF059 - unpacking needs iteration, and must fail
+    # __eq__ and __ne__ are separate methods: both are asked, from both sides
+    assert p != (1, 2, b"x") and not p == (1, 2, b"x") and not (1, 2, b"x") == p and (1, 2, b"x") != p  # noqa: SIM201
 
     @record
     class Other:
@@ -72,7 +73,7 @@ def test_the_tuple_underneath_stays_hidden():
         dst: int
         payload: bytes
 
-    assert Other(1, 2, b"x") != p and not Other(1, 2, b"x") == p
+    assert Other(1, 2, b"x") != p and not Other(1, 2, b"x") == p  # noqa: SIM201
     assert dataclasses.asdict(p) == {"src": 1, "dst": 2, "payload": b"x"}
     assert dataclasses.astuple(p) == (1, 2, b"x") and dataclasses.is_dataclass(p)
     with pytest.raises(dataclasses.FrozenInstanceError):

@@ -43,7 +43,8 @@ from __future__ import annotations
 
 import csv
 import math
-from typing import Any, Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
