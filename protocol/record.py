@@ -60,6 +60,8 @@ def record(cls: type[T]) -> type[T]:
             raise TypeError(f"{dc.__name__}.{f.name}: record supports plain fields and defaults only "
                             "(no default_factory, no init=False)")
     names = [f.name for f in fields]
+    if list(inspect.signature(dc.__init__).parameters)[1:] != names:  # an InitVar is a parameter, not a field
+        raise TypeError(f"{dc.__name__}: record does not support InitVar")
     ns: dict[str, Any] = {k: v for k, v in cls.__dict__.items() if k not in _GENERATED and k not in names}
     for k, v in cls.__dict__.items():
         fn = getattr(v, "__func__", getattr(v, "fget", v))  # methods, class/static methods, properties

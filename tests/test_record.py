@@ -45,6 +45,12 @@ def test_unsupported_dataclass_features_are_refused():
         class WithFactory:
             xs: list = dataclasses.field(default_factory=list)
 
+    with pytest.raises(TypeError, match="InitVar"):
+        @record
+        class WithInitVar:
+            x: int
+            scale: dataclasses.InitVar[int] = 1
+
     with pytest.raises(TypeError, match="__post_init__"):
         @record
         class WithPostInit:
