@@ -17,10 +17,7 @@ from protocol import wire
 from protocol.wire import INVALID_FLAG, GbpRequest, GbpResponse
 
 from .factor_graph import LocalGraph, Variable
-from .gaussian import F32
-
-_ONE32 = F32(1.0)
-"""_ONE32 * x: the float32 scalar of a Python float that holds a float32 value, exactly."""
+from .gaussian import ONE32
 
 
 def make_request(graph: LocalGraph, me: int, peer: int, seq: int) -> GbpRequest:
@@ -60,7 +57,7 @@ def answer_request(graph: LocalGraph, me: int, req: GbpRequest) -> GbpResponse:
 
 def apply_flat(graph: LocalGraph, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
     """Store the peer's beliefs for our outward factors, fold its messages into our beliefs."""
-    one = _ONE32
+    one = ONE32  # one * x: the float32 scalar of a float that holds a float32 value, exactly
     outward = graph.outward
     for k in range(0, 4 * n_beliefs, 4):
         tsf = flat[k]

@@ -26,7 +26,7 @@ from protocol.frames import Command, ObjectKind, Packet, Telemetry, TickFrame
 from . import exchange
 from .behaviours import Senses, make_behaviour
 from .factor_graph import LocalGraph
-from .gaussian import F32
+from .gaussian import F32, ONE32
 from .knowledge import KnowledgeTable
 from .params import FirmwareParams
 
@@ -34,9 +34,6 @@ _ROBOT = ObjectKind.ROBOT
 _CARRIER = ObjectKind.CARRIER
 _NOTHING: frozenset[int] = frozenset()
 _EMPTY: tuple = ()
-_ONE32 = F32(1.0)
-"""_ONE32 * x is np.float32(x) for a Python float x, four times faster: NumPy 2 casts a Python
-scalar to the other operand's type before the operation (NEP 50), and * 1 is exact."""
 _TS_EPS = 1e-9
 """floor(t / t_node + eps): t = k / 60 must land on the boundary it means despite rounding."""
 
@@ -80,7 +77,7 @@ class Firmware:
         # 1. odometry: p_odom = sum of v_sense dt since x_ts was created
         v0, v1 = frame.v_sense
         if type(v0) is float and type(v1) is float:
-            vx, vy = _ONE32 * v0, _ONE32 * v1
+            vx, vy = ONE32 * v0, ONE32 * v1
         else:  # an int or a NumPy scalar from some shell: the general cast
             vx, vy = F32(v0), F32(v1)
         if frame.dt != self._dt_seen:
@@ -88,7 +85,7 @@ class Firmware:
         dt = self._dt32
         self.odom_x += vx * dt
         self.odom_y += vy * dt
-        self.path += _ONE32 * math.hypot(vx, vy) * dt
+        self.path += ONE32 * math.hypot(vx, vy) * dt
 
         # 2. senses
         me = self.id

@@ -23,6 +23,9 @@ F32 = np.float32
 Gaussian = tuple
 """(eta_x, eta_y, lam), three np.float32 scalars."""
 
+ONE32 = F32(1.0)
+"""ONE32 * x is np.float32(x) for a Python float x, four times faster: NumPy 2 casts a Python
+scalar to the other operand's type before the operation (NEP 50), and * 1 is exact."""
 _ZERO32 = F32(0.0)
 ZERO: Gaussian = (_ZERO32, _ZERO32, _ZERO32)
 
