@@ -46,7 +46,7 @@ class OpCounter:
 class Variable:
     """x_ts: the robot's position at the start of timestep ts [m; swarm frame]."""
 
-    __slots__ = ("ts", "belief", "factors", "remote")
+    __slots__ = ("belief", "factors", "remote", "ts")
 
     def __init__(self, ts: int) -> None:
         self.ts = ts
@@ -63,7 +63,7 @@ class PriorFactor:
     """Anchor: unary factor, z = (mu, sigma). Its message is the factor itself."""
 
     kind = "prior"
-    __slots__ = ("var", "g")
+    __slots__ = ("g", "var")
 
     def __init__(self, var: Variable, g: Gaussian) -> None:
         self.var = var
@@ -79,7 +79,7 @@ class PriorFactor:
 class BetweenFactor:
     """h(x_a, x_b) = x_b - x_a, measurement z with isotropic precision lam_f."""
 
-    __slots__ = ("zx", "zy", "lam_f")
+    __slots__ = ("lam_f", "zx", "zy")
 
     def __init__(self, z: tuple[float, float], sigma: float) -> None:
         self.zx = F32(z[0])
@@ -141,7 +141,7 @@ class ObservationFactor(BetweenFactor):
     """
 
     kind = "observation"
-    __slots__ = ("a", "peer", "ts", "msg_a", "remote_belief", "remote_computed", "remote_delivered")
+    __slots__ = ("a", "msg_a", "peer", "remote_belief", "remote_computed", "remote_delivered", "ts")
 
     def __init__(self, a: Variable, peer: int, z: tuple[float, float], sigma: float) -> None:
         super().__init__(z, sigma)
@@ -396,10 +396,8 @@ class LocalGraph:
             anchor = lost if G.is_usable(lost, self._eps) else new_oldest.belief
         else:
             anchor = new_oldest.belief
-            for f in new_oldest.factors:
-                if isinstance(f, OdometryFactor) and f.a is new_oldest:
-                    f.msg_a = None
-                elif isinstance(f, ObservationFactor):
+            for f in new_oldest.factors:  # its edges' messages to it: reset, so b - m is the belief
+                if (isinstance(f, OdometryFactor) and f.a is new_oldest) or isinstance(f, ObservationFactor):
                     f.msg_a = None
             new_oldest.remote.clear()
         self._add_factor(PriorFactor(new_oldest, anchor))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -323,7 +324,7 @@ def _conv_summary(rows, grid):
             text += f"; {hi:g} s makes it {np.mean(slows):.1f}x slower"
     fin = [(a, m) for a, m in at_ref if math.isfinite(m)]
     if len(fin) >= 2:
-        mono = all(b[1] > a[1] for a, b in zip(fin, fin[1:]))
+        mono = all(b[1] > a[1] for a, b in itertools.pairwise(fin))
         tests.append((mono, "t_conv grows with arena area" if mono else "t_conv does not grow monotonically with area"))
     return text + ".", _verdict(tests)
 
@@ -682,7 +683,7 @@ def _shape_plot(rows: Sequence[Row], grid: Grid, path: Path, recs: Sequence[dict
     fig, axes = _figure(ncols=len(moments), nrows=max(1, len(names)), w=1.9, h=1.9)
     half = float(rec["spec"]["arena"]) / 2
     xx, yy = np.meshgrid(np.linspace(-half, half, 120), np.linspace(-half, half, 120))
-    sched = dict((n, p) for n, p in _schedule(g))
+    sched = {n: p for n, p in _schedule(g)}
     for i, full in enumerate(names):
         name = full.split(":")[0]
         fn = shape_lib.shape_function(name, sched.get(name, {}))

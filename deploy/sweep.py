@@ -112,18 +112,17 @@ def run_one(spec: Spec) -> dict[str, Any]:
 
     met_half: dict[int, float | None] = {}
     box: dict[str, Any] = {}
-    every = max(1, int(round(settings.world.physics_hz)))
+    every = max(1, round(settings.world.physics_hz))
 
     def on_tick(world, commands) -> None:
         for rid, cmd in commands.items():
             if cmd.telemetry is not None:
                 met_half[rid] = cmd.telemetry.t_met_half
         box["world"] = world
-        if stop and world.tick % every == 0 and world.tick > 0:
-            if world.results()["t_conv_s"] is not None and (
-                    stop == "conv" or (len(met_half) == len(world.robot_ids)
-                                       and all(v is not None for v in met_half.values()))):
-                raise _Stop
+        if stop and world.tick % every == 0 and world.tick > 0 and world.results()["t_conv_s"] is not None \
+                and (stop == "conv" or (len(met_half) == len(world.robot_ids)
+                                        and all(v is not None for v in met_half.values()))):
+            raise _Stop
 
     t0, c0 = time.perf_counter(), time.process_time()
     try:

@@ -11,7 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import framecodec as fc
-from protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from protocol.frames import (
+    CarrierEstimate,
+    Command,
+    ObjectKind,
+    Packet,
+    Sighting,
+    Telemetry,
+    TickFrame,
+)
 from protocol.wire import ProtocolError
 
 ids = st.integers(0, 0xFFFF)

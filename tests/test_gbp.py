@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from agent import gaussian as G
-from agent.factor_graph import LocalGraph, ObservationFactor, OdometryFactor, PriorFactor, Variable
+from agent.factor_graph import (
+    LocalGraph,
+    ObservationFactor,
+    OdometryFactor,
+    PriorFactor,
+    Variable,
+)
 from agent.firmware import Firmware
 from agent.params import FirmwareParams
 from deploy.loopback import Loopback
@@ -141,7 +147,7 @@ def _walking_pair(seconds, reanchor="marginal"):
 def test_window_never_exceeds_n_window_and_reanchors():
     lb = _walking_pair(0)
     p = lb.params
-    for _ in range(int(12 * 60)):
+    for _ in range(12 * 60):
         lb.step()
         for fw in lb.fw.values():
             g = fw.graph

@@ -11,8 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import wire
-from protocol.wire import (GbpRequest, GbpResponse, KnowledgeEntry, KnowledgeRequest,
-                           KnowledgeResponse, ProtocolError, WireItem)
+from protocol.wire import (
+    GbpRequest,
+    GbpResponse,
+    KnowledgeEntry,
+    KnowledgeRequest,
+    KnowledgeResponse,
+    ProtocolError,
+    WireItem,
+)
 
 FIXTURES = Path(__file__).parent / "fixtures"
 

@@ -178,8 +178,8 @@ def _strips(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class _Frame:
     """What one logged frame needs, captured cheaply at its tick; drawn at flush time."""
 
-    __slots__ = ("tick", "pos", "alive", "p_robot", "cls", "flops", "damp", "nf", "nv", "n_conv",
-                 "charged", "delivered", "pairs", "carriers", "c_est", "c_id")
+    __slots__ = ("alive", "c_est", "c_id", "carriers", "charged", "cls", "damp", "delivered", "flops",
+                 "n_conv", "nf", "nv", "p_robot", "pairs", "pos", "tick")
 
 
 class Recorder:
@@ -580,5 +580,5 @@ def sighting_pairs(link: np.ndarray, alive: np.ndarray) -> np.ndarray:
     return np.stack([i[keep], j[keep]], axis=1)
 
 
-__all__: Sequence[str] = ("Recorder", "APPLICATION_ID", "DEFAULT_RATE_HZ", "STATES", "default_blueprint",
-                          "new_recording", "log_graph", "sighting_pairs")
+__all__: Sequence[str] = ("APPLICATION_ID", "DEFAULT_RATE_HZ", "STATES", "Recorder", "default_blueprint",
+                          "log_graph", "new_recording", "sighting_pairs")

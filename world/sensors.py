@@ -112,7 +112,8 @@ def _neighbours(z: np.ndarray, zrow: np.ndarray, zcol: np.ndarray, r_link: float
         link &= off if off is not None else ~np.eye(n, dtype=bool)
         obs, tgt = link.nonzero()  # row-major: sorted by (observer, target)
         return link, obs, tgt, d[link]
-    from scipy.spatial import cKDTree  # imported on first use: scipy.spatial costs ~0.5 s to import
+    # imported on first use: scipy.spatial costs ~0.5 s to import
+    from scipy.spatial import cKDTree
 
     xy = np.column_stack((z.real, z.imag))
     pairs = cKDTree(xy).query_pairs(r_link * (1.0 + 1e-9) + 1e-12, output_type="ndarray")
