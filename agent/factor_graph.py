@@ -229,7 +229,7 @@ class LocalGraph:
     def _incoming(self, v: Variable, delivered: Gaussian | None) -> Gaussian | None:
         """Variable-to-factor message by the shortcut b - m, or None where it carries nothing."""
         b = v.belief
-        inc = b if delivered is None else (b[0] - delivered[0], b[1] - delivered[1], b[2] - delivered[2])
+        inc = b if delivered is None else G.sub(b, delivered)
         ok = G.is_usable(inc, self._eps, float(b[2]), self._rel)
         return inc if ok else None
 
@@ -240,7 +240,7 @@ class LocalGraph:
             lam = self._lam_standin
             return (lam * (bx / bl + f.zx), lam * (by / bl + f.zy), lam)
         rb, rd = f.remote_belief, f.remote_delivered
-        inc = rb if rd is None else (rb[0] - rd[0], rb[1] - rd[1], rb[2] - rd[2])
+        inc = rb if rd is None else G.sub(rb, rd)
         ok = G.is_usable(inc, self._eps, float(rb[2]), self._rel)
         return inc if ok else None
 

@@ -216,6 +216,18 @@ def _all_valid(flat: tuple | list) -> bool:
     return min(ts) >= 0 and max(ts) <= MAX_TIMESTEP and min(flat[3::4]) > 0.0 and math.isfinite(sum(flat))
 
 
+def _check_items(flat: tuple | list, encoding: bool) -> None:
+    """Item by item, after _all_valid said no: raises the precise error for the first bad item."""
+    isfinite = math.isfinite
+    for k in range(0, len(flat), 4):
+        tsf, ex, ey, lam = flat[k:k + 4]
+        if 0 <= tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey):
+            continue
+        if not 0 <= tsf <= 0xFFFF_FFFF:
+            raise ProtocolError(f"timestep {tsf} out of range")
+        _check_item(tsf, ex, ey, lam, encoding)
+
+
 def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: list) -> bytes:
     """A GBP_RESPONSE from a flat list (ts | flag, eta_x, eta_y, lam, ts | flag, ...): the
     firmware's path, and the one encode() of a GbpResponse goes through."""
@@ -224,14 +236,7 @@ def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: lis
         raise ProtocolError(f"{len(flat)} numbers are not {n_beliefs} beliefs and some messages")
     _check_header(src, dst, seq, n_beliefs, n - n_beliefs)
     if not _all_valid(flat):
-        isfinite = math.isfinite
-        for k in range(0, len(flat), 4):
-            tsf, ex, ey, lam = flat[k:k + 4]
-            if 0 <= tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey):
-                continue
-            if not 0 <= tsf <= 0xFFFF_FFFF:
-                raise ProtocolError(f"timestep {tsf} out of range")
-            _check_item(tsf, ex, ey, lam, True)
+        _check_items(flat, encoding=True)
     head = HEADER.pack(MessageType.GBP_RESPONSE, VERSION, src, dst, n_beliefs, n - n_beliefs, seq)
     try:
         return head + _counted_struct(_ITEMS, "Ifff", n).pack(*flat)
@@ -322,11 +327,7 @@ def decode_response_flat(payload: bytes) -> tuple[int, int, int, int, tuple]:
     _expect_len(payload, response_size(na + nb), "response")
     flat = _counted_struct(_ITEMS, "Ifff", na + nb).unpack_from(payload, HEADER_SIZE)
     if not _all_valid(flat):
-        isfinite = math.isfinite
-        for k in range(0, len(flat), 4):
-            tsf, ex, ey, lam = flat[k:k + 4]
-            if not (tsf <= MAX_TIMESTEP and 0.0 < lam < math.inf and isfinite(ex) and isfinite(ey)):
-                _check_item(tsf, ex, ey, lam, False)
+        _check_items(flat, encoding=False)  # timesteps come out of the u32 unpack in range
     return src, dst, seq, na, flat
 
 
