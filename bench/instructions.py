@@ -9,8 +9,9 @@ ticks alone, without start-up and imports (about 30 s under valgrind each).
     python bench/instructions.py                    # 10 robots, 5 m arena, 600 ticks
     python bench/instructions.py --robots 40 --arena 10 --ticks 300
 
-PYTHONHASHSEED is fixed at 0 (unless set): with salted string hashes the same code counts
-a few per cent apart from run to run. Needs valgrind (apt-get install valgrind).
+PYTHONHASHSEED is fixed at 0 and OPENBLAS_NUM_THREADS at 1 (unless set): salted string
+hashes and OpenBLAS's spinning worker threads each moved the count of the same code by a
+few per cent from run to run. Needs valgrind (apt-get install valgrind).
 Instructions are not time (cache misses and branches differ), so quote the wall-clock
 figures as well; use this one to compare two versions of the code.
 """
@@ -44,6 +45,9 @@ def instructions(robots: int, arena: float, ticks: int, seed: int) -> int:
         # String hashes are salted per process, and the salt moves dict probing by a few per
         # cent of the instructions: a fixed salt makes two runs of the same code count alike.
         env.setdefault("PYTHONHASHSEED", "0")
+        # OpenBLAS's idle worker threads spin for a while, and callgrind counts every thread:
+        # with them the count moved by 5 % between runs of the same tree.
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
         p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=_ROOT, check=False)
         m = re.search(r"Collected : (\d+)", p.stderr)
         if p.returncode or not m:
