@@ -144,7 +144,9 @@ class DsaRW(Behaviour):
 
     def command(self, s: Senses) -> tuple[float, float]:
         self.state = "converged" if s.converged else "walk"
-        return self._walk(s, self.p.v_fast)
+        speed = self.p.v_fast  # self._walk(s, v_fast), written out: this runs every tick
+        dx, dy = self.walk.direction(s.t, s.v_sense, speed, s.contact)
+        return speed * dx, speed * dy
 
 
 class DsaSF(Behaviour):

@@ -21,6 +21,7 @@ Rules of this module (DESIGN.md section 3):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -163,6 +164,10 @@ class ObservationFactor(BetweenFactor):
 
 
 Factor = PriorFactor | OdometryFactor | ObservationFactor
+_ZERO = G.ZERO
+_OPS_BELIEF = paper.OPS_BELIEF_PER_FACTOR
+_INF = math.inf
+_isfinite = math.isfinite
 _NO_FACTORS: dict[int, ObservationFactor] = {}
 """The default of a peer without outward factors; only ever read."""
 
@@ -210,11 +215,25 @@ class LocalGraph:
     # --- beliefs and messages -----------------------------------------------------------
 
     def update_belief(self, v: Variable) -> None:
-        """belief = sum of every incoming factor-to-variable message (3 ops per message)."""
-        ex, ey, lam = G.ZERO
+        """belief = sum of every incoming factor-to-variable message (3 ops per message).
+
+        The hottest loop of the firmware: each factor's message is read by its type here
+        (what `message_to` returns, without a method call per factor), and the guard is
+        G.is_usable's own test written out (epsilon only). Same messages, same order, same
+        float32 sums.
+        """
+        ex, ey, lam = _ZERO
         n = 0
         for f in v.factors:
-            m = f.message_to(v)
+            tf = type(f)
+            if tf is ObservationFactor:
+                m = f.msg_a
+            elif tf is OdometryFactor:
+                m = f.msg_a if v is f.a else f.msg_b
+            elif tf is PriorFactor:
+                m = f.g
+            else:  # a subclass from elsewhere: its own message_to
+                m = f.message_to(v)
             if m is not None:
                 mx, my, ml = m
                 ex += mx
@@ -226,10 +245,11 @@ class LocalGraph:
             ey += my
             lam += ml
             n += 1
-        self.ops.flops += paper.OPS_BELIEF_PER_FACTOR * n
-        acc = (ex, ey, lam)
-        if G.is_usable(acc, self._eps):
-            v.belief = acc
+        self.ops.flops += _OPS_BELIEF * n
+        # G.is_usable(acc, self._eps), inlined: reference_lam = relative = 0.0.
+        lamf = float(lam)
+        if lamf > self._eps and lamf > 0.0 and lamf != _INF and _isfinite(ex) and _isfinite(ey):
+            v.belief = (ex, ey, lam)
 
     def _incoming(self, v: Variable, delivered: Gaussian | None) -> Gaussian | None:
         """Variable-to-factor message by the shortcut b - m, or None where it carries nothing."""

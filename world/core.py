@@ -136,6 +136,7 @@ class World:
         n = self._n
         if self._radio_model:
             radio.begin(tick, arena.pos_c)
+        all_joined = metrics.all_joined()  # then commanded[rid], a numpy read per robot, is True
         for rid in sorted(commands):
             c = commands[rid]
             if not (isinstance(rid, int) and 0 <= rid < n):
@@ -144,7 +145,7 @@ class World:
                 raise ValueError(f"robot {rid}: command for tick {c.tick} at tick {tick}")
             if not alive[rid]:
                 continue
-            if not commanded[rid]:
+            if not all_joined and not commanded[rid]:
                 metrics.joined(rid)
             vx, vy = c.cmd_vel
             arena.set_command(rid, vx, vy)

@@ -265,6 +265,10 @@ class Metrics:
         self.threshold = p.conv_threshold_m
         self.p_robot = np.full((n, 2), np.nan)
         self._p_c = self.p_robot.view(np.complex128)[:, 0]  # same memory, as x + iy
+        self._p_rows: list[tuple[float, float]] = [(math.nan, math.nan)] * n
+        """Every robot's last p_robot as the telemetry gave it: copied into p_robot by one
+        numpy call per tick (record), not one indexed store per robot."""
+        self._p_new = False
         self.known = np.zeros(n, dtype=bool)
         self.commanded = np.zeros(n, dtype=bool)
         """Robots that have sent a command: they take part (alive from then on, until they die)."""
@@ -308,14 +312,24 @@ class Metrics:
             self.commanded[rid] = True
             self._n_commanded += 1
 
+    def all_joined(self) -> bool:
+        """Has every robot sent a command (so `commanded` is all True)?"""
+        return self._n_commanded == self.n
+
     def telemetry_in(self, rid: int, tel: Telemetry) -> None:
         if self.telemetry[rid] is None:
             self.known[rid] = True
             self._n_known += 1
             self._all_use = self._all_alive and self._n_known == self.n
         self.telemetry[rid] = tel
-        x, y = tel.p_robot
-        self._p_c[rid] = complex(x, y)
+        self._p_rows[rid] = tel.p_robot
+        self._p_new = True
+
+    def _sync_p_robot(self) -> None:
+        """p_robot (n, 2) from the telemetry of this tick (the same float64 numbers)."""
+        if self._p_new:
+            self.p_robot[:] = self._p_rows
+            self._p_new = False
 
     def alive_changed(self, alive: np.ndarray) -> None:
         self._all_alive = bool(alive.all())
@@ -324,6 +338,7 @@ class Metrics:
     def record(self, tick: int, gt: np.ndarray, gz: np.ndarray, alive: np.ndarray, radio: Radio,
                carriers: np.ndarray) -> None:
         """Tick k: r_error with tick-k ground truth gt (n, 2) = gz (n,) complex; samples at metrics_hz."""
+        self._sync_p_robot()
         if self._all_use:
             o = gz - self._p_c
         else:

@@ -28,6 +28,17 @@ _KD_WIDEN = 1.0 + 1e-9
 (the tree computes Euclidean distances its own way); the exact test then drops the extras."""
 
 _OFFDIAG: dict[int, np.ndarray] = {k: ~np.eye(k, dtype=bool) for k in range(1, DENSE_MAX + 1)}
+_ARANGE: dict[int, np.ndarray] = {}
+"""n -> arange(n + 1), read-only: the row boundaries every query searches for, made once per n."""
+
+
+def _bounds(n: int) -> np.ndarray:
+    a = _ARANGE.get(n)
+    if a is None:
+        a = _ARANGE[n] = np.arange(n + 1)
+        a.flags.writeable = False
+    return a
+
 _EMPTY_I = np.zeros(0, dtype=np.intp)
 _EMPTY_C = np.zeros(0, dtype=np.complex128)
 
@@ -40,7 +51,7 @@ class Links:
     the matrix itself, for views and tests. Immutable once built: a tick's Links may be kept.
     """
 
-    __slots__ = ("_matrix", "n", "obs", "start", "tgt")
+    __slots__ = ("_matrix", "_start_list", "_tgt_list", "n", "obs", "start", "tgt")
 
     def __init__(self, n: int, obs: np.ndarray, tgt: np.ndarray, start: np.ndarray,
                  matrix: np.ndarray | None = None) -> None:
@@ -52,10 +63,23 @@ class Links:
         self.start = start
         """(n+1,) offsets: robot i's targets are tgt[start[i]:start[i+1]]."""
         self._matrix = matrix
+        self._start_list: list[int] | None = None
+        self._tgt_list: list[int] = []
 
     def targets(self, i: int) -> np.ndarray:
         """Robot i's linked robots, ascending."""
         return self.tgt[self.start[i]:self.start[i + 1]]
+
+    def linked(self, i: int) -> list[int]:
+        """Robot i's linked robots, ascending, as a Python list: `j in links.linked(i)` is
+        `links[i, j]` for 0 <= j < n. For the radio's gate, one test per packet: the whole
+        tick's rows are turned into lists once, on the first call (two C calls), instead of
+        a numpy row (and, on the sparse path, an (n,) array) per sending robot."""
+        start = self._start_list
+        if start is None:
+            start = self._start_list = self.start.tolist()
+            self._tgt_list = self.tgt.tolist()
+        return self._tgt_list[start[i]:start[i + 1]]
 
     def __getitem__(self, key: int | tuple[int, int]) -> np.ndarray | np.bool_:
         if isinstance(key, tuple):
@@ -110,7 +134,7 @@ def neighbours(z: np.ndarray, r_link: float, dense: bool | None = None,
         off = _OFFDIAG.get(n)
         link &= off if off is not None else ~np.eye(n, dtype=bool)
         obs, tgt = link.nonzero()  # row-major: sorted by (observer, target)
-        return Links(n, obs, tgt, obs.searchsorted(np.arange(n + 1)), link), d[link]
+        return Links(n, obs, tgt, obs.searchsorted(_bounds(n)), link), d[link]
     # imported on first use: scipy.spatial costs ~0.5 s to import
     from scipy.spatial import cKDTree
 
@@ -129,7 +153,7 @@ def neighbours(z: np.ndarray, r_link: float, dense: bool | None = None,
     order = np.argsort(obs * n + tgt)  # keys are unique: any sort gives the same order
     obs = obs[order].astype(np.intp, copy=False)
     tgt = tgt[order].astype(np.intp, copy=False)
-    return Links(n, obs, tgt, obs.searchsorted(np.arange(n + 1))), rel[order]
+    return Links(n, obs, tgt, obs.searchsorted(_bounds(n))), rel[order]
 
 
 def robot_links(pos: np.ndarray, r_link: float, dense: bool | None = None) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 
 from protocol.errors import SettingsError
 from protocol.frames import Packet
-from protocol.wire import MessageType, ProtocolError, peek_type
+from protocol.wire import HEADER_SIZE, MessageType, ProtocolError, peek_type
 from world.neighbours import Links
 from world.params import RadioParams, WorldParams
 
@@ -58,6 +58,24 @@ def type_index(payload: bytes) -> int:
         return int(peek_type(payload)) - 1
     except ProtocolError:
         return MALFORMED
+
+
+_COLUMN_OF: dict[int, int] = {first: type_index(bytes([first]) + bytes(HEADER_SIZE - 1)) for first in range(256)}
+"""First byte of a payload of at least HEADER_SIZE bytes -> type_index of it: peek_type reads
+nothing else, so the radio's per-packet accounting is one dict read (the same column)."""
+
+
+def _linked(link: Links | np.ndarray, src: int) -> list[int]:
+    """The robots src can reach this tick, ascending: Links' own list, or from an (n, n) bool
+    matrix's row (tests and tools may gate with a matrix)."""
+    if type(link) is Links:
+        return link.linked(src)
+    return np.flatnonzero(np.asarray(link[src])).tolist()
+
+
+def _column(payload: bytes) -> int:
+    """type_index(payload) by the table above."""
+    return _COLUMN_OF[payload[0]] if len(payload) >= HEADER_SIZE else MALFORMED
 
 
 class Radio:
@@ -93,17 +111,17 @@ class Radio:
         """Gate, count and queue robot src's packets of this tick (link, alive at send time)."""
         n = self.n
         sent_b, sent_p = self.sent_bytes[src], self.sent_packets[src]
-        row = link[src]
+        row = _linked(link, src)
         for pkt in tx:
             payload = pkt.payload
             if type(payload) is not bytes:
                 payload = bytes(payload)
             size = len(payload)
-            k = type_index(payload)
+            k = _column(payload)
             sent_b[k] += size
             sent_p[k] += 1
             dst = pkt.dst
-            if isinstance(dst, int) and 0 <= dst < n and alive[dst] and row[dst]:
+            if isinstance(dst, int) and 0 <= dst < n and alive[dst] and dst in row:
                 self._queued[dst].append((Packet(src, dst, payload), k))
                 self.delivered_bytes[dst][k] += size
                 self.delivered_packets[dst][k] += 1
@@ -275,14 +293,14 @@ class ModelRadio(Radio):
     def send(self, src: int, tx: tuple[Packet, ...], link: Links, alive: list[bool]) -> None:
         n = self.n
         sent_b, sent_p = self.sent_bytes[src], self.sent_packets[src]
-        row = link[src]
+        row = _linked(link, src)
         rp = self.rp
         for pkt in tx:
             payload = pkt.payload
             if type(payload) is not bytes:
                 payload = bytes(payload)
             size = len(payload)
-            k = type_index(payload)
+            k = _column(payload)
             sent_b[k] += size
             sent_p[k] += 1
             if self._budget:
@@ -296,7 +314,7 @@ class ModelRadio(Radio):
                     continue
                 self._tokens[src] -= size
             dst = pkt.dst
-            if not (isinstance(dst, int) and 0 <= dst < n and alive[dst] and row[dst]):
+            if not (isinstance(dst, int) and 0 <= dst < n and alive[dst] and dst in row):
                 self._drop(src, k, size, _DEAD if isinstance(dst, int) and 0 <= dst < n and not alive[dst] else _RANGE)
                 continue
             self.attempts[src, dst] += 1
