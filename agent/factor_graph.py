@@ -254,9 +254,13 @@ class LocalGraph:
     def _incoming(self, v: Variable, delivered: Gaussian | None) -> Gaussian | None:
         """Variable-to-factor message by the shortcut b - m, or None where it carries nothing."""
         b = v.belief
-        inc = b if delivered is None else G.sub(b, delivered)
-        ok = G.is_usable(inc, self._eps, float(b[2]), self._rel)
-        return inc if ok else None
+        inc = b if delivered is None else (b[0] - delivered[0], b[1] - delivered[1], b[2] - delivered[2])
+        # G.is_usable(inc, self._eps, float(b[2]), self._rel), inlined (every firing, twice)
+        lam = float(inc[2])
+        if lam > self._eps and lam > self._rel * float(b[2]) and lam != _INF and _isfinite(inc[0]) \
+                and _isfinite(inc[1]):
+            return inc
+        return None
 
     def _remote_incoming(self, f: ObservationFactor) -> Gaussian | None:
         if f.remote_belief is None:
@@ -272,7 +276,8 @@ class LocalGraph:
         return inc if ok else None
 
     def _damped(self, new: Gaussian, prev: Gaussian | None) -> Gaussian | None:
-        if not G.is_usable(new, self._eps):
+        lam = float(new[2])  # G.is_usable(new, self._eps), inlined
+        if not (lam > self._eps and lam > 0.0 and lam != _INF and _isfinite(new[0]) and _isfinite(new[1])):
             return None
         if prev is None:
             return new  # a factor's first message is not damped

@@ -96,12 +96,19 @@ class Firmware:
         # 2. senses
         me = self.id
         sightings = frame.sightings
-        robots = [s for s in sightings if s.kind == _ROBOT and s.id != me] if sightings else _EMPTY
-        for s in robots:
-            if s.id not in self.met:
-                self.met.add(s.id)
-                if self.t_met_half is None and len(self.met) > p.n_robots / 2:
-                    self.t_met_half = t - self.t_start
+        robots: list = []
+        rels: tuple | list = _EMPTY
+        if sightings:  # one pass: the robots in view, their positions, and who is new
+            rels = []
+            met = self.met
+            for s in sightings:
+                if s.kind == _ROBOT and s.id != me:
+                    robots.append(s)
+                    rels.append(s.rel)
+                    if s.id not in met:
+                        met.add(s.id)
+                        if self.t_met_half is None and len(met) > p.n_robots / 2:
+                            self.t_met_half = t - self.t_start
 
         # 3. timestep boundary: new variable, odometry factor, outward factors
         ts = math.floor(t / p.t_node + _TS_EPS)
@@ -147,12 +154,16 @@ class Firmware:
                 g.fire(g.factors[self._draws.below(len(g.factors))])
             self._request(robots, t, tx)
 
-        # 7. behaviour
-        p_robot = self._p_robot()
+        # 7. behaviour (self._p_robot(), written out: every tick)
+        b = g.newest.belief
+        if b is not self._belief_seen:
+            self._cache_mean(b)
+        mu = self._mu
+        p_robot = (float(mu[0] + self.odom_x), float(mu[1] + self.odom_y))
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
         if self._robust:
             g.judging = converged  # the defence's detector judges peers from then on
-        senses = Senses(t, p_robot, converged, frame.v_sense, tuple([s.rel for s in robots]) if robots else _EMPTY,
+        senses = Senses(t, p_robot, converged, frame.v_sense, tuple(rels) if robots else _EMPTY,
                         carriers_in_view, self.knowledge, frame.contact)
         vx, vy = self.behaviour.command(senses)
         speed = math.hypot(vx, vy)
@@ -174,11 +185,16 @@ class Firmware:
     def _p_robot(self) -> tuple[float, float]:
         """p_robot = mu(x_ts) + p_odom [m; swarm frame], float32 arithmetic."""
         b = self.graph.newest.belief
-        if b is not self._belief_seen:  # beliefs are replaced, never mutated: cache mu
-            self._belief_seen = b
-            self._mu = (b[0] / b[2], b[1] / b[2])
-            self._sigma = float(ONE32 / sqrt32(b[2]))
+        if b is not self._belief_seen:
+            self._cache_mean(b)
         return float(self._mu[0] + self.odom_x), float(self._mu[1] + self.odom_y)
+
+    def _cache_mean(self, b: tuple) -> None:
+        """mu and sigma of the newest belief b: beliefs are replaced, never mutated, so they
+        are computed once per belief, not once per tick."""
+        self._belief_seen = b
+        self._mu = (b[0] / b[2], b[1] / b[2])
+        self._sigma = float(ONE32 / sqrt32(b[2]))
 
     def _next_seq(self) -> int:
         self.seq = (self.seq + 1) & 0xFFFF

@@ -265,9 +265,11 @@ class Metrics:
         self.threshold = p.conv_threshold_m
         self.p_robot = np.full((n, 2), np.nan)
         self._p_c = self.p_robot.view(np.complex128)[:, 0]  # same memory, as x + iy
-        self._p_rows: list[tuple[float, float]] = [(math.nan, math.nan)] * n
-        """Every robot's last p_robot as the telemetry gave it: copied into p_robot by one
-        numpy call per tick (record), not one indexed store per robot."""
+        self._p_x: list[float] = [math.nan] * n
+        self._p_y: list[float] = [math.nan] * n
+        """Every robot's last p_robot as the telemetry gave it: copied into p_robot by two
+        numpy calls per tick (record, from flat lists of floats: numpy's fastest
+        conversion), not one indexed store per robot."""
         self._p_new = False
         self.known = np.zeros(n, dtype=bool)
         self.commanded = np.zeros(n, dtype=bool)
@@ -322,13 +324,14 @@ class Metrics:
             self._n_known += 1
             self._all_use = self._all_alive and self._n_known == self.n
         self.telemetry[rid] = tel
-        self._p_rows[rid] = tel.p_robot
+        self._p_x[rid], self._p_y[rid] = tel.p_robot
         self._p_new = True
 
     def _sync_p_robot(self) -> None:
         """p_robot (n, 2) from the telemetry of this tick (the same float64 numbers)."""
         if self._p_new:
-            self.p_robot[:] = self._p_rows
+            self.p_robot[:, 0] = self._p_x
+            self.p_robot[:, 1] = self._p_y
             self._p_new = False
 
     def alive_changed(self, alive: np.ndarray) -> None:
