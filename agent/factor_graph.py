@@ -225,12 +225,11 @@ class LocalGraph:
         ex, ey, lam = _ZERO
         n = 0
         for f in v.factors:
-            tf = type(f)
-            if tf is ObservationFactor:
+            if type(f) is ObservationFactor:
                 m = f.msg_a
-            elif tf is OdometryFactor:
+            elif type(f) is OdometryFactor:
                 m = f.msg_a if v is f.a else f.msg_b
-            elif tf is PriorFactor:
+            elif type(f) is PriorFactor:
                 m = f.g
             else:  # a subclass from elsewhere: its own message_to
                 m = f.message_to(v)

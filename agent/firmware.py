@@ -155,7 +155,9 @@ class Firmware:
             self._request(robots, t, tx)
 
         # 7. behaviour (self._p_robot(), written out: every tick)
-        b = g.newest.belief
+        nv = g.newest
+        assert nv is not None  # made at the first tick
+        b = nv.belief
         if b is not self._belief_seen:
             self._cache_mean(b)
         mu = self._mu
