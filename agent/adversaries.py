@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
 
 import msgspec
 import numpy as np
@@ -115,6 +114,7 @@ class Noisy(_ItemForger):
 
     kind = "noisy"
     default_arg = 1.0
+    arg: float  # never None: default_arg is a number
 
     def item(self, mx, my, lam):
         dx, dy = self.adv_rng.normal(0.0, self.arg, 2)
@@ -155,7 +155,7 @@ class Replay(Adversary):
         return Packet(pkt.src, pkt.dst, old[1])
 
 
-ADVERSARIES: dict[str, Callable[..., Adversary]] = {c.kind: c for c in (Spoof, Replay, Silent, Noisy)}
+ADVERSARIES: dict[str, type[Adversary]] = {c.kind: c for c in (Spoof, Replay, Silent, Noisy)}
 """Adversary kinds by name (STYLE.md 4: registered, listed, an unknown name is an error)."""
 
 

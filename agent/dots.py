@@ -49,6 +49,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 from protocol import dots as dk
 from protocol import keys, paper, ros2
@@ -363,11 +364,17 @@ class DotsCore:
             if self._stale:
                 self._warn("inputs are back")
             od = self.odom
-            v = rotate(od.vx, od.vy, self.heading) if o.twist_frame == "body" else (od.vx, od.vy)
+            assert od is not None  # not stale: odom has come (stale_inputs)
+            if o.twist_frame == "body":
+                assert self.heading is not None  # not stale: so has the compass, in the body frame
+                v = rotate(od.vx, od.vy, self.heading)
+            else:
+                v = (od.vx, od.vy)
         self._stale = stale
 
-        sightings = ()
+        sightings: tuple[Sighting, ...] = ()
         if self.obs_rx_ns is not None:
+            assert self.obs_stamp is not None  # on_observations sets both
             # age from the time of sensing when the stamp is on our clock (its latency before
             # arrival is plausible), else from arrival (a stamp from an unsynchronised clock)
             age = (now_ns - self.obs_rx_ns) * 1e-9
@@ -399,6 +406,7 @@ class DotsCore:
         if stale:
             out_v = (0.0, 0.0)
         elif o.twist_frame == "body":
+            assert self.heading is not None  # not stale in the body frame: the compass has come
             out_v = rotate(cmd.cmd_vel[0], cmd.cmd_vel[1], -self.heading)
         else:
             out_v = cmd.cmd_vel
@@ -481,8 +489,8 @@ class DotsShell:
         self.offsets: list[dk.OffsetEstimate] = []
         self.warnings: list[str] = []
         self._keep: list = []
-        self.cmd_publisher = None
-        self.tel_publisher = None
+        self.cmd_publisher: zs.Publisher | None = None
+        self.tel_publisher: zs.Publisher | None = None
         self._pending: list[tuple[str, bytes, bytes | None, int]] = []
 
     def log(self, msg: str) -> None:
@@ -546,6 +554,7 @@ class DotsShell:
         """Ask the time service; warn per responder whose clock is too far off. Returns replies."""
         o = self.opts
         own = dk.time_robot(self.swarm, self.id)
+        assert self.session is not None, "open() first"
         samples: dict[str, list[dk.ClockSample]] = {}
         replies: dict[str, dk.TimeReply] = {}
         for _ in range(max(1, o.time_rounds)):
@@ -589,6 +598,7 @@ class DotsShell:
 
     def _dispatch(self, kind: str, a, b, now: int) -> None:
         c = self.core
+        assert c is not None  # called under the lock once the core exists (_input, open)
         if kind == "odom":
             c.on_odom(a, b, now)
         elif kind == "compass":
@@ -636,7 +646,8 @@ class DotsShell:
         robot must not block its loop), so under load some are lost; this one blocks until
         Zenoh has queued it, and closing the session flushes the queue."""
         att = self.cmd_pub.attach(self.clock_ns())
-        kw = {} if att is None else {"attachment": att}
+        kw: _PutOptions = {} if att is None else {"attachment": att}
+        assert self.session is not None  # close() calls this only with a session open
         self.session.put(self.cmd_pub.key, ros2.encode_twist(0.0, 0.0), congestion_control=zs.CongestionControl.BLOCK,
                          express=True, **kw)
 
@@ -645,6 +656,7 @@ class DotsShell:
     def wait_for_odom(self) -> None:
         """Wait for odom (and the compass, in the body frame); a one-line DotsError if they never come."""
         o = self.opts
+        assert self.core is not None, "open() first"
         deadline = time.monotonic() + o.odom_timeout
         while time.monotonic() < deadline and not self.stop.is_set():
             with self.lock:
@@ -665,8 +677,9 @@ class DotsShell:
         self.wait_for_odom()
         if self.stop.is_set():
             return
+        assert self.core is not None and self.session is not None, "open() first"
         period = 1.0 / o.rate
-        obs_check = time.monotonic() + max(1.0, o.obs_max_age)
+        obs_check: float | None = time.monotonic() + max(1.0, o.obs_max_age)
         t_end = None if o.duration is None else time.monotonic() + o.duration
         next_t = time.monotonic()
         while not self.stop.is_set():
@@ -695,6 +708,12 @@ class DotsShell:
             if out.telemetry is not None:
                 payload = ros2.encode_telemetry(out.telemetry, self.opts.ns)
                 _put(self.tel_publisher, payload, self.tel_pub.attach(self.clock_ns()))
+
+
+class _PutOptions(TypedDict, total=False):
+    """The optional keywords of a Zenoh put that are passed only when set."""
+
+    attachment: bytes
 
 
 def _put(publisher, payload: bytes, attachment: bytes | None) -> None:

@@ -20,6 +20,8 @@ exactly this to reproduce the same runs. tests/test_draws.py checks it against n
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 _MASK32 = 0xFFFF_FFFF
@@ -36,24 +38,25 @@ class BoundedDraws:
         self._buf = -1
         """The high half of the last 64-bit output, while unused (PCG64's has_uint32/uinteger)."""
 
-    def _next32(self) -> int:
+    def _next32(self, raw: Callable[[], int]) -> int:
         x = self._buf
         if x >= 0:
             self._buf = -1
             return x
-        r = self._raw()
+        r = raw()
         self._buf = r >> 32
         return r & _MASK32
 
     def below(self, n: int) -> int:
         """A uniform integer in [0, n), n >= 1."""
-        if self._raw is None or not 1 <= n <= 1 << 32:
+        raw = self._raw
+        if raw is None or not 1 <= n <= 1 << 32:
             return int(self._fallback(n))
         if n == 1:
             return 0  # numpy draws nothing for a single value
-        m = self._next32() * n
+        m = self._next32(raw) * n
         if m & _MASK32 < n:
             threshold = ((1 << 32) - n) % n
             while m & _MASK32 < threshold:
-                m = self._next32() * n
+                m = self._next32(raw) * n
         return m >> 32

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -428,6 +429,10 @@ class LocalGraph:
     def export(self) -> dict:
         """The graph as plain JSON-able data, so a researcher can check it against a solver."""
 
+        @overload
+        def g(x: Gaussian) -> dict: ...
+        @overload
+        def g(x: Gaussian | None) -> dict | None: ...
         def g(x: Gaussian | None) -> dict | None:
             if x is None:
                 return None

@@ -17,11 +17,12 @@ t_message (own phase): fire one random local factor, then request from one robot
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from protocol import wire
-from protocol.frames import Command, ObjectKind, Packet, Telemetry, TickFrame
+from protocol.frames import Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
 
 from . import exchange
 from .behaviours import Senses, make_behaviour
@@ -81,6 +82,8 @@ class Firmware:
             self.next_message = t + float(self.rng.uniform(0.0, p.t_message))
 
         # 1. odometry: p_odom = sum of v_sense dt since x_ts was created
+        vx: np.float32 | float  # float32 for odometry here, the behaviour's float command in step 7
+        vy: np.float32 | float
         v0, v1 = frame.v_sense
         if type(v0) is float and type(v1) is float:
             vx, vy = ONE32 * v0, ONE32 * v1
@@ -123,12 +126,13 @@ class Firmware:
 
         # 4. carriers in view (DSA-KE knowledge; s_error needs it for every behaviour)
         carriers_in_view: frozenset[int] = _NOTHING
-        carriers = _EMPTY
+        carriers: Sequence[Sighting] = _EMPTY
         if self._has_carriers and sightings:
             carriers = [s for s in sightings if s.kind == _CARRIER]
         if carriers:
             p_robot = self._p_robot()
-            var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
+            # g.newest is not None here: step 3 creates the first variable on the first tick
+            var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2  # type: ignore[union-attr]
             for s in carriers:
                 self.knowledge.observe(s.id, (p_robot[0] + s.rel[0], p_robot[1] + s.rel[1]),
                                        p.sigma_position ** 2 + var, t)
@@ -151,7 +155,8 @@ class Firmware:
         p_robot = self._p_robot()
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
         if self._robust:
-            g.judging = converged  # the defence's detector judges peers from then on
+            # g is a RobustGraph whenever _robust (make_graph): its detector judges peers from then on
+            g.judging = converged  # type: ignore[attr-defined]
         senses = Senses(t, p_robot, converged, frame.v_sense, tuple([s.rel for s in robots]) if robots else _EMPTY,
                         carriers_in_view, self.knowledge, frame.contact)
         vx, vy = self.behaviour.command(senses)
@@ -163,7 +168,7 @@ class Firmware:
         tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.ops.flops,
                         g.ops.damping_ops, len(g.variables), len(g.factors), self.behaviour.state,
                         self.protocol_errors, self.knowledge.estimates() if self._has_carriers else (),
-                        g.suspicion_report() if self._robust else ())
+                        g.suspicion_report() if self._robust else ())  # type: ignore[attr-defined]  # RobustGraph if _robust
         return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _EMPTY, tel)
 
     # --- helpers --------------------------------------------------------------------------
@@ -173,7 +178,7 @@ class Firmware:
 
     def _p_robot(self) -> tuple[float, float]:
         """p_robot = mu(x_ts) + p_odom [m; swarm frame], float32 arithmetic."""
-        b = self.graph.newest.belief
+        b = self.graph.newest.belief  # type: ignore[union-attr]  # called only after step 3 created a variable
         if b is not self._belief_seen:  # beliefs are replaced, never mutated: cache mu
             self._belief_seen = b
             self._mu = (b[0] / b[2], b[1] / b[2])

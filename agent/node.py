@@ -162,7 +162,7 @@ class AgentNode:
         self._inline = opts.dispatch == "inline"
         self._keep: list = []
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._pub = None
+        self._pub: zs.Publisher | None = None
         self._tick_key = keys.tick(self.swarm, self.id)
         self._control_key = keys.control(self.swarm)
         self._cmd_key = keys.cmd(self.swarm, self.id)
@@ -216,6 +216,7 @@ class AgentNode:
 
     def check_free(self) -> None:
         """Refused if another agent's token for this robot is live (a second agent, same id)."""
+        assert self.session is not None, "open() first"
         replies = [r for r in self.session.liveliness().get(keys.alive(self.swarm, self.id), timeout=1.0)
                    if r.ok is not None]
         if replies:
@@ -225,6 +226,7 @@ class AgentNode:
     def declare_token(self) -> None:
         """Join: the world drives this robot once it sees the token."""
         self.check_free()
+        assert self.session is not None, "open() first"
         self._keep.append(self.session.liveliness().declare_token(keys.alive(self.swarm, self.id)))
 
     def close(self) -> None:
@@ -282,6 +284,7 @@ class AgentNode:
             return None
         self.last_tick = frame.tick
         try:
+            assert self.firmware is not None, "open() first"
             cmd = self.firmware.step(frame)
         except Exception as exc:  # noqa: BLE001 -- a firmware bug: stop this robot, report, exit non-zero
             self._fail(frame, exc)
@@ -321,6 +324,7 @@ class AgentNode:
                 return
             if frame.tick == self.last_tick and self._last_out is not None and self.error is None:
                 st.resent += 1  # the world sent it again: our command was lost, send it again
+                assert self._pub is not None  # a tick arrives only once open() declared it
                 self._pub.put(self._last_out)
                 return
             cmd = self._step_locked(frame)
@@ -335,6 +339,7 @@ class AgentNode:
                 out = self.seal.seal(self._cmd_key, cmd.tick, out, self.sender)
             st.bytes_out += len(out)
             self._last_out = out
+            assert self._pub is not None
             self._pub.put(out)
         elif key == self._control_key:
             _, payload = self._unseal(key, data)
@@ -373,7 +378,7 @@ class BatchHost:
         self._lock = threading.Lock()
         self._last_tick = -1
         self._last_out: bytes | None = None
-        self._pub = None
+        self._pub: zs.Publisher | None = None
         self._keep: list = []
 
     def declare(self, session: zs.Session, swarm: str) -> None:
@@ -404,6 +409,7 @@ class BatchHost:
                 return
             if tick is None and frames:
                 tick = frames[0].tick
+            assert self._pub is not None  # batches arrive only once declare() subscribed
             if tick is not None and tick == self._last_tick and self._last_out is not None:
                 self._pub.put(self._last_out)  # the world resent the batch: ours was lost
                 return
@@ -498,6 +504,7 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
                 _log(f"robot {node.id} joined swarm {opts.swarm!r}")
         else:
             if host is not None:  # host token first, so the world batches from the first tick
+                assert nodes[0].session is not None  # every node opened (the loop above did not break)
                 host.declare(nodes[0].session, opts.swarm)
                 for node in nodes:
                     node.declare_token()

@@ -260,8 +260,8 @@ class SwarmPKI:
     # --- internals ------------------------------------------------------------------------
 
     def _next_generation(self, rid: int) -> int:
-        gens = [acl.parse_robot_cn(cn)[1] for cn, r in self.identities.revoked.items()
-                if r == rid and acl.parse_robot_cn(cn) is not None]
+        gens = [parsed[1] for cn, r in self.identities.revoked.items()
+                if r == rid and (parsed := acl.parse_robot_cn(cn)) is not None]
         return max(gens, default=0) + 1
 
     def _ca(self) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:

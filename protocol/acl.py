@@ -107,7 +107,7 @@ class Identities:
     def __post_init__(self) -> None:
         keys.check_swarm(self.swarm)
         for rid, cn in self.robots.items():
-            if parse_robot_cn(cn) is None or parse_robot_cn(cn)[0] != rid:
+            if (parsed := parse_robot_cn(cn)) is None or parsed[0] != rid:
                 raise ValueError(f"robot {rid}'s common name {cn!r} is not robot-{rid}[.<generation>]")
         live = set(self.robots.values()) | set(self.world)
         if live & set(self.revoked):

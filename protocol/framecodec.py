@@ -138,12 +138,11 @@ SCHEMA = zlib.crc32(SCHEMA_TEXT.encode())
 # --- the envelopes: one Struct per message kind, checked whole by one decoder -------------
 
 
-def _exactly(value: int) -> Any:
-    return Annotated[int, Meta(ge=value, le=value)]
-
-
-_Version = _exactly(VERSION)
-_Schema = _exactly(SCHEMA)
+# Each envelope field that must hold one value is an int constrained to exactly that value
+# (Meta(ge=v, le=v)), so the one decoder refuses any other version, schema or kind; written out
+# as Annotated[...] so that type checkers read them as types.
+_Version = Annotated[int, Meta(ge=VERSION, le=VERSION)]
+_Schema = Annotated[int, Meta(ge=SCHEMA, le=SCHEMA)]
 _Frames = Annotated[tuple[TickFrame, ...], Meta(max_length=MAX_ITEMS)]
 _Commands = Annotated[tuple[Command, ...], Meta(max_length=MAX_ITEMS)]
 
@@ -154,35 +153,35 @@ class _Envelope(Struct, array_like=True, forbid_unknown_fields=True, frozen=True
     schema: _Schema
 
 
-class _TickMsg(_Envelope):
-    kind: _exactly(KIND_TICK)  # type: ignore[valid-type]
+class _TickMsg(_Envelope, frozen=True):
+    kind: Annotated[int, Meta(ge=KIND_TICK, le=KIND_TICK)]
     frame: TickFrame
 
 
-class _CommandMsg(_Envelope):
-    kind: _exactly(KIND_COMMAND)  # type: ignore[valid-type]
+class _CommandMsg(_Envelope, frozen=True):
+    kind: Annotated[int, Meta(ge=KIND_COMMAND, le=KIND_COMMAND)]
     command: Command
     garbage: Count
 
 
-class _ControlMsg(_Envelope):
-    kind: _exactly(KIND_CONTROL)  # type: ignore[valid-type]
+class _ControlMsg(_Envelope, frozen=True):
+    kind: Annotated[int, Meta(ge=KIND_CONTROL, le=KIND_CONTROL)]
     control: ControlKind
     reason: Text
 
 
-class _ConfigMsg(_Envelope):
-    kind: _exactly(KIND_CONFIG)  # type: ignore[valid-type]
+class _ConfigMsg(_Envelope, frozen=True):
+    kind: Annotated[int, Meta(ge=KIND_CONFIG, le=KIND_CONFIG)]
     config: dict[str, Any]
 
 
-class _TickBatchMsg(_Envelope):
-    kind: _exactly(KIND_TICK_BATCH)  # type: ignore[valid-type]
+class _TickBatchMsg(_Envelope, frozen=True):
+    kind: Annotated[int, Meta(ge=KIND_TICK_BATCH, le=KIND_TICK_BATCH)]
     frames: _Frames
 
 
-class _CommandBatchMsg(_Envelope):
-    kind: _exactly(KIND_COMMAND_BATCH)  # type: ignore[valid-type]
+class _CommandBatchMsg(_Envelope, frozen=True):
+    kind: Annotated[int, Meta(ge=KIND_COMMAND_BATCH, le=KIND_COMMAND_BATCH)]
     commands: _Commands
     garbage: Count
 

@@ -72,7 +72,7 @@ class _Frame(Struct, array_like=True, forbid_unknown_fields=True, frozen=True, g
     """The options every frame shares (module docstring)."""
 
 
-class Sighting(_Frame):
+class Sighting(_Frame, frozen=True):
     """One object within r_sense, as the relative position sensor reports it."""
 
     kind: ObjectKind
@@ -83,7 +83,7 @@ class Sighting(_Frame):
     """Relative position of the object's centre [m; world-aligned axes, from own centre], noisy."""
 
 
-class Packet(_Frame):
+class Packet(_Frame, frozen=True):
     """One radio packet: an opaque payload of the naive wire protocol (protocol/wire.py)."""
 
     src: Id
@@ -94,7 +94,7 @@ class Packet(_Frame):
     """Encoded wire message; its length is what the bandwidth figures count."""
 
 
-class TickFrame(_Frame):
+class TickFrame(_Frame, frozen=True):
     """World to robot, once per physics tick: everything the robot senses this tick."""
 
     robot_id: Id
@@ -116,7 +116,7 @@ class TickFrame(_Frame):
     random walk reflects on it); a real robot's shell leaves it None."""
 
 
-class CarrierEstimate(_Frame):
+class CarrierEstimate(_Frame, frozen=True):
     """A robot's current knowledge of one carrier (DSA-KE table entry), for metrics and views."""
 
     id: Id
@@ -128,7 +128,7 @@ class CarrierEstimate(_Frame):
     """Time of the observation the entry came from [s]."""
 
 
-class Telemetry(_Frame):
+class Telemetry(_Frame, frozen=True):
     """What the robot reports about itself: read by metrics and views, never by other robots."""
 
     p_robot: AnyVec2
@@ -157,7 +157,7 @@ class Telemetry(_Frame):
     score above 0, score 1 = the alarm level (named, its answers ignored). Empty without it."""
 
 
-class Command(_Frame):
+class Command(_Frame, frozen=True):
     """Robot to world, once per tick: what to do and what to send."""
 
     robot_id: Id

@@ -181,7 +181,7 @@ class TLSSettings:
         if mode & 0o077:
             raise SettingsError(f"--tls {d}: {paths['key'].name} is readable by others (mode {mode:04o}): "
                                 f"chmod 600 {paths['key']}")
-        return cls(*(str(p.resolve()) for p in paths.values()))
+        return cls(str(paths["ca"].resolve()), str(paths["cert"].resolve()), str(paths["key"].resolve()))
 
 
 def proto_of(ep: str) -> str:
@@ -346,6 +346,9 @@ def opened(s: SessionSettings) -> Iterator[zenoh.Session]:
 ZError = zenoh.ZError
 Session = zenoh.Session
 Sample = zenoh.Sample
+Publisher = zenoh.Publisher
+Subscriber = zenoh.Subscriber
+LivelinessToken = zenoh.LivelinessToken
 SampleKind = zenoh.SampleKind
 Locality = zenoh.Locality
 CongestionControl = zenoh.CongestionControl

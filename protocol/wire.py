@@ -66,7 +66,7 @@ class _Record(msgspec.Struct, frozen=True, gc=False):
     tuples, so the cycle collector need not track them."""
 
 
-class WireItem(_Record):
+class WireItem(_Record, frozen=True):
     """A Gaussian for one timestep's variable, in information form, or an invalid marker."""
 
     ts: int
@@ -83,7 +83,7 @@ class WireItem(_Record):
         return WireItem(ts, (0.0, 0.0), 0.0, False)
 
 
-class GbpRequest(_Record):
+class GbpRequest(_Record, frozen=True):
     """'Send me what I need for my outward factors that point at you' (paper, Methods)."""
 
     src: int
@@ -93,7 +93,7 @@ class GbpRequest(_Record):
     """Timesteps of all the requester's outward factors that point at dst."""
 
 
-class GbpResponse(_Record):
+class GbpResponse(_Record, frozen=True):
     """Beliefs asked for, then messages from the responder's outward factors to our variables."""
 
     src: int
@@ -104,7 +104,7 @@ class GbpResponse(_Record):
     messages: tuple[WireItem, ...]
 
 
-class KnowledgeRequest(_Record):
+class KnowledgeRequest(_Record, frozen=True):
     """DSA-KE: the requester's t_observed per carrier (index = carrier id, 0.0 = never)."""
 
     src: int
@@ -113,7 +113,7 @@ class KnowledgeRequest(_Record):
     t_observed: tuple[float, ...]
 
 
-class KnowledgeEntry(_Record):
+class KnowledgeEntry(_Record, frozen=True):
     """DSA-KE: one carrier observation, newer than the requester's."""
 
     carrier: int
@@ -124,7 +124,7 @@ class KnowledgeEntry(_Record):
     """Isotropic variance [m^2], > 0."""
 
 
-class KnowledgeResponse(_Record):
+class KnowledgeResponse(_Record, frozen=True):
     src: int
     dst: int
     seq: int
