@@ -412,6 +412,7 @@ class Metrics:
                     conv_flags[rid] = 1.0
                 if tel.suspicion:
                     self._named(rid, t, tel.suspicion)
+        conv_alive: list[float] | np.ndarray  # the flags as they are, or the live robots' (indexed)
         if self._all_alive:  # the common case, without the indexing
             ids, n_alive = self._every_id, self.n
             gt_alive, p_alive, conv_alive = gt, self.p_robot, conv_flags
@@ -427,6 +428,7 @@ class Metrics:
             self.s_error_samples.append((t, s_err, cov))
         if self.t_all_converged is None and n_alive and conv_frac >= 1.0:
             self.t_all_converged = t
+        shape_cols: tuple[float, ...]
         if self.shape is not None:
             use = alive & self.known
             shape_cols = self.shape.sample(t, gt[use], self.p_robot[use])

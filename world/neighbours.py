@@ -17,6 +17,8 @@ Rules:
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 
 DENSE_MAX = 32
@@ -57,6 +59,10 @@ class Links:
         """Robot i's linked robots, ascending."""
         return self.tgt[self.start[i]:self.start[i + 1]]
 
+    @overload
+    def __getitem__(self, key: int) -> np.ndarray: ...
+    @overload
+    def __getitem__(self, key: tuple[int, int]) -> np.bool_: ...
     def __getitem__(self, key: int | tuple[int, int]) -> np.ndarray | np.bool_:
         if isinstance(key, tuple):
             i, j = key

@@ -255,6 +255,7 @@ class ModelRadio(Radio):
             if bad and (rp.burst_loss >= 1.0 or rng.random() < rp.burst_loss):
                 return _BURST
         if rp.edge_loss > 0:
+            assert self._pos is not None  # begin() set it for this tick
             d = abs(self._pos[dst] - self._pos[src])
             if d > self._edge_from:
                 p = rp.edge_loss * min(1.0, (d - self._edge_from) / (self._r_link - self._edge_from))

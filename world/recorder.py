@@ -209,6 +209,33 @@ class _Frame:
                  "flops", "link_loss", "lost_pairs", "n_conv", "nf", "nv", "p_robot", "pairs", "pos", "sent",
                  "suspicion", "tick")
 
+    tick: int
+    pos: np.ndarray
+    """(n, 2) true positions [m]."""
+    alive: np.ndarray
+    """(n,) bool."""
+    p_robot: list[tuple[float, float]]
+    """Each robot's own position estimate [m; its swarm frame], NaN without telemetry."""
+    cls: list[int]
+    flops: list[int]
+    damp: list[int]
+    nf: int
+    nv: int
+    n_conv: int
+    charged: list[int]
+    """Bytes charged per robot; set only on the frames the per-robot plots draw."""
+    delivered: list[int]
+    pairs: list[tuple[int, int]]
+    suspicion: list[float]
+    carriers: np.ndarray
+    """(n_carriers, 2) true carrier positions [m]; set only with carriers (so c_est, c_id)."""
+    c_est: list[tuple[float, float]]
+    c_id: list[int]
+    dropped: list[int]
+    sent: int
+    lost_pairs: list[tuple[int, int]]
+    link_loss: tuple[float, float]
+
 
 class Recorder:
     """Logs one run to a RecordingStream whose sinks the caller has set (deploy/runners/viewer.py).
@@ -446,6 +473,7 @@ class Recorder:
         lost = radio.get("link_lost") if radio else None
         if lost is None:
             return
+        assert radio is not None  # lost came from it
         both = lost + lost.T
         if self._lost_prev is not None:
             i, j = np.nonzero(np.triu(both - self._lost_prev) > 0)
@@ -573,10 +601,10 @@ class Recorder:
         _send(self.rec, "world/observations", [o[0] for o in obs], self.dt,
               rr.LineStrips2D.columns(strips=np.concatenate([o[1] for o in obs]).reshape(-1, 2, 2)),
               [len(o[1]) for o in obs])
-        made = [o for o in obs if o[2] is not None]
+        made = [(tick, n_made) for tick, _, n_made in obs if n_made is not None]
         if made:
-            _send(self.rec, "plots/observations", [o[0] for o in made], self.dt,
-                  rr.Scalars.columns(scalars=np.array([float(o[2]) for o in made])), [1] * len(made))
+            _send(self.rec, "plots/observations", [tick for tick, _ in made], self.dt,
+                  rr.Scalars.columns(scalars=np.array([float(n_made) for _, n_made in made])), [1] * len(made))
 
     # --- factor graphs (optional) ------------------------------------------------------
 

@@ -193,8 +193,8 @@ class RosFace:
         """Bytes of the messages that carried the packets (CDR for ROS 2, = wire bytes on Zenoh)."""
         self.radio_packets = 0
         self.radio_foreign = 0
-        self.sent = Counter()
-        self.dropped = Counter()
+        self.sent: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
         rng = np.random.default_rng([o.seed, 0xD075])
         body = o.twist_frame == "body"
         self.yaw0 = rng.uniform(-math.pi, math.pi, n) if body else np.zeros(n)
@@ -214,7 +214,8 @@ class RosFace:
         """Ticks on which some robot missed pace_timeout."""
         self._now = self.start_ns
         self.stop = threading.Event()
-        self.transport = None
+        self.transport: RclpyTransport | ZenohTransport | None = None
+        """Set by run_face before run()."""
         self._queue: list[tuple[int, int, int, str, bytes]] = []
         self._qseq = 0
         self._gt_t: deque[int] = deque()
@@ -335,6 +336,7 @@ class RosFace:
         q = self._queue
         while q and q[0][0] <= now_ns:
             _, _, rid, channel, payload = heapq.heappop(q)
+            assert self.transport is not None  # run_face sets it before the run
             self.transport.publish(rid, channel, payload)
 
     def _sense(self, frames, now_ns: int, span: int = 1) -> None:
@@ -342,6 +344,7 @@ class RosFace:
         o = self.o
         body = o.twist_frame == "body"
         stamp = now_ns * 1e-9
+        assert self.world is not None  # robots are sensed only with robots
         tick = self.world.tick
         for f in frames:
             rid = f.robot_id
@@ -395,6 +398,7 @@ class RosFace:
 
     def _record_gt(self, now_ns: int, history_ns: int) -> None:
         """Keep the ground truth of the last ``history_ns`` for r_error at telemetry stamps."""
+        assert self.world is not None  # only with robots
         self._gt_t.append(now_ns)
         self._gt_p.append(self.world.ground_truth()["positions"])
         while self._gt_t and now_ns - self._gt_t[0] > history_ns:
@@ -456,6 +460,7 @@ class RosFace:
             return self._run_arena_only()
         o = self.o
         w = self.world
+        assert w is not None  # not arena_only
         n = len(self.ids)
         period_ns = round(1e9 / self.params.physics_hz)
         wall0 = time.monotonic_ns()
@@ -498,6 +503,7 @@ class RosFace:
             self._flush(now_ns)
             with self.lock:
                 answered = list(self.cmd_n)
+            assert self.transport is not None  # run_face sets it before the run
             self.transport.publish_clock(now_ns)
             if self.paced:
                 self._await_commands(answered)
@@ -555,6 +561,7 @@ class RosFace:
 
     def report(self, wall: float, run: _Progress, reason: str) -> dict:
         o = self.o
+        assert self.world is not None  # a report is of a run with robots (not arena_only)
         n = len(self.ids)
         rs = [r for _, r, k in self.series if k == n and math.isfinite(r)]
         tail = [r for t, r, k in self.series if k == n and math.isfinite(r) and t >= run.end_clock - 3.0]

@@ -26,7 +26,7 @@ import json
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -104,7 +104,7 @@ class SecurityMonitor:
         self._handshakes: dict[str, int] = {}
         self._handshake_details: dict[str, str] = {}
         self._unmatched: dict[str, dict[str, Any]] = {}
-        self._unsubscribe = None
+        self._unsubscribe: Callable[[], None] | None = None
 
     def start(self) -> None:
         """Print the warnings; with TLS, start reading Zenoh's log (before the session opens,
@@ -135,14 +135,14 @@ class SecurityMonitor:
     def _on_link(self, opened: bool, zid: str, cn: str | None, remote: str) -> None:
         with self._lock:
             if opened:
-                rec = {"zid": zid, "cn": cn, "who": self._who(cn), "remote": remote, "opened_s": self._now(),
+                rec: dict[str, Any] = {"zid": zid, "cn": cn, "who": self._who(cn), "remote": remote, "opened_s": self._now(),
                        "closed_s": None}
                 self._links.append(rec)
                 self._open[(zid, remote)] = rec
             else:
-                rec = self._open.pop((zid, remote), None)
-                if rec is not None:
-                    rec["closed_s"] = self._now()
+                closed = self._open.pop((zid, remote), None)
+                if closed is not None:
+                    closed["closed_s"] = self._now()
 
     def _cn_of(self, zid: str) -> str | None:
         cn = self._reader.cn_of.get(zid)

@@ -333,6 +333,7 @@ class WorldServer:
                         sealed_tick is not None and any(cm.tick != sealed_tick for cm in cmds)):
                     c.garbage["cmd"] += 1
                     return
+                assert h is not None  # members came from it
                 if not self._bound(-1 - h, h, sender):
                     return
                 if agent_garbage > self.host_garbage.get(h, 0):
@@ -541,6 +542,7 @@ class WorldServer:
         for h, fs in batches.items():
             pub = self._host_pubs.get(h)
             if pub is None:
+                assert self.session is not None  # frames are published while the session is open
                 pub = self._host_pubs[h] = self.session.declare_publisher(
                     keys.host_tick(self.swarm, h), express=False, congestion_control=zs.CongestionControl.DROP)
             data = framecodec.encode_tick_batch(fs)

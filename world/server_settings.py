@@ -12,7 +12,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,7 +45,7 @@ def check_duration(v: Any, flag: str = "--duration") -> float:
     return float(v)
 
 
-def secret_from(path: str | None, env: dict[str, str] | None = None) -> bytes:
+def secret_from(path: str | None, env: Mapping[str, str] | None = None) -> bytes:
     """The swarm secret: from FILE (--secret-file), else $DSA_SECRET, else b"" (none)."""
     env = os.environ if env is None else env
     if path:

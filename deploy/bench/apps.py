@@ -28,13 +28,14 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
+from typing import Any
 
 from deploy.experiments import figures as experiments
 from deploy.experiments.sweep import median_spread, results_only, run_sweep
 from protocol import shapes as shape_lib
 from protocol.errors import SettingsError
 
-PRESETS = {
+PRESETS: dict[str, dict[str, Any]] = {
     # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
     "quick": {"shape_seeds": 2, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 900.0,
               "logistics_seeds": 6, "logistics_duration": 600.0},

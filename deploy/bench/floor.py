@@ -29,6 +29,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import TypedDict
 
 from protocol import session as zs
 
@@ -46,7 +47,9 @@ def _cpu_s() -> float:
 def echo(first: int, count: int, connect: str, broadcast: bool = False, batch: bool = False) -> int:
     """Agent side: K robots in this process, each with its own session; answer every ping.
     With ``batch`` the first robot's session takes one ping for all K and sends one pong."""
-    sessions, keep = [], []
+    sessions: list[zs.Session] = []
+    keep: list[object] = []  # publishers, subscribers, tokens: held until the end
+    reporter: zs.Publisher | None = None  # the first robot's publisher
     stop = threading.Event()
     cpu0: list[float] = []  # CPU at the first ping: start-up (imports, sessions) is not counted
     reply = b"c" * CMD_BYTES * (count if batch else 1)
@@ -59,6 +62,8 @@ def echo(first: int, count: int, connect: str, broadcast: bool = False, batch: b
         pub = s.declare_publisher(f"{PREFIX}/pong/{rid}", express=True,
                                   congestion_control=zs.CongestionControl.BLOCK)
         keep.append(pub)
+        if reporter is None:
+            reporter = pub
 
         def on_ping(sample, pub=pub):
             data = sample.payload.to_bytes()
@@ -74,12 +79,24 @@ def echo(first: int, count: int, connect: str, broadcast: bool = False, batch: b
         keep.append(s.liveliness().declare_token(f"{PREFIX}/alive/{rid}"))
     stop.wait(600)
     cpu = _cpu_s() - (cpu0[0] if cpu0 else 0.0)
-    keep[0].put(json.dumps({"cpu_s": cpu}).encode())  # the first robot's publisher reports
+    assert reporter is not None  # the first robot always has one
+    reporter.put(json.dumps({"cpu_s": cpu}).encode())  # the first robot's publisher reports
     time.sleep(0.2)
     keep.clear()
     for s in sessions:
         zs.close(s)
     return 0
+
+
+class _PingState(TypedDict):
+    """What the world's callbacks and its tick loop share (under ``lock``)."""
+
+    waiting: int
+    """Pongs still due this tick (robots; a batched pong counts for its K)."""
+    alive: int
+    """Robots whose liveliness token has appeared."""
+    reports: list[dict]
+    """The agents' closing CPU reports."""
 
 
 def floor(n: int, per: int = 1, ticks: int = 3000, broadcast: bool = False, batch: bool = False) -> dict:
@@ -89,7 +106,7 @@ def floor(n: int, per: int = 1, ticks: int = 3000, broadcast: bool = False, batc
     session = zs.open_session(zs.router_settings([connect]))
     lock = threading.Lock()
     wake = threading.Event()
-    state = {"waiting": 0, "alive": 0, "reports": []}
+    state: _PingState = {"waiting": 0, "alive": 0, "reports": []}
 
     def on_pong(sample):
         data = sample.payload.to_bytes()

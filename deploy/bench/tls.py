@@ -80,9 +80,9 @@ def run(args: argparse.Namespace) -> int:
         cases = [("tcp", base, None), ("tls", [*base, "--tls", str(pki.dir)], None)]
         if args.no_acl_log:
             cases.append(("tls-no-acl-log", [*base, "--tls", str(pki.dir), "--no-acl-log"], None))
-        for k in range(args.repeats):
+        for repeat in range(args.repeats):
             for case, argv, env in cases:
-                print(f"dsa bench tls: {case} run {k + 1}/{args.repeats}", file=sys.stderr, flush=True)
+                print(f"dsa bench tls: {case} run {repeat + 1}/{args.repeats}", file=sys.stderr, flush=True)
                 r = _run(argv, args.timeout, env)
                 same = {x: v for x, v in r.items() if x not in NOT_COMPARED}
                 if ref is None:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from protocol.errors import SettingsError
@@ -34,9 +34,10 @@ def _import():
     return Client, LocalCluster, as_completed
 
 
-def run_on_dask(fn: Callable, specs: Sequence[dict], todo: Sequence[int], finish: Callable[[int, dict], None],
+def run_on_dask(fn: Callable, specs: Sequence[Mapping[str, Any]], todo: Sequence[int],
+                finish: Callable[[int, dict], None],
                 *, workers: int | None = None, address: Any = None, safe: Callable,
-                task_key: Callable[[dict], str]) -> None:
+                task_key: Callable[[Mapping[str, Any]], str]) -> None:
     """Run `safe(fn, specs[i])` for every i in todo on Dask; call finish(i, record) as each ends.
 
     `task_key(spec)` names each Dask task (the sweep passes its cache key), so this module

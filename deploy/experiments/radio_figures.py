@@ -158,12 +158,21 @@ def _matches(row: Row, radio: Mapping[str, float]) -> bool:
     return all(abs(float(row.get(c) or 0.0) - v) < 1e-12 for c, v in want.items())
 
 
+def _t_conv(r: Row) -> float:
+    """A run's t_conv [s], CENSORED unless it converged (a converged row holds a finite one)."""
+    if r["status"] != STATUS_OK:
+        return CENSORED
+    t = _num(r.get("t_conv_s"))
+    assert t is not None, f"seed {r.get('seed')}: converged without a t_conv"
+    return t
+
+
 def _level_stats(rows: Sequence[Row], grid: Grid) -> list[dict]:
     """Per grid point: the rows' t_conv (inf = censored) by seed, and the medians."""
     out = []
     for axis, label, x, radio in _axes(grid):
         sel = [r for r in rows if _matches(r, radio) and r["status"] in (STATUS_OK, "not converged")]
-        by_seed = {int(r["seed"]): (_num(r.get("t_conv_s")) if r["status"] == STATUS_OK else CENSORED) for r in sel}
+        by_seed = {int(r["seed"]): _t_conv(r) for r in sel}
         med, lo, hi = median_ci(list(by_seed.values()))
         def vals(key: str, sel=sel) -> list[float]:
             return [v for v in (_num(r.get(key)) for r in sel) if v is not None]
@@ -441,7 +450,7 @@ def defence_cost(rows: Sequence[Row], grid: Grid) -> dict:
         by[d] = {int(r["seed"]): r for r in _sel(rows, "cost", 0, d)}
     out: dict[str, Any] = {}
     for d, rs in by.items():
-        t = [(_num(r.get("t_conv_s")) if r["status"] == STATUS_OK else CENSORED) for r in rs.values()]
+        t = [_t_conv(r) for r in rs.values()]
         out[d] = {"n": len(rs), "t_conv": median_ci(t), "conv": sum(1 for x in t if x != CENSORED),
                   "flops": float(np.mean([r["flops_per_s_per_robot"] for r in rs.values()])) if rs else math.nan,
                   "false_alarm": float(np.mean([r.get("false_alarm_fraction") or 0.0 for r in rs.values()]))
@@ -449,8 +458,8 @@ def defence_cost(rows: Sequence[Row], grid: Grid) -> dict:
     if len(by) == 2:
         a, b = by.values()
         seeds = sorted(set(a) & set(b))
-        ta = [(_num(a[s].get("t_conv_s")) if a[s]["status"] == STATUS_OK else CENSORED) for s in seeds]
-        tb = [(_num(b[s].get("t_conv_s")) if b[s]["status"] == STATUS_OK else CENSORED) for s in seeds]
+        ta = [_t_conv(a[s]) for s in seeds]
+        tb = [_t_conv(b[s]) for s in seeds]
         out["t_sign"] = sign_test(ta, tb)
         both = [(x, y) for x, y in zip(ta, tb) if x != CENSORED and y != CENSORED]
         if len(both) >= 5:

@@ -129,6 +129,7 @@ def run_one(spec: Spec) -> dict[str, Any]:
     try:
         result = run_inprocess(settings, on_tick=on_tick)
         stopped = False
+        assert result.firmware is not None  # a finished in-process run returns its firmware
         t_met = [fw.t_met_half for fw in result.firmware.values()]
     except _Stop:
         result = RunResult(settings, box["world"], None, time.perf_counter() - t0, {"backend": "inprocess"},

@@ -150,6 +150,7 @@ class AgentFleet:
                                          stderr=fh, env=env, start_new_session=True)
                 self.procs.append(p)
                 self.logs.append(log)
+                assert p.stdin is not None  # stdin=PIPE
                 try:  # the secret, then the pipe stays open: the agents' lifeline
                     p.stdin.write(self.secret.hex().encode() + b"\n")
                     p.stdin.flush()

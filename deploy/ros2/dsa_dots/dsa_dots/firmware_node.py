@@ -134,6 +134,7 @@ class FirmwareNode:
 
     def _dispatch(self, kind: str, data: bytes, now: int) -> None:
         c = self.core
+        assert c is not None  # called once the core exists (_input, _start_core)
         if kind == "odom":
             c.on_odom(data, None, now)
         elif kind == "compass":
@@ -179,6 +180,7 @@ class FirmwareNode:
             return
         o = self.opts
         c = self.core
+        assert c is not None  # _start_core made it
         mono = time.monotonic()
         if self.t_inputs is None:
             stale = c.stale_inputs(self.now_ns())

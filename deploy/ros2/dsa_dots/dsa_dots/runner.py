@@ -7,6 +7,10 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
 
 
 def run_nodes(argv: list[str] | None, makers: dict[str, Callable]) -> int:
@@ -22,7 +26,7 @@ def run_nodes(argv: list[str] | None, makers: dict[str, Callable]) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-    made: list[tuple[object, object]] = []
+    made: list[tuple[Node, Any]] = []  # (node, what its maker built on it)
     code = 0
     executor = SingleThreadedExecutor()
     try:

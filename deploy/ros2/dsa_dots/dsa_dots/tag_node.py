@@ -79,8 +79,12 @@ class TagNode:
             return
         now = self.now_ns()
         fresh = [(name, stamp, tags) for name, (t, stamp, tags) in self.latest.items() if now - t <= self.max_age_ns]
-        sightings = tg.sightings_from_tags(self.params, self.id, self.heading,
-                                           [(self.params.camera(name), tags) for name, _, tags in fresh])
+        detections = []
+        for name, _, tags in fresh:
+            cam = self.params.camera(name)
+            assert cam is not None  # latest is keyed by the names of our cameras
+            detections.append((cam, tags))
+        sightings = tg.sightings_from_tags(self.params, self.id, self.heading, detections)
         # stamped with the time of sensing: the newest image that saw something (else now)
         stamps = [stamp for _, stamp, tags in fresh if tags]
         stamp = max(stamps) if stamps else now * 1e-9
