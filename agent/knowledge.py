@@ -92,7 +92,7 @@ class KnowledgeTable:
             if not entries or not self.all_known():
                 self._oldest = None
             else:
-                times = [e.t_observed for e in entries]  # type: ignore[union-attr]
+                times = [e.t_observed for e in entries]  # type: ignore[union-attr]  # all_known(): no None
                 self._oldest = min(range(len(times)), key=times.__getitem__)
             self._oldest_fresh = True
         return self._oldest

@@ -270,7 +270,7 @@ class SwarmPKI:
             raise SettingsError(f"{self.dir} has no ca.key: issue certificates where the CA's key is kept")
         cert = x509.load_pem_x509_certificate((self.dir / "ca.pem").read_bytes())
         key = serialization.load_pem_private_key(ca_key.read_bytes(), password=None)
-        return cert, key  # type: ignore[return-value]
+        return cert, key  # type: ignore[return-value]  # the CA key is the EC key init() wrote
 
     def _issue(self, name: str, cn: str, server: bool, days: float, now: dt.datetime | None,
                hosts: tuple[str, ...] = ()) -> CertInfo:

@@ -107,7 +107,7 @@ class Sensors:
         self._half = 0.5 * p.carrier_size
         prepare(p.n_robots)
         self._views_of: np.ndarray | None = None
-        self._views: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # type: ignore[assignment]
+        self._views: tuple[np.ndarray, np.ndarray, np.ndarray] = ()  # type: ignore[assignment]  # filled by the first sense()
 
     def sense(self, pos: np.ndarray, vel: np.ndarray, carriers: np.ndarray) -> SenseResult:
         """Sense at ground-truth positions (n, 2), velocities (n, 2) and carrier centres (m, 2).

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         timed.append((dt, kind))
         return cmd
 
-    fw0.step = timed_step  # type: ignore[method-assign]
+    fw0.step = timed_step  # type: ignore[method-assign]  # time this one robot's steps
     lb.run(args.seconds)
     us = lambda xs: statistics.median(xs) / 1000 if xs else None  # noqa: E731
     res = {
