@@ -105,7 +105,10 @@ def test_interrupt_keeps_finished_runs_and_records_no_failure(tmp_path):
 
 
 SIGINT_SCRIPT = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
+    # Ctrl-C as in a terminal: a shell without job control starts background jobs with SIGINT
+    # ignored, and Python keeps an ignored SIGINT ignored; the test is of the sweep, not of that.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.path.insert(0, {root!r})
     from deploy.experiments.sweep import run_sweep
 

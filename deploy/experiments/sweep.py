@@ -170,8 +170,11 @@ def _safe(fn: Callable[[Spec], dict], spec: Spec) -> dict[str, Any]:
 
 
 def _write_atomic(path: Path, record: dict) -> None:
-    """Write JSON so that `path` is either absent or complete: temp file, fsync, rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+    """Write JSON so that `path` is either absent or complete: temp file, fsync, rename.
+
+    The temporary name does not end in .json, so nothing that lists the cache's runs
+    (``*.json``) takes a half-written file for a finished run."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".part")
     try:
         os.fchmod(fd, 0o644)
         with os.fdopen(fd, "w") as fh:
