@@ -12,7 +12,10 @@ import pytest
 from deploy.runners.inprocess import run_inprocess
 from deploy.settings import make_settings
 from protocol.frames import ObjectKind
+from tests.cli_helpers import run_cli
 from world.core import World
+
+RUNNER = "deploy.runners.inprocess.run_inprocess"  # the arena and carrier checks are its first step
 
 
 def _dsa(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -108,8 +111,7 @@ def test_sim_logistics_and_shapes_json_carry_the_scenario_metrics():
     (("--scenario", "shapes", "--shapes", "circle:width=1"), "no parameter width"),
 ])
 def test_bad_scenario_settings_fail_at_start_with_one_line(args, needle):
-    p = _dsa("sim", "--duration", "5", *args, check=False)
-    assert p.returncode != 0
-    err = p.stderr.strip()
-    assert needle in err and len(err.splitlines()) == 1, err
-    assert p.stdout == ""
+    code, out, err = run_cli(["sim", "--duration", "5", *args], real=(RUNNER,))
+    assert code == 2, (code, err)
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert out == ""

@@ -7,32 +7,18 @@ everything before that -- argparse, settings, output paths, bounds -- runs for r
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import socket
 import subprocess
 import sys
-from unittest import mock
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from deploy.cli import build_parser, main
+from deploy.cli import build_parser
+from tests.cli_helpers import run_cli
 from tests.zenoh_helpers import ROOT
 
-
-class _Reached(Exception):
-    """The command got past its checks to the real work."""
-
-
-def _reach(*_a, **_k):
-    raise _Reached
-
-
-ENTRY_POINTS = ("deploy.runners.inprocess.run_inprocess", "deploy.runners.launch.launch", "world.process.serve",
-                "agent.node.main", "agent.dots.run_shell", "deploy.bench.firmware.Loopback",
-                "deploy.bench.convergence.run_sweep")
 COMMANDS = (("run",), ("sim",), ("world",), ("agent",), ("bench", "firmware"), ("bench", "convergence"),
             ("dots", "robot"))
 PATHS = {"--out", "--rrd", "--export-graph", "--agent-logs", "--cache", "--settings", "--secret-file", "--connect",
@@ -55,20 +41,8 @@ def _options(path: tuple[str, ...]) -> list[argparse.Action]:
 
 
 def _run(argv: list[str]) -> tuple[object, str]:
-    err = io.StringIO()
-    with contextlib.ExitStack() as stack:
-        for target in ENTRY_POINTS:
-            stack.enter_context(mock.patch(target, _reach))
-        stack.enter_context(mock.patch("deploy.runners.viewer.open_recorder", lambda *a, **k: None))
-        stack.enter_context(contextlib.redirect_stderr(err))
-        stack.enter_context(contextlib.redirect_stdout(io.StringIO()))
-        try:
-            out: object = main(argv)
-        except _Reached:
-            out = "reached"
-        except SystemExit as exc:
-            out = exc.code
-    return out, err.getvalue()
+    code, _out, err = run_cli(argv)
+    return code, err
 
 
 VALUES = st.one_of(

@@ -12,6 +12,9 @@ import pytest
 
 from deploy.runners.inprocess import run_inprocess
 from deploy.settings import make_settings
+from tests.cli_helpers import run_cli
+
+RUNNER = "deploy.runners.inprocess.run_inprocess"  # the arena and carrier checks are its first step
 
 REQUIRED = ("robots", "arena_m", "duration_s", "seed", "t_message_s", "comms_dwell_s", "eager", "t_conv_s",
             "t_settle_s", "r_error_m", "bandwidth_bytes_per_s_per_robot", "flops_per_s_per_robot",
@@ -83,6 +86,14 @@ def test_robots_csv_lets_anyone_recompute_r_error(tmp_path):
     assert checked > 50
 
 
+def test_impossible_settings_fail_at_start_in_a_real_process():
+    p = _dsa("sim", "--robots", "200", "--arena", "2", check=False)
+    assert p.returncode == 2
+    err = p.stderr.strip()
+    assert "arena" in err and len(err.splitlines()) == 1, err
+    assert p.stdout == ""
+
+
 @pytest.mark.parametrize("args,needle", [
     (("--robots", "200", "--arena", "2"), "arena"),
     (("--scenario", "nonsense"), "unknown scenario 'nonsense'"),
@@ -90,8 +101,7 @@ def test_robots_csv_lets_anyone_recompute_r_error(tmp_path):
     (("--duration", "-1"), "--duration"),
 ])
 def test_impossible_settings_fail_at_start_with_one_line(args, needle):
-    p = _dsa("sim", *args, check=False)
-    assert p.returncode != 0
-    err = p.stderr.strip()
-    assert needle in err and len(err.splitlines()) == 1, err
-    assert p.stdout == ""
+    code, out, err = run_cli(["sim", "--duration", "5", *args], real=(RUNNER,))
+    assert code == 2, (code, err)
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+    assert out == ""

@@ -108,6 +108,20 @@ def test_placement_has_gaps_and_is_seeded():
     assert np.abs(a).max() <= p.arena / 2 - p.robot_radius - p.placement_gap
 
 
+def test_placement_memory_does_not_grow_with_the_arena():
+    """A dense grid of cells sized to the arena allocated 24 GiB for `--arena 93918657`
+    (found by the CLI property test); the occupied cells alone are a few kB."""
+    import tracemalloc
+
+    tracemalloc.start()
+    a = place_robots(WorldParams(n_robots=10, arena=9000.0), np.random.default_rng(1))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert a.shape == (10, 2) and peak < 1_000_000
+    with pytest.raises(SettingsError, match="arena"):
+        WorldParams(arena=93918657.0)
+
+
 def test_too_small_arena_is_one_line_settings_error():
     with pytest.raises(SettingsError) as e:
         World(WorldParams(n_robots=150, arena=2.0), 0)

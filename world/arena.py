@@ -93,6 +93,9 @@ class _PlacedGrid:
     an axis, so its squared distance passes the test whatever the rounding: the test on the
     neighbours alone (the same float expression, pair by pair) accepts exactly the
     candidates the full test accepts, and the same robots are placed.
+
+    Only the occupied cells are stored (a dict from cell to row), so memory is O(robots)
+    whatever the arena: a dense grid of a 5000 m arena would take 24 GiB.
     """
 
     SLOTS = 6
@@ -103,29 +106,42 @@ class _PlacedGrid:
     def __init__(self, half: float, sep: float) -> None:
         self.cell = 1.01 * sep + 1e-12
         self.half = half
-        g = math.ceil(2.0 * half / self.cell) + 1
-        self.xy = np.full((g + 2, g + 2, self.SLOTS, 2), self.FAR)  # one empty cell of border all round
-        self.count = np.zeros((g + 2, g + 2), dtype=np.intp)
+        self.side = math.ceil(2.0 * half / self.cell) + 3  # cells per row, one empty border all round
+        self.xy = np.full((1, self.SLOTS, 2), self.FAR)  # row 0: the empty cell
+        self.count: list[int] = [0]
+        self._row_of_key: dict[int, int] = {}
         self._off = np.array([-1, 0, 1])
 
     def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        c = np.floor((xy + self.half) / self.cell).astype(np.intp) + 1
+        c = np.floor((xy + self.half) / self.cell).astype(np.int64) + 1
         return c[..., 0], c[..., 1]
+
+    def _rows(self, key: np.ndarray) -> np.ndarray:
+        """Row in xy of each cell key; 0 (the empty row) for a cell nobody occupies."""
+        get = self._row_of_key.get
+        return np.array([get(k, 0) for k in key.ravel().tolist()], dtype=np.intp).reshape(key.shape)
 
     def near(self, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cx, cy = self._cells(cand)
         gx = (cx[:, None] + self._off[None, :])[:, :, None]  # (b, 3, 1)
         gy = (cy[:, None] + self._off[None, :])[:, None, :]  # (b, 1, 3)
-        block = self.xy[gx, gy].reshape(len(cand), -1, 2)  # (b, 9 * SLOTS, 2)
+        block = self.xy[self._rows(gx * self.side + gy)].reshape(len(cand), -1, 2)  # (b, 9 * SLOTS, 2)
         return block[:, :, 0], block[:, :, 1]
 
     def add(self, pt: np.ndarray) -> None:
         cx, cy = self._cells(pt)
-        k = self.count[cx, cy]
+        key = int(cx) * self.side + int(cy)
+        row = self._row_of_key.get(key, 0)
+        if row == 0:  # a new cell
+            row = self._row_of_key[key] = len(self.count)
+            if row >= len(self.xy):  # room for twice as many cells
+                self.xy = np.concatenate([self.xy, np.full(self.xy.shape, self.FAR)])
+            self.count.append(0)
+        k = self.count[row]
         if k >= self.SLOTS:
             raise RuntimeError("placement grid cell overflow")  # cannot happen: cells hold <= 4
-        self.xy[cx, cy, k] = pt
-        self.count[cx, cy] = k + 1
+        self.xy[row, k] = pt
+        self.count[row] = k + 1
 
 
 class BodyIO:

@@ -29,6 +29,12 @@ GRAVITY = 9.81
 # --- the radio (one block: RadioParams and its checks) -------------------------------------
 
 
+MAX_ARENA = 10_000.0
+"""Largest arena side [m]. Why a bound: no swarm of 0xFFFF robots needs more (at the paper's
+density they fill a 405 m square), and a setting of 1e8 m is a typo to be told about, not a
+world to build."""
+
+
 @dataclass(frozen=True, slots=True)
 class RadioParams:
     """The ether between robots. Every default is the paper's perfect radio: each packet to a
@@ -235,6 +241,9 @@ class WorldParams:
             _check_float(self, name, positive=True)
         for name in ("sigma_velocity", "sigma_position", "friction", "placement_gap", "carrier_v_agg"):
             _check_float(self, name, positive=False)
+        if self.arena > MAX_ARENA:
+            raise SettingsError(f"world setting arena={self.arena:g} m is beyond the {MAX_ARENA:g} m this world "
+                                f"simulates: use a smaller --arena")
         _check_float(self, "packing_fraction", positive=True)
         _check_float(self, "shape_interval", positive=True)
         _check_float(self, "shape_form_level", positive=True)
