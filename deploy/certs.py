@@ -260,8 +260,8 @@ class SwarmPKI:
     # --- internals ------------------------------------------------------------------------
 
     def _next_generation(self, rid: int) -> int:
-        gens = [acl.parse_robot_cn(cn)[1] for cn, r in self.identities.revoked.items()
-                if r == rid and acl.parse_robot_cn(cn) is not None]
+        gens = [parsed[1] for cn, r in self.identities.revoked.items()
+                if r == rid and (parsed := acl.parse_robot_cn(cn)) is not None]
         return max(gens, default=0) + 1
 
     def _ca(self) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
@@ -270,7 +270,7 @@ class SwarmPKI:
             raise SettingsError(f"{self.dir} has no ca.key: issue certificates where the CA's key is kept")
         cert = x509.load_pem_x509_certificate((self.dir / "ca.pem").read_bytes())
         key = serialization.load_pem_private_key(ca_key.read_bytes(), password=None)
-        return cert, key  # type: ignore[return-value]
+        return cert, key  # type: ignore[return-value]  # the CA key is the EC key init() wrote
 
     def _issue(self, name: str, cn: str, server: bool, days: float, now: dt.datetime | None,
                hosts: tuple[str, ...] = ()) -> CertInfo:

@@ -17,6 +17,8 @@ Rules:
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 
 DENSE_MAX = 32
@@ -39,6 +41,7 @@ def _bounds(n: int) -> np.ndarray:
         a.flags.writeable = False
     return a
 
+
 _EMPTY_I = np.zeros(0, dtype=np.intp)
 _EMPTY_C = np.zeros(0, dtype=np.complex128)
 
@@ -47,7 +50,7 @@ class Links:
     """The linked robot pairs of one tick: directed, sorted by (observer, target).
 
     ``links[i]`` is robot i's row as an (n,) bool array and ``links[i, j]`` one entry, as if
-    it were the (n, n) matrix (the radios gate with ``link[src][dst]``); ``dense()`` builds
+    it were the (n, n) matrix; ``linked(i)`` is row i as a list (the radios gate with it); ``dense()`` builds
     the matrix itself, for views and tests. Immutable once built: a tick's Links may be kept.
     """
 
@@ -81,6 +84,10 @@ class Links:
             self._tgt_list = self.tgt.tolist()
         return self._tgt_list[start[i]:start[i + 1]]
 
+    @overload
+    def __getitem__(self, key: int) -> np.ndarray: ...
+    @overload
+    def __getitem__(self, key: tuple[int, int]) -> np.bool_: ...
     def __getitem__(self, key: int | tuple[int, int]) -> np.ndarray | np.bool_:
         if isinstance(key, tuple):
             i, j = key
