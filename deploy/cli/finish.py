@@ -73,6 +73,16 @@ class RunCapture:
         return code
 
 
+def abandon(recorder: Any, outputs: RunOutputs | None = None) -> None:
+    """A run that stopped before its end: close the recording without its end-of-run
+    callbacks (they would log a result there is none of) and, with `outputs`, drop the
+    output files' temporary parts, so nothing half-written is left under --out."""
+    if recorder is not None:
+        recorder.close(run_callbacks=False)
+    if outputs is not None:
+        outputs.abort()
+
+
 def finish_run(what: str, summary: dict[str, Any], outputs: RunOutputs | None, as_json: bool,
                errors: list[str] | None = None) -> int:
     """Write the outputs, print the result whatever happened to them, and the exit code."""

@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.cli.finish import RunCapture, finish_run, prepare_outputs
+    from deploy.cli.finish import RunCapture, abandon, finish_run, prepare_outputs
     from deploy.cli.signals import stop_on_signals
     from deploy.runners.launch import LaunchOptions, chunk_ids, default_join_timeout, launch
     from deploy.runners.progress import RunProgress
@@ -75,14 +75,10 @@ def run(args: argparse.Namespace) -> int:
                                    on_tick=recorder.log_tick if recorder is not None else None,
                                    prepare=cap.attach, note=bar.write)
         except KeyboardInterrupt as exc:
-            if recorder is not None:
-                recorder.close(run_callbacks=False)
+            abandon(recorder)  # the outputs stay: the partial result is written to them
             return cap.interrupted(exc, args.json, "dsa run")
         except BaseException:
-            if recorder is not None:
-                recorder.close(run_callbacks=False)
-            if outputs is not None:
-                outputs.abort()
+            abandon(recorder, outputs)
             raise
         code = finish_run("dsa run", result.summary(), outputs, args.json)
         if recorder is not None:

@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.cli.finish import RunCapture, finish_run, prepare_outputs
+    from deploy.cli.finish import RunCapture, abandon, finish_run, prepare_outputs
     from deploy.cli.signals import stop_on_signals
     from deploy.report import write_graphs
     from deploy.runners.inprocess import run_inprocess
@@ -52,14 +52,10 @@ def run(args: argparse.Namespace) -> int:
             if recorder is not None and args.log_graphs:
                 log_final_graphs(recorder, result.world.tick, [fw.export_graph() for fw in (result.firmware or {}).values()])
         except KeyboardInterrupt as exc:
-            if recorder is not None:
-                recorder.close(run_callbacks=False)
+            abandon(recorder)  # the outputs stay: the partial result is written to them
             return cap.interrupted(exc, args.json, "dsa sim")
         except BaseException:
-            if recorder is not None:
-                recorder.close(run_callbacks=False)
-            if outputs is not None:
-                outputs.abort()
+            abandon(recorder, outputs)
             raise
         summary = result.summary()
         errors = []
