@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from deploy.bench.scale import DENSITY, _identical
+from deploy.bench.scale import DENSITY, _f, _identical, render
 
 DEFAULT_SIZES = "10,30,100,300,1000,2000"
 DEFAULT_RUN_MAX = 1000
@@ -141,14 +141,6 @@ def bench_robots(args: argparse.Namespace) -> list[dict[str, Any]]:
     return rows
 
 
-def _f(v: Any, fmt: str) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    return fmt.format(v)
-
-
 COLUMNS = (
     ("robots", "N", "{}"), ("arena_m", "arena m", "{:.1f}"),
     ("sim_rtf", "sim rtf", "{:.2f}x"), ("sim_rtf_cpu", "sim rtf_cpu", "{:.2f}x"),
@@ -163,16 +155,10 @@ COLUMNS = (
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    head = [c[1] for c in COLUMNS]
-    body = [[_f(r.get(c[0]), c[2]) if "error" not in r or c[0] in ("robots", "arena_m") else "fail"
-             for c in COLUMNS] for r in rows]
-    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths))]
-    lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths)) for b in body]
-    lines.append("us/robot-tick: CPU microseconds of the run loop per robot per tick (dsa run: world + agents; "
-                 "'of it world': the world process). MiB: peak RSS (dsa run: world + agent processes); "
-                 "MiB/robot: its growth per robot above the smallest size.")
-    return "\n".join(lines)
+    return render(rows, COLUMNS, ("robots", "arena_m"),
+                  "us/robot-tick: CPU microseconds of the run loop per robot per tick (dsa run: world + agents; "
+                  "'of it world': the world process). MiB: peak RSS (dsa run: world + agent processes); "
+                  "MiB/robot: its growth per robot above the smallest size.")
 
 
 def figure(rows: list[dict[str, Any]], path: Path) -> None:

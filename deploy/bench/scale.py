@@ -189,17 +189,22 @@ COLUMNS = (
 )
 
 
-def table(rows: list[dict[str, Any]]) -> str:
-    head = [c[1] for c in COLUMNS]
-    body = [[_f(r.get(c[0]), c[2]) if "error" not in r or c[0] in ("robots", "per_process", "batch", "processes")
-             else "fail" for c in COLUMNS] for r in rows]
+def render(rows: list[dict[str, Any]], columns: tuple, keep: tuple[str, ...], legend: str) -> str:
+    """Right-aligned columns (key, heading, format); a failed row keeps only its `keep` cells."""
+    head = [c[1] for c in columns]
+    body = [[_f(r.get(c[0]), c[2]) if "error" not in r or c[0] in keep else "fail" for c in columns] for r in rows]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths)) for b in body]
-    lines.append("CPU/sim s: CPU seconds per simulated second (world: its process; agent: mean per agent "
-                 "process; total: world + all agents). MiB: peak RSS. floor: the same lockstep over Zenoh with "
-                 "no firmware and no world (deploy/bench/floor.py); of floor = rtf / floor rtf.")
+    lines.append(legend)
     return "\n".join(lines)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    return render(rows, COLUMNS, ("robots", "per_process", "batch", "processes"),
+                  "CPU/sim s: CPU seconds per simulated second (world: its process; agent: mean per agent "
+                  "process; total: world + all agents). MiB: peak RSS. floor: the same lockstep over Zenoh with "
+                  "no firmware and no world (deploy/bench/floor.py); of floor = rtf / floor rtf.")
 
 
 def run(args: argparse.Namespace) -> int:
