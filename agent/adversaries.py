@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import ClassVar
 
 import msgspec
 import numpy as np
@@ -48,8 +49,8 @@ SPOOF_LAMBDA = 1.0e6
 class Adversary(Firmware):
     """An honest Firmware whose GBP responses go through `forge` (rule 1)."""
 
-    kind = ""
-    default_arg: float | None = None
+    kind: ClassVar[str] = ""
+    default_arg: ClassVar[float | None] = None
 
     def __init__(self, robot_id: int, seed: int, params: FirmwareParams | None = None,
                  arg: float | None = None) -> None:
@@ -105,7 +106,8 @@ class Spoof(_ItemForger):
     kind = "spoof"
     default_arg = 1.0
 
-    def item(self, mx, my, lam):
+    def item(self, mx: float, my: float, lam: float) -> tuple[float, float, float]:
+        assert self.arg is not None  # default_arg is a number
         return mx + self.arg, my, SPOOF_LAMBDA
 
 
@@ -114,9 +116,9 @@ class Noisy(_ItemForger):
 
     kind = "noisy"
     default_arg = 1.0
-    arg: float  # never None: default_arg is a number
 
-    def item(self, mx, my, lam):
+    def item(self, mx: float, my: float, lam: float) -> tuple[float, float, float]:
+        assert self.arg is not None  # default_arg is a number
         dx, dy = self.adv_rng.normal(0.0, self.arg, 2)
         return mx + float(dx), my + float(dy), lam
 
@@ -126,7 +128,7 @@ class Silent(Adversary):
 
     kind = "silent"
 
-    def forge(self, pkt, kind, t):
+    def forge(self, pkt: Packet, kind: MessageType, t: float) -> Packet | None:
         return None
 
 
@@ -141,12 +143,13 @@ class Replay(Adversary):
         super().__init__(robot_id, seed, params, arg)
         self._sent: dict[int, deque[tuple[float, bytes]]] = {}
 
-    def forge(self, pkt, kind, t):
+    def forge(self, pkt: Packet, kind: MessageType, t: float) -> Packet | None:
         if kind is not MessageType.GBP_RESPONSE:
             return pkt
         hist = self._sent.setdefault(pkt.dst, deque())
         hist.append((t, pkt.payload))
         old = None
+        assert self.arg is not None  # default_arg is a number
         while hist and hist[0][0] <= t - self.arg:
             old = hist.popleft()  # the newest one old enough is the last popped
         if old is None:

@@ -15,14 +15,33 @@ import statistics
 import sys
 import time
 
+from agent.firmware import Firmware
 from agent.params import FirmwareParams
 from deploy.runners.loopback import HZ, Loopback
+from protocol.frames import Command, TickFrame
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds to time after warm-up")
     p.add_argument("--warmup", type=float, default=10.0, help="simulated seconds before timing (fills the window)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
+
+class _Timed:
+    """Robot 0's firmware, its steps timed and classified (a wrapper, not a patched method: a
+    compiled Firmware (tools/native.py) has no instance attributes to patch)."""
+
+    def __init__(self, fw: Firmware, timed: list[tuple[int, str]]) -> None:
+        self.fw, self.timed = fw, timed
+
+    def step(self, frame: TickFrame) -> Command:
+        t0 = time.perf_counter_ns()
+        cmd = self.fw.step(frame)
+        dt = time.perf_counter_ns() - t0
+        kind = "boundary" if frame.tick % int(HZ * self.fw.p.t_node) == 0 else (
+            "iteration" if cmd.tx else "plain")
+        self.timed.append((dt, kind))
+        return cmd
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,18 +57,7 @@ def run(args: argparse.Namespace) -> int:
     lb.run(args.warmup)
     fw0 = lb.fw[0]
     timed: list[tuple[int, str]] = []
-    original = fw0.step
-
-    def timed_step(frame):
-        t0 = time.perf_counter_ns()
-        cmd = original(frame)
-        dt = time.perf_counter_ns() - t0
-        kind = "boundary" if frame.tick % int(HZ * fw0.p.t_node) == 0 else (
-            "iteration" if cmd.tx else "plain")
-        timed.append((dt, kind))
-        return cmd
-
-    fw0.step = timed_step  # type: ignore[method-assign]  # time this one robot's steps
+    lb.fw[0] = _Timed(fw0, timed)  # type: ignore[assignment]  # time this one robot's steps
     lb.run(args.seconds)
     us = lambda xs: statistics.median(xs) / 1000 if xs else None  # noqa: E731
     res = {
