@@ -168,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     world = subprocess.Popen(cmd, stdout=out_fh, stderr=err_fh, stdin=subprocess.DEVNULL, cwd=ROOT, env=env,
                              start_new_session=True)
     restarted: list[subprocess.Popen] = []
+    restart_codes: list[int] = []  # of restarted agents that have ended (reaped as they end)
     pending: list[tuple[float, int]] = []
     kills = restarts = 0
     t0 = time.monotonic()
@@ -215,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
                             start_new_session=True))
                         log.close()
                         restarts += 1
+                for p in [p for p in restarted if p.poll() is not None]:  # reap: no zombie waits for the end
+                    restarted.remove(p)
+                    restart_codes.append(p.returncode)
                 time.sleep(0.5)
         except KeyboardInterrupt:
             world.send_signal(signal.SIGTERM)
@@ -231,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     for p in orphans:
         with contextlib.suppress(OSError):
             os.kill(p, signal.SIGKILL)
-    restart_codes = [p.wait(timeout=10) for p in restarted]
+    restart_codes += [p.wait(timeout=10) for p in restarted]
     result_ok = False
     final_row_ok = False
     faults: dict = {}

@@ -4,6 +4,7 @@ left behind on Ctrl-C, SIGTERM or when the launcher itself is killed."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import time
 
@@ -91,6 +92,18 @@ def test_interrupt_leaves_no_process_behind(procs, tmp_path, sig):
     p.signal(sig)
     assert p.wait(timeout=60) == 128 + sig, p.stderr()  # 130 for SIGINT, 143 for SIGTERM
     wait_for(lambda: not any(alive(k) for k in kids), 30, "every agent process to exit")
+
+
+def test_an_agent_process_killed_during_the_run_is_reaped_at_once(procs, tmp_path):
+    """The launcher collects a dead agent process while the run goes on: no zombie waits for
+    the end of the run (a soak kills and restarts agents for hours)."""
+    p, kids = _start_run(procs, tmp_path, 3)
+    victim = min(kids)
+    os.kill(victim, signal.SIGKILL)
+    wait_for(lambda: not os.path.exists(f"/proc/{victim}"), 30, "the killed agent to be reaped (gone, not a zombie)")
+    assert p.p.poll() is None  # the run goes on
+    p.signal(signal.SIGTERM)
+    assert p.wait(timeout=60) == 128 + signal.SIGTERM, p.stderr()
 
 
 def test_launcher_killed_hard_agents_exit_by_themselves(procs, tmp_path):

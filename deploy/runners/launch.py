@@ -173,6 +173,12 @@ class AgentFleet:
                 raise SettingsError(f"agent process for robots {_ids_arg(ids)} exited with {rc}"
                                     + (f": {tail}" if tail else ""))
 
+    def reap(self) -> None:
+        """Collect the agent processes that have ended (killed or crashed during a run), so
+        that none waits as a zombie for the end of the run; their exit codes stay in Popen."""
+        for p in self.procs:
+            p.poll()
+
     def stats(self) -> list[dict[str, Any]]:
         """Per process: robots, pid, CPU so far, RSS now and peak (live processes only)."""
         out = []
@@ -326,8 +332,13 @@ def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = 
                 else:
                     print(msg, file=sys.stderr, flush=True)
 
+        def progress_and_reap(pr: Any) -> None:  # every progress_every wall seconds
+            fleet.reap()
+            if progress is not None:
+                progress(pr)
+
         with WorldServer(world, server, run_config(settings)) as srv:
-            report = srv.run(progress=progress, on_tick=on_tick, on_wait=on_wait, on_start=on_start,
+            report = srv.run(progress=progress_and_reap, on_tick=on_tick, on_wait=on_wait, on_start=on_start,
                              on_finish=on_finish)
         cpu_world = marks["cpu_world"]
         agents1 = marks["agents1"]
