@@ -21,31 +21,22 @@ import json
 import math
 import os
 import resource
-import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from deploy import netns
 from deploy.bench.scale import _identical
+from deploy.netns import in_ns as _in
 
-IP = shutil.which("ip")
 PORT = 7447
 NET = 79
-
-
-def _ip(*args: str) -> None:
-    subprocess.run([IP, *args], check=True, capture_output=True, timeout=30)
-
-
-def _in(ns: str, *argv: str) -> list[str]:
-    return [IP, "netns", "exec", ns, sys.executable, *argv]
 
 
 def main() -> int:
@@ -59,15 +50,9 @@ def main() -> int:
     ap.add_argument("--no-sim", action="store_true", help="skip the in-process comparison run")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    if os.geteuid() != 0 or IP is None:
-        print("bench/multihost.py: needs root and the `ip` command (network namespaces)", file=sys.stderr)
-        return 2
     n, h, pp = a.robots, a.hosts, a.procs_per_host
     arena = round(math.sqrt(n / 0.4), 2)
     common = ["--robots", str(n), "--arena", str(arena), "--duration", str(a.duration), "--seed", str(a.seed)]
-    tag = uuid.uuid4().hex[:6]
-    world_ns = f"dsa-bw-{tag}"
-    made: list[str] = []
     procs: list[subprocess.Popen] = []
     logs = tempfile.TemporaryDirectory()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -81,55 +66,18 @@ def main() -> int:
         return p
 
     try:
-        _ip("netns", "add", world_ns)
-        made.append(world_ns)
-        _ip("-n", world_ns, "link", "set", "lo", "up")
-        hosts = []
-        for k in range(1, h + 1):
-            ns = f"dsa-ba{k}-{tag}"
-            _ip("netns", "add", ns)
-            made.append(ns)
-            vw, va = f"bw{k}{tag}", f"ba{k}{tag}"
-            _ip("link", "add", vw, "netns", world_ns, "type", "veth", "peer", "name", va, "netns", ns)
-            _ip("-n", world_ns, "addr", "add", f"10.{NET}.{k}.1/24", "dev", vw)
-            _ip("-n", ns, "addr", "add", f"10.{NET}.{k}.2/24", "dev", va)
-            for name, dev in ((world_ns, vw), (ns, va), (ns, "lo")):
-                _ip("-n", name, "link", "set", dev, "up")
-            hosts.append((ns, f"10.{NET}.{k}.1"))
-        listen = [x for _, addr in hosts for x in ("--zenoh-listen", f"tcp/{addr}:{PORT}")]
-        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t0 = time.monotonic()
-        world = start(_in(world_ns, "-m", "deploy.cli", "world", *listen, *common, "--json", "--require-all",
-                          "--join-timeout", "600", "--no-progress"), "world")
-        for k, (ns, addr) in enumerate(hosts):
-            via = f"tcp/{addr}:{PORT}"
-            if not a.direct:
-                start(_in(ns, "-m", "deploy.cli", "router", "--listen", f"tcp/127.0.0.1:{PORT}", "--connect", via,
-                          "--quiet"), f"router{k}")
-                via = f"tcp/127.0.0.1:{PORT}"
-            for j in range(pp):
-                lo, hi = edges[k * pp + j], edges[k * pp + j + 1] - 1
-                start(_in(ns, "-m", "agent", "--ids", f"{lo}-{hi}", "--connect", via,
-                          *(["--batch"] if hi > lo else [])), f"agents{k}-{j}")
-        rc = world.wait(timeout=7200)
-        wall = time.monotonic() - t0
-        if rc != 0:
-            err = (Path(logs.name) / "world.err").read_text().strip().splitlines()[-3:]
-            print(f"bench/multihost.py: the world exited {rc}: {' | '.join(err)}", file=sys.stderr)
-            return 1
-        r = json.loads((Path(logs.name) / "world.out").read_text())
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
+        with netns.hosts(h, net=NET, prefix="b") as (world_ns, made):
             try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
-        for ns in reversed(made):
-            subprocess.run([IP, "netns", "del", ns], capture_output=True, timeout=30, check=False)
+                r, wall, r0 = _run(a, world_ns, [(m.ns, m.world_addr) for m in made], common, edges, start, logs.name)
+            finally:  # every process ends before its namespace goes
+                _stop(procs)
+    except netns.NetnsUnavailable as exc:
+        print(f"bench/multihost.py: {exc}", file=sys.stderr)
+        return 2
+    except WorldFailed as exc:
+        print(f"bench/multihost.py: {exc}", file=sys.stderr)
+        return 1
+    finally:
         logs.cleanup()
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     z = r["zenoh"]
@@ -152,6 +100,49 @@ def main() -> int:
         for k, v in row.items():
             print(f"  {k:22s} {v:.3f}" if isinstance(v, float) else f"  {k:22s} {v}")
     return 0 if row.get("identical_to_sim", True) else 1
+
+
+class WorldFailed(Exception):
+    """The world process exited non-zero (its last lines are the message)."""
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def _run(a: argparse.Namespace, world_ns: str, hosts: list[tuple[str, str]], common: list[str], edges: list[int],
+         start, logs: str) -> tuple[dict, float, resource.struct_rusage]:
+    """The world in its namespace, each host's router and agents in theirs; the world's result."""
+    pp = a.procs_per_host
+    listen = [x for _, addr in hosts for x in ("--zenoh-listen", f"tcp/{addr}:{PORT}")]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.monotonic()
+    world = start(_in(world_ns, "-m", "deploy.cli", "world", *listen, *common, "--json", "--require-all",
+                      "--join-timeout", "600", "--no-progress"), "world")
+    for k, (ns, addr) in enumerate(hosts):
+        via = f"tcp/{addr}:{PORT}"
+        if not a.direct:
+            start(_in(ns, "-m", "deploy.cli", "router", "--listen", f"tcp/127.0.0.1:{PORT}", "--connect", via,
+                      "--quiet"), f"router{k}")
+            via = f"tcp/127.0.0.1:{PORT}"
+        for j in range(pp):
+            lo, hi = edges[k * pp + j], edges[k * pp + j + 1] - 1
+            start(_in(ns, "-m", "agent", "--ids", f"{lo}-{hi}", "--connect", via,
+                      *(["--batch"] if hi > lo else [])), f"agents{k}-{j}")
+    rc = world.wait(timeout=7200)
+    wall = time.monotonic() - t0
+    if rc != 0:
+        err = (Path(logs) / "world.err").read_text().strip().splitlines()[-3:]
+        raise WorldFailed(f"the world exited {rc}: {' | '.join(err)}")
+    return json.loads((Path(logs) / "world.out").read_text()), wall, r0
 
 
 if __name__ == "__main__":
