@@ -1,4 +1,4 @@
-"""Compile the firmware core with mypyc, in place, or remove it: the optional native build.
+"""Compile the firmware core with mypyc in place, to measure it, and remove it again.
 
 Why: the firmware is most of an in-process tick and it is pure-Python bytecode with no hot
 spot left (docs/benchmarks.md, "What limits the speed"). mypyc compiles the same annotated
