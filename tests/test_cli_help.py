@@ -41,3 +41,13 @@ def test_descriptions_are_not_cut_mid_sentence():
     for name, p in _parsers():
         d = (p.description or "").strip()
         assert not d or d.endswith((".", ")", ":", "`")), (name, d[-60:])
+
+
+def test_compiled_firmware_modules_are_named(tmp_path):
+    from deploy.cli import compiled_firmware_modules
+
+    assert compiled_firmware_modules(tmp_path) == []
+    for name in ("firmware.cpython-311-x86_64-linux-gnu.so", "_native__mypyc.cpython-311-x86_64-linux-gnu.so",
+                 "gaussian.cpython-311-x86_64-linux-gnu.so", "exchange.py"):
+        (tmp_path / name).write_bytes(b"")
+    assert compiled_firmware_modules(tmp_path) == ["firmware", "gaussian"]

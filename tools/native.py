@@ -11,7 +11,7 @@ in preference to `agent/x.py`, so a build here changes what this tree runs, and 
     python tools/native.py clean     # remove the compiled modules and build/native/
 
 This is a measuring tool, not a supported build (docs/decisions.md, "The firmware core
-compiled with mypyc": it gave 10 % fewer instructions per tick, every result bit-identical).
+is not compiled with mypyc": it gave 10 % fewer instructions per tick, every result bit-identical).
 Clean up after measuring: a compiled module whose source changed since the build runs the
 old code, which is why every build records its sources' SHA-256 (agent/_native.json,
 gitignored with the .so files) and `status` names a stale module. Needs a C compiler,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 from deploy.cli.helpformat import HelpFormatter
 from protocol.errors import SettingsError, exit_code_of
@@ -54,12 +55,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def compiled_firmware_modules(package_dir: Path) -> list[str]:
+    """The modules of `package_dir` that run from a compiled extension (tools/native.py builds
+    the firmware core in place to measure it); mypyc's own group library is not one."""
+    return sorted(p.name.split(".")[0] for p in package_dir.glob("*.so") if not p.name.startswith("_"))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help(sys.stderr)
         return 2
+    import agent
+
+    compiled = compiled_firmware_modules(Path(agent.__file__).parent)
+    if compiled:  # results are the same bits, but a build older than its sources runs the old code
+        print(f"dsa: the firmware core runs compiled ({', '.join(compiled)}): `python tools/native.py status` "
+              "says whether a source changed since the build, `clean` removes it", file=sys.stderr)
     try:
         return int(args._run(args) or 0)
     except SettingsError as exc:
