@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from deploy import netns
-from deploy.bench.scale import _identical
+from deploy.bench.scale import identical_results
 from deploy.netns import in_ns as _in
 
 PORT = 7447
@@ -91,7 +91,7 @@ def main() -> int:
                                        "--viewer", "none", "--no-rrd"], capture_output=True, check=True,
                                       cwd=ROOT, env=env).stdout)
         row["sim_rtf"] = s["rtf"]
-        row["identical_to_sim"] = _identical(r, s)
+        row["identical_to_sim"] = identical_results(r, s)
     if a.json:
         print(json.dumps(row))
     else:

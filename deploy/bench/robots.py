@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from deploy.bench.scale import DENSITY, _f, _identical, render
+from deploy.bench.scale import DENSITY, cell, identical_results, render
 
 DEFAULT_SIZES = "10,30,100,300,1000,2000"
 DEFAULT_RUN_MAX = 1000
@@ -112,7 +112,7 @@ def _case(n: int, args: argparse.Namespace) -> dict[str, Any]:
             "run_wall_join_s": z["wall_join_s"],
             "run_world_peak_rss_mib": max(world_rss, z["world_peak_rss_mib"]),
             "run_agents_peak_rss_mib": sum(p["peak_rss_mib"] for p in per) if per else None,
-            "run_identical_to_sim": _identical(r, s),
+            "run_identical_to_sim": identical_results(r, s),
         })
         row["run_peak_rss_mib"] = row["run_world_peak_rss_mib"] + (row["run_agents_peak_rss_mib"] or 0.0)
     return row
@@ -128,8 +128,8 @@ def bench_robots(args: argparse.Namespace) -> list[dict[str, Any]]:
         except (RuntimeError, OSError) as exc:
             rows.append({"robots": n, "arena_m": arena_for(n), "error": str(exc)[:200]})
         r = rows[-1]
-        print(f"  in-process {_f(r.get('sim_rtf'), '{:.2f}x')} ({_f(r.get('sim_us_per_robot_tick'), '{:.1f}')} us "
-              f"per robot-tick); dsa run {_f(r.get('run_rtf'), '{:.2f}x')}", file=sys.stderr, flush=True)
+        print(f"  in-process {cell(r.get('sim_rtf'), '{:.2f}x')} ({cell(r.get('sim_us_per_robot_tick'), '{:.1f}')} us "
+              f"per robot-tick); dsa run {cell(r.get('run_rtf'), '{:.2f}x')}", file=sys.stderr, flush=True)
     ok = [r for r in rows if "error" not in r]
     if ok:
         base = ok[0]

@@ -93,7 +93,7 @@ _NOT_COMPARED = {"wall_s", "rtf", "cpu_s", "rtf_cpu", "backend", "clock", "swarm
                  "security_summary"}
 
 
-def _identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
+def identical_results(a: dict[str, Any], b: dict[str, Any]) -> bool:
     ka = {k: v for k, v in a.items() if k not in _NOT_COMPARED}
     kb = {k: v for k, v in b.items() if k not in _NOT_COMPARED}
     return ka == kb
@@ -147,7 +147,7 @@ def bench_scale(args: argparse.Namespace) -> list[dict[str, Any]]:
             row["inprocess_rtf"] = s["rtf"]
             row["inprocess_cpu_per_sim_s"] = s["cpu_s"] / s["simulated_s"] if s.get("cpu_s") else None
             row["ratio_vs_inprocess"] = r["rtf"] / s["rtf"] if s.get("rtf") else None
-            row["identical_to_inprocess"] = _identical(r, s) if args.clock == "lockstep" else None
+            row["identical_to_inprocess"] = identical_results(r, s) if args.clock == "lockstep" else None
         if not args.no_floor and args.clock == "lockstep":
             try:
                 f = _module_json("deploy.bench.floor",
@@ -166,7 +166,7 @@ def bench_scale(args: argparse.Namespace) -> list[dict[str, Any]]:
     return rows
 
 
-def _f(v: Any, fmt: str) -> str:
+def cell(v: Any, fmt: str) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     if isinstance(v, bool):
@@ -192,7 +192,7 @@ COLUMNS = (
 def render(rows: list[dict[str, Any]], columns: tuple, keep: tuple[str, ...], legend: str) -> str:
     """Right-aligned columns (key, heading, format); a failed row keeps only its `keep` cells."""
     head = [c[1] for c in columns]
-    body = [[_f(r.get(c[0]), c[2]) if "error" not in r or c[0] in keep else "fail" for c in columns] for r in rows]
+    body = [[cell(r.get(c[0]), c[2]) if "error" not in r or c[0] in keep else "fail" for c in columns] for r in rows]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths)) for b in body]
