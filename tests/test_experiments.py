@@ -237,3 +237,16 @@ def test_beta_verdict_needs_enough_runs_for_more_than_95_percent():
     assert verdict.startswith("**undecided**") and "100 % [95 % CI 81, 100] of 18 runs" in verdict
     _, verdict = e.summarise(rows * 20, grid)  # 360 of 360
     assert verdict.startswith("**match**")
+
+
+def test_radio_rows_say_which_half_of_the_exchange_was_lost(tmp_path):
+    """lost_<type>_fraction follows the radio: about the set loss under independent loss, and
+    nothing lost (but a packet whose peer left range) on the perfect radio."""
+    assert _run(tmp_path, "radio-loss", "--set", "loss=0.0,0.5", "--set", "duration=30") == 0
+    rows = list(csv.DictReader((tmp_path / "out" / "radio-loss" / "smoke.csv").open()))
+    by_loss = {float(r["loss"]): r for r in rows if float(r["burst_fraction"]) == 0.0}
+    assert set(by_loss) == {0.0, 0.5}
+    for kind in ("gbp_request", "gbp_response"):
+        assert float(by_loss[0.0][f"lost_{kind}_fraction"]) < 0.05
+        assert abs(float(by_loss[0.5][f"lost_{kind}_fraction"]) - 0.5) < 0.1
+    assert by_loss[0.0]["lost_knowledge_request_fraction"] == ""  # never sent in this scenario

@@ -47,6 +47,7 @@ from deploy.experiments.figures import (
     _seeds,
     register,
 )
+from world.radio import TYPE_NAMES
 
 BASE = {"scenario": "convergence", "robots": 10, "arena": 5.0, "t_message": 0.1}
 """The paper's setting; the arena and t_message as conv-vs-tmessage writes them."""
@@ -141,12 +142,29 @@ def _radio_rows(recs: Sequence[dict]) -> list[Row]:
             radio = r.get("radio") or {}
             for cause, n in (radio.get("dropped_packets_by_cause") or {}).items():
                 row[f"dropped_{cause}"] = n
+            row.update(_lost_by_type(r))
             row["simulated_s"] = r.get("simulated_s")
             row["wall_s"] = r.get("wall_s")
             if r.get("t_conv_s") is None:
                 row["status"] = "not converged"
         rows.append(row)
     return rows
+
+
+def _lost_by_type(result: Mapping[str, Any]) -> dict[str, float | None]:
+    """lost_<type>_fraction: the share of each message type's sent bytes that was not delivered.
+
+    Why: a radio's losses fall unevenly on the exchange's two halves (bursty loss spares the
+    answer to a request that got through; a send budget drops the long answers first), and
+    the totals cannot show it. None for a type that was never sent.
+    """
+    sent = result.get("sent_by_type") or {}
+    delivered = result.get("bandwidth_by_type") or {}
+    return {f"lost_{name}_fraction": (1.0 - delivered.get(name, 0.0) / b if b else None)
+            for name, b in sent.items() if name in _EXCHANGE_TYPES}
+
+
+_EXCHANGE_TYPES = tuple(name for name in TYPE_NAMES if name != "malformed")
 
 
 def _matches(row: Row, radio: Mapping[str, float]) -> bool:
