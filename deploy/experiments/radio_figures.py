@@ -293,7 +293,7 @@ register(Experiment(
         "smoke": {"robots": 4, "arena": 3.2, "duration": 4.0, "loss": [0.0, 0.3], "burst_s": [0.5], "burst_rate": 0.2,
                   "seeds": 1},
         "quick": {**_RADIO_BASE, "loss": [0.0, 0.2, 0.4], "burst_s": [0.5, 5.0], "burst_rate": 0.2, "seeds": 3},
-        "full": {**_RADIO_BASE, "loss": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9],
+        "full": {**_RADIO_BASE, "loss": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98],
                  "burst_s": [0.1, 0.5, 2.0, 5.0],
                  "burst_rate": 0.2, "seeds": 20},
     },
