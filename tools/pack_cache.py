@@ -1,7 +1,7 @@
 """Pack the sweep cache's current runs into docs/results/runs-cache-v<CACHE_VERSION>.tar.xz.
 
 Why: a fresh checkout has no runs/cache (it is git-ignored), and the paper's figures take
-CPU-hours; the archive lets `dsa experiment NAME --seeds 50` resume where the last session
+CPU-hours; the archive lets `dsa experiment NAME --seeds 50` resume where the last sweep
 stopped. Only runs whose file name is still their spec's key are packed (a run cached before
 a behaviour revision, deploy/experiments/sweep.BEHAVIOUR_REVISIONS, is stale and left out), and the
 150-robot shape runs are left out by default (10 MB each; their figure needs only 3 seeds).
