@@ -30,7 +30,10 @@ import sysconfig
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 BUILD = ROOT / "build" / "native"
+
+from deploy.cli import compiled_firmware_modules
 
 FIRMWARE_CORE: tuple[str, ...] = (
     "agent.firmware",
@@ -125,10 +128,11 @@ def status() -> dict[str, str]:
         built: dict[str, str] = json.loads((ROOT / MANIFEST).read_text())
     except (OSError, ValueError):
         built = {}
+    compiled = set(compiled_firmware_modules(ROOT / "agent"))  # what `dsa` warns about
     out = {}
     for mod in FIRMWARE_CORE:
         src = ROOT / (mod.replace(".", "/") + ".py")
-        if not any(src.parent.glob(src.stem + ".*.so")):
+        if src.stem not in compiled:
             out[mod] = "interpreted"
         elif built.get(mod) == _sha(src):
             out[mod] = "compiled"

@@ -151,6 +151,10 @@ def _radio_rows(recs: Sequence[dict]) -> list[Row]:
     return rows
 
 
+_EXCHANGE_TYPES = tuple(name for name in TYPE_NAMES if name != "malformed")
+"""The message types of the exchange; a malformed packet has no type to lose."""
+
+
 def _lost_by_type(result: Mapping[str, Any]) -> dict[str, float | None]:
     """lost_<type>_fraction: the share of each message type's sent bytes that was not delivered.
 
@@ -162,9 +166,6 @@ def _lost_by_type(result: Mapping[str, Any]) -> dict[str, float | None]:
     delivered = result.get("bandwidth_by_type") or {}
     return {f"lost_{name}_fraction": (1.0 - delivered.get(name, 0.0) / b if b else None)
             for name, b in sent.items() if name in _EXCHANGE_TYPES}
-
-
-_EXCHANGE_TYPES = tuple(name for name in TYPE_NAMES if name != "malformed")
 
 
 def _matches(row: Row, radio: Mapping[str, float]) -> bool:
