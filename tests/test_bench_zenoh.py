@@ -31,3 +31,22 @@ def test_bench_scale_reports_dsa_run_beside_the_floor_and_in_process(procs: Proc
     assert row["robots"] == 2 and row["processes"] == 2
     assert row["identical_to_inprocess"] is True
     assert row["floor_rtf"] > 0 and row["share_of_floor"] == pytest.approx(row["rtf"] / row["floor_rtf"])
+
+
+def test_cold_cost_times_the_same_calls_in_every_process_of_each_leg(procs: Procs, tmp_path):
+    p = procs.start(["bench/cold_cost.py", "--robots", "2", "--duration", "1", "--repeats", "1", "--json"],
+                    tmp_path, "cold")
+    assert p.wait(timeout=300) == 0, p.stderr()
+    r = json.loads(p.stdout())
+    assert r["warm"]["processes_timed"] == r["sim"]["processes_timed"] == 1  # one process plays world and robots
+    assert r["run"]["processes_timed"] == 3  # dsa run: the world and one agent process per robot
+    calls = {"world_frames", "encode_tick", "world_seal", "world_open", "decode_command", "world_step",
+             "agent_open", "decode_tick", "firmware_step", "encode_command", "agent_seal"}
+    assert set(r["warm"]["per_call_us"]) == set(r["run"]["per_call_us"]) == calls  # each call timed where it runs
+    assert set(r["sim"]["per_call_us"]) == {"world_frames", "world_step", "firmware_step"}  # no codec in-process
+    assert all(v > 0 for leg in ("warm", "sim", "run") for v in r[leg]["per_call_us"].values())
+    run = r["run"]
+    assert 0 < run["our_calls_world_us_per_tick"] < run["world_cpu_us_per_tick"]
+    assert 0 < run["our_calls_agent_us_per_tick"] < run["agent_cpu_us_per_tick"]
+    assert r["share_of_floor"] > 0 and 0 < r["bound_share_of_floor"] < 1
+    assert not children_of(p.pid)
