@@ -38,21 +38,26 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from deploy.bench.floor import PHYSICS_HZ
 
 CALLS = (
-    # label, who makes it in `dsa run`, what it is
-    ("world_frames", "world", "World.frames"),
-    ("encode_tick", "world", "encode a tick frame"),
-    ("world_seal", "world", "seal a tick frame"),
-    ("world_open", "world", "open a command's seal"),
-    ("decode_command", "world", "decode a command"),
-    ("world_step", "world", "World.step"),
-    ("agent_open", "agent", "open a tick frame's seal"),
-    ("decode_tick", "agent", "decode a tick frame"),
-    ("firmware_step", "agent", "Firmware.step"),
-    ("encode_command", "agent", "encode a command"),
-    ("agent_seal", "agent", "seal a command"),
+    # label, the sitecustomize's timer it is read from, who makes it in `dsa run`, what it is
+    ("world_frames", "world_frames", "world", "World.frames"),
+    ("encode_tick", "encode_tick", "world", "encode a tick frame"),
+    ("world_seal", "seal", "world", "seal a tick frame"),
+    ("world_open", "open", "world", "open a command's seal"),
+    ("decode_command", "decode_command", "world", "decode a command"),
+    ("world_step", "world_step", "world", "World.step"),
+    ("agent_open", "open", "agent", "open a tick frame's seal"),
+    ("decode_tick", "decode_tick", "agent", "decode a tick frame"),
+    ("firmware_step", "firmware_step", "agent", "Firmware.step"),
+    ("encode_command", "encode_command", "agent", "encode a command"),
+    ("agent_seal", "seal", "agent", "seal a command"),
 )
+"""Seal.seal and Seal.open have one timer each: in `dsa run` the world's are its frames' and
+commands', the agents' theirs; in one process they time both kinds alike."""
 
 _SITECUSTOMIZE = '''
 import atexit, json, os, time
@@ -118,20 +123,31 @@ def _python(args: list[str], site: Path | None, out: Path | None) -> str:
     return p.stdout
 
 
-def _per_call(rows: list[dict[str, list[int]]]) -> dict[str, float]:
-    """Mean thread CPU per call [us] of each call: the world process's own, the median over the
-    agent processes for theirs (one process in the in-process legs plays both roles)."""
+def _roles(rows: list[dict[str, list[int]]]) -> tuple[list[dict], list[dict]]:
+    """The world process's timings and the agent processes' (one process in the in-process
+    legs plays both roles)."""
     world = [r for r in rows if "world_step" in r]
     agents = [r for r in rows if "firmware_step" in r]
     if not world or not agents:
         raise SystemExit("a leg's processes did not report their timings (was sitecustomize loaded?)")
+    return world, agents
+
+
+def _per_call(rows: list[dict[str, list[int]]]) -> dict[str, float]:
+    """Mean thread CPU per call [us] of each call: the world process's own, the median over the
+    agent processes for theirs."""
+    world, agents = _roles(rows)
     out: dict[str, float] = {}
-    for label, who, _ in CALLS:
-        raw = {"world_seal": "seal", "world_open": "open", "agent_open": "open", "agent_seal": "seal"}.get(label, label)
-        vals = [r[raw][0] / r[raw][1] / 1e3 for r in (world if who == "world" else agents) if raw in r]
+    for label, timer, who, _ in CALLS:
+        vals = [r[timer][0] / r[timer][1] / 1e3 for r in (world if who == "world" else agents) if timer in r]
         if vals:
             out[label] = statistics.median(vals)
     return out
+
+
+def _us_per_tick(row: dict[str, list[int]], ticks: int) -> float:
+    """One process's timed calls together, in us of thread CPU per tick."""
+    return sum(ns for ns, _ in row.values()) / ticks / 1e3
 
 
 def measure_once(robots: int, duration: float, seed: int, tmp: Path, i: int) -> dict:
@@ -150,14 +166,12 @@ def measure_once(robots: int, duration: float, seed: int, tmp: Path, i: int) -> 
         if leg == "run":
             r = json.loads(stdout)
             n = r["ticks"]
-            world = [sum(ns for ns, _ in row.values()) / n / 1e3 for row in rows if "world_step" in row]
-            agents = [sum(ns for ns, _ in row.values()) / n / 1e3 for row in rows if "firmware_step" in row]
-            calls = {"world": world[0], "agent": statistics.median(agents)}
+            world, agents = _roles(rows)
             res[leg].update(rtf=r["rtf"], world_cpu_us_per_tick=r["zenoh"]["cpu_world_run_s"] / n * 1e6,
                             agent_cpu_us_per_tick=statistics.median(p["cpu_run_s"] for p in r["agent_process_stats"]) / n * 1e6,
-                            our_calls_world_us_per_tick=calls["world"],
-                            our_calls_agent_us_per_tick=calls["agent"])
-    f = json.loads(_python(["-m", "deploy.bench.floor", "--agents", str(robots), "--ticks", str(round(duration * 60)),
+                            our_calls_world_us_per_tick=_us_per_tick(world[0], n),
+                            our_calls_agent_us_per_tick=statistics.median(_us_per_tick(a, n) for a in agents))
+    f = json.loads(_python(["-m", "deploy.bench.floor", "--agents", str(robots), "--ticks", str(round(duration * PHYSICS_HZ)),
                             "--json"], None, None))
     res["floor"] = {"rtf": f["rtf_ceiling"], "world_cpu_us_per_tick": f["world_cpu_us_per_tick"],
                     "agent_cpu_us_per_tick": f["agent_process_cpu_us_per_tick"]}
@@ -213,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"thread CPU per call [us], {a.robots} robots, {a.duration:g} simulated s, seed {a.seed}, "
           f"medians of {a.repeats} rounds, load average {r['load_average']:.1f} at the end")
     print(f"  {'call':32s} {'warm loop':>9s} {'dsa sim':>9s} {'dsa run':>9s} {'run/warm':>8s}")
-    for k, who, label in CALLS:
+    for k, _, who, label in CALLS:
         sim = f"{s[k]:9.1f}" if k in s else f"{'-':>9s}"
         print(f"  {who + ': ' + label:32s} {w[k]:9.1f} {sim} {z[k]:9.1f} {z[k] / w[k]:7.2f}x")
     run, fl = r["run"], r["floor"]
