@@ -3,6 +3,7 @@ cleanly on Ctrl-C, and gives the same results on Dask as on local processes."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -211,3 +212,47 @@ def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
     # revision 1 adds nothing to the key: runs cached before revisions existed stay valid
     monkeypatch.setitem(sweep.BEHAVIOUR_REVISIONS, "rw", 1)
     assert spec_key(rw) == before["rw"]
+
+
+def _children(pid: int) -> set[int]:
+    try:
+        return {int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()}
+    except FileNotFoundError:
+        return set()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc")
+def test_sigterm_to_dsa_experiment_stops_its_workers(tmp_path):
+    """`kill PID` (a scheduler's stop) on the parent alone must not orphan the pool's workers."""
+    cmd = [sys.executable, "-m", "deploy.cli", "experiment", "density", "--preset", "smoke",
+           "--set", "duration=3000", "--workers", "2", "--cache", str(tmp_path / "cache"),
+           "--out", str(tmp_path / "out")]
+    p = subprocess.Popen(cmd, cwd=Path(__file__).parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300  # a loaded machine may take long to start the workers
+        while len(workers := _children(p.pid)) < 2:
+            assert p.poll() is None, p.communicate()[1]
+            assert time.monotonic() < deadline, "the pool's two workers did not start in 300 s"
+            time.sleep(0.1)
+        p.send_signal(signal.SIGTERM)  # the parent only, as `kill` does
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 143, err
+        assert "interrupted" in err
+        deadline = time.monotonic() + 30
+        while any(_alive(w) for w in workers):
+            assert time.monotonic() < deadline, "a worker outlived its parent by 30 s"
+            time.sleep(0.1)
+        assert not list((tmp_path / "cache").glob("*.json"))  # both 3000-s runs were stopped, not finished
+    finally:  # whatever failed, nothing of the run's session is left behind
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()

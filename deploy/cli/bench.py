@@ -45,4 +45,8 @@ def _first_paragraph(doc: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(args._bench_run(args) or 0)
+    from deploy.cli.signals import stop_on_signals
+
+    # SIGTERM (a scheduler, `timeout`, `kill`) stops a benchmark's sweep pool as Ctrl-C does.
+    with stop_on_signals("dsa bench"):
+        return int(args._bench_run(args) or 0)

@@ -167,7 +167,12 @@ def run(args: argparse.Namespace) -> int:
     if not args.name:
         raise SettingsError("name an experiment (dsa experiment --list shows them)")
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
-    outs = [run_experiment(args, n) for n in names]
+    from deploy.cli.signals import stop_on_signals
+
+    # SIGTERM (a scheduler, `timeout`, `kill`) stops the sweep's workers as Ctrl-C does;
+    # without it the parent died at once and left its workers running their current runs.
+    with stop_on_signals("dsa experiment"):
+        outs = [run_experiment(args, n) for n in names]
     if args.json:
         print(json.dumps(outs[0] if len(outs) == 1 else outs))
         return 0
