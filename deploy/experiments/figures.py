@@ -590,8 +590,8 @@ register(Experiment(
         "quick": {"robots": [5, 10, 20], "areas": [4.0, 16.0, 36.0], "t_message": 0.1, "duration": 1000.0,
                   "seeds": 2, "beta": 3.0},
         # The paper's grid within about ten minutes of one unloaded core: its smaller swarms and
-        # arenas, 10 seeds (the full grid is about two CPU-days; docs/results.md). Quick's runs
-        # are in it.
+        # arenas, 10 seeds (a seed of the full grid is about 1450 CPU-s compiled; docs/results.md).
+        # Quick's runs are in it.
         "subgrid": {"robots": [5, 10, 20], "areas": [4.0, 9.0, 16.0, 36.0], "t_message": 0.1,
                     "duration": 1000.0, "seeds": 10, "beta": 3.0},
         "full": {"robots": [5, 10, 15, 20, 30, 40, 50, 60, 70, 80, 90, 100],
