@@ -17,6 +17,7 @@ import pytest
 
 from deploy.experiments import sweep
 from deploy.experiments.sweep import load_cached, results_only, run_one, run_sweep, spec_key
+from tests.zenoh_helpers import alive, children_of, wait_for
 
 WALL_CLOCK = ("wall_s", "rtf", "cpu_s", "rtf_cpu")
 
@@ -214,20 +215,6 @@ def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
     assert spec_key(rw) == before["rw"]
 
 
-def _children(pid: int) -> set[int]:
-    try:
-        return {int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()}
-    except FileNotFoundError:
-        return set()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
-        return False
-    return state != "Z"
-
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc")
 def test_sigterm_to_dsa_experiment_stops_its_workers(tmp_path):
@@ -238,19 +225,17 @@ def test_sigterm_to_dsa_experiment_stops_its_workers(tmp_path):
     p = subprocess.Popen(cmd, cwd=Path(__file__).parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + 300  # a loaded machine may take long to start the workers
-        while len(workers := _children(p.pid)) < 2:
+        def started() -> bool:
             assert p.poll() is None, p.communicate()[1]
-            assert time.monotonic() < deadline, "the pool's two workers did not start in 300 s"
-            time.sleep(0.1)
+            return len(children_of(p.pid)) >= 2
+
+        wait_for(started, 300, "the pool's two workers")  # a loaded machine may take long to start them
+        workers = children_of(p.pid)
         p.send_signal(signal.SIGTERM)  # the parent only, as `kill` does
         _, err = p.communicate(timeout=60)
         assert p.returncode == 143, err
         assert "interrupted" in err
-        deadline = time.monotonic() + 30
-        while any(_alive(w) for w in workers):
-            assert time.monotonic() < deadline, "a worker outlived its parent by 30 s"
-            time.sleep(0.1)
+        wait_for(lambda: not any(alive(w) for w in workers), 30, "the workers to end with their parent")
         assert not list((tmp_path / "cache").glob("*.json"))  # both 3000-s runs were stopped, not finished
     finally:  # whatever failed, nothing of the run's session is left behind
         with contextlib.suppress(ProcessLookupError):
