@@ -215,7 +215,6 @@ def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
     assert spec_key(rw) == before["rw"]
 
 
-
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc")
 def test_sigterm_to_dsa_experiment_stops_its_workers(tmp_path):
     """`kill PID` (a scheduler's stop) on the parent alone must not orphan the pool's workers."""
