@@ -32,13 +32,13 @@ from typing import ClassVar
 import msgspec
 import numpy as np
 
-from protocol import wire
-from protocol.errors import SettingsError
-from protocol.frames import Command, Packet, TickFrame
-from protocol.wire import INVALID_FLAG, MessageType
+from dsa.protocol import wire
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.frames import Command, Packet, TickFrame
+from dsa.protocol.wire import INVALID_FLAG, MessageType
 
 from .firmware import Firmware
-from .params import FirmwareParams
+from .firmware_params import FirmwareParams
 
 ADVERSARY_STREAM = 0xAD
 """Third word of an adversary's own seed, so it never shares the honest generator's stream."""
@@ -159,7 +159,7 @@ class Replay(Adversary):
 
 
 ADVERSARIES: dict[str, type[Adversary]] = {c.kind: c for c in (Spoof, Replay, Silent, Noisy)}
-"""Adversary kinds by name (STYLE.md 4: registered, listed, an unknown name is an error)."""
+"""Adversary kinds by name (CONTRIBUTING.md section 4.4: registered, listed, an unknown name is an error)."""
 
 
 def parse_kind(kind: str) -> tuple[str, float | None]:

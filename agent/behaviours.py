@@ -13,11 +13,11 @@ from collections.abc import Callable
 import msgspec
 import numpy as np
 
-from protocol import shapes
-from protocol.errors import SettingsError
+from dsa.protocol import shapes
+from dsa.protocol.errors import SettingsError
 
+from .firmware_params import FirmwareParams
 from .knowledge import KnowledgeTable
-from .params import FirmwareParams
 
 
 class Senses(msgspec.Struct):

@@ -1,4 +1,4 @@
-"""Robot-to-robot GBP exchange over the naive wire protocol (paper, Methods; DESIGN.md 3-4).
+"""Robot-to-robot GBP exchange over the naive wire protocol (paper, Methods; docs/design.md sections 3-4).
 
 Requester: "here are the timesteps of all my outward factors that point at you".
 Responder: (a) its beliefs of those variables, invalid where the variable is gone, and
@@ -13,8 +13,8 @@ dataclass forms (GbpResponse of WireItems) are thin wrappers for tests and tools
 
 from __future__ import annotations
 
-from protocol import wire
-from protocol.wire import INVALID_FLAG, GbpRequest, GbpResponse
+from dsa.protocol import wire
+from dsa.protocol.wire import INVALID_FLAG, GbpRequest, GbpResponse
 
 from .factor_graph import LocalGraph, Variable
 from .gaussian import ONE32

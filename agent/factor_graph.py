@@ -5,7 +5,7 @@ BetweenFactors with measurement model h(x_a, x_b) = x_b - x_a. A robot's graph i
 fragment of the swarm's graph: an *outward-facing* ObservationFactor links one of our
 variables to a variable that lives on another robot, identified by (robot id, timestep).
 
-Rules of this module (DESIGN.md section 3):
+Rules of this module (docs/design.md section 3):
 1. Every number is float32: a Gaussian is a tuple of three np.float32 scalars
    (agent/gaussian.py), and beliefs and messages are replaced, never mutated.
 2. belief(x) = sum of every factor-to-variable message into x: local factors and the
@@ -28,16 +28,16 @@ from typing import overload
 
 import numpy as np
 
-from protocol import paper
+from dsa.protocol import paper
 
 from . import gaussian as G
+from .firmware_params import FirmwareParams
 from .gaussian import F32, Gaussian
-from .params import FirmwareParams
 
 
 @dataclass
 class OpCounter:
-    """Computation in the paper's accounting (DESIGN.md section 3)."""
+    """Computation in the paper's accounting (docs/design.md section 3)."""
 
     flops: int = 0
     """Belief updates (3 per attached factor) + between-factor messages (13 per factor update)."""

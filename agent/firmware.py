@@ -21,15 +21,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from protocol import wire
-from protocol.frames import Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from dsa.protocol import wire
+from dsa.protocol.frames import Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
 
 from . import exchange
 from .behaviours import Senses, make_behaviour
 from .draws import BoundedDraws
+from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, ZERO32, sqrt32
 from .knowledge import KnowledgeTable
-from .params import FirmwareParams
 from .robust import make_graph
 
 _ROBOT = ObjectKind.ROBOT

@@ -5,7 +5,7 @@ sigma^2 * I. A Gaussian is then three float32 numbers (eta_x, eta_y, lam) with l
 and eta = lam * mu. We keep them as a tuple of three numpy float32 *scalars*: every operation
 rounds to float32 exactly as a microcontroller with a single-precision FPU would, and
 scalar arithmetic costs a third of what the same operation on a (3,) array does (numpy's
-per-call overhead dominates three-element arrays; docs/decisions.md, "Float32 everywhere").
+per-call overhead dominates three-element arrays; docs/decisions.md#d01).
 The results are the same bits: elementwise float32 +, -, *, / are IEEE operations either way.
 
 Rule: every component is an np.float32, never a Python float. Mixing in a Python float
@@ -74,7 +74,7 @@ def sub(a: Gaussian, b: Gaussian) -> Gaussian:
 
 
 def is_usable(g: Gaussian, epsilon: float, reference_lam: float = 0.0, relative: float = 0.0) -> bool:
-    """The guard of DESIGN.md section 3: finite, and precision above epsilon.
+    """The guard of docs/design.md section 3: finite, and precision above epsilon.
 
     `reference_lam` and `relative` reject belief-minus-message results whose precision is
     below float32 rounding of the belief they came from: those are noise, not information.

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.frames import CarrierEstimate
-from protocol.wire import KnowledgeEntry
+from dsa.protocol.frames import CarrierEstimate
+from dsa.protocol.wire import KnowledgeEntry
 
 NEVER = 0.0
 """t_observed of a carrier never seen (the paper's t = 0)."""

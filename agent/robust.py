@@ -44,8 +44,8 @@ import numpy as np
 
 from . import gaussian as G
 from .factor_graph import LocalGraph, ObservationFactor, Variable
+from .firmware_params import FirmwareParams
 from .gaussian import F32, Gaussian
-from .params import FirmwareParams
 
 OPS_ROBUST_FACTOR = 21
 """Factor test: two means (4), residual (4), |r|^2 (3), innovation variance (5), d^2 (1),

@@ -32,10 +32,10 @@ from contextlib import contextmanager
 import numpy as np
 from scipy import stats
 
-from agent import exchange
-from deploy.runners.inprocess import run_inprocess
-from deploy.settings import make_settings
-from protocol.wire import INVALID_FLAG
+from dsa.agent import exchange
+from dsa.protocol.wire import INVALID_FLAG
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings
 
 
 @contextmanager

@@ -14,10 +14,10 @@ import argparse
 import statistics
 import timeit
 
-from agent.firmware import Firmware
-from deploy.settings import make_settings
-from protocol import framecodec
-from world.core import World
+from dsa.agent.firmware import Firmware
+from dsa.protocol import framecodec
+from dsa.settings import make_settings
+from dsa.world.core import World
 
 
 def frames_and_commands(seconds: float = 20.0):

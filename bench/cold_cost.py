@@ -10,7 +10,7 @@ with caches the others have filled since, so the same call costs more there than
 Three legs, each repeated and alternated, all with the same per-call timer:
 - warm: bench/zenoh_split.py's `parts` (every stage over all robots in one process);
 - sim: `dsa sim`, the in-process runner (one process, the robots interleaved with the world);
-- run: `dsa run`, lockstep, one agent process per robot, beside `python -m deploy.bench.floor`
+- run: `dsa run`, lockstep, one agent process per robot, beside `python -m dsa.bench.floor`
   with the same robots and ticks.
 Both runs are the same seed and compute the same bits (tests prove it), so every call does
 identical work. The bound printed last is the share of the floor `dsa run` would reach if
@@ -40,7 +40,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from deploy.bench.floor import PHYSICS_HZ
+from dsa.bench.floor import PHYSICS_HZ
 
 CALLS = (
     # label, the sitecustomize's timer it is read from, who makes it in `dsa run`, what it is
@@ -78,9 +78,9 @@ if _out:
                 a[1] += 1
         return timed
 
-    from agent.firmware import Firmware
-    from protocol import framecodec, seal
-    from world.core import World
+    from dsa.agent.firmware import Firmware
+    from dsa.protocol import framecodec, seal
+    from dsa.world.core import World
     Firmware.step = _timed(Firmware.step, "firmware_step")
     World.frames = _timed(World.frames, "world_frames")
     World.step = _timed(World.step, "world_step")
@@ -155,8 +155,8 @@ def measure_once(robots: int, duration: float, seed: int, tmp: Path, i: int) -> 
     common = ["--robots", str(robots), "--duration", str(duration), "--seed", str(seed), "--json"]
     res: dict = {}
     legs = (("warm", ["-c", f"from bench.zenoh_split import parts; parts({robots}, {duration}, {seed})"]),
-            ("sim", ["-m", "deploy.cli", "sim", *common]),
-            ("run", ["-m", "deploy.cli", "run", *common, "--no-progress", "--viewer", "none", "--no-rrd"]))
+            ("sim", ["-m", "dsa.cli", "sim", *common]),
+            ("run", ["-m", "dsa.cli", "run", *common, "--no-progress", "--viewer", "none", "--no-rrd"]))
     for leg, args in legs:
         out = tmp / f"{leg}{i}"
         out.mkdir()
@@ -171,7 +171,7 @@ def measure_once(robots: int, duration: float, seed: int, tmp: Path, i: int) -> 
                             agent_cpu_us_per_tick=statistics.median(p["cpu_run_s"] for p in r["agent_process_stats"]) / n * 1e6,
                             our_calls_world_us_per_tick=_us_per_tick(world[0], n),
                             our_calls_agent_us_per_tick=statistics.median(_us_per_tick(a, n) for a in agents))
-    f = json.loads(_python(["-m", "deploy.bench.floor", "--agents", str(robots), "--ticks", str(round(duration * PHYSICS_HZ)),
+    f = json.loads(_python(["-m", "dsa.bench.floor", "--agents", str(robots), "--ticks", str(round(duration * PHYSICS_HZ)),
                             "--json"], None, None))
     res["floor"] = {"rtf": f["rtf_ceiling"], "world_cpu_us_per_tick": f["world_cpu_us_per_tick"],
                     "agent_cpu_us_per_tick": f["agent_process_cpu_us_per_tick"]}

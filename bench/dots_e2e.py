@@ -4,8 +4,8 @@ beside `dsa sim` on the same seeds and firmware settings (docs/dots.md, "End-to-
 Per seed, two runs of the same swarm, arena and seed:
 - `dsa sim --rw-collision reflect`: the in-process runner with the DOTS robot's firmware settings
   (a DOTS robot has no contact sense, so its random walk reflects on what its velocity sensor
-  shows: agent/dots.DotsOptions.firmware_params);
-- `python -m world.ros_face` (Fast DDS on loopback, simulated time paced by the robots) and one
+  shows: agent/dots_core.DotsOptions.firmware_params);
+- `dsa dots world` (Fast DDS on loopback, simulated time paced by the robots) and one
   `dsa_dots.robot` process per robot (firmware node + tag node, rclpy), as tests/test_ros_swarm.py
   runs them, for the same simulated span from the moment every robot reports.
 
@@ -75,7 +75,7 @@ def tail_stats(series: list[tuple[float, float]], end: float) -> tuple[float, fl
 def run_sim(a: argparse.Namespace, seed: int) -> dict:
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "run"
-        cmd = [sys.executable, "-m", "deploy.cli", "sim", "--robots", str(a.robots), "--arena", str(a.arena),
+        cmd = [sys.executable, "-m", "dsa.cli", "sim", "--robots", str(a.robots), "--arena", str(a.arena),
                "--seed", str(seed), "--duration", str(a.sim_duration), "--rw-collision", "reflect", "--json",
                "--out", str(out), "--viewer", "none", "--no-rrd", "--no-progress"]
         res = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT).stdout)
@@ -89,7 +89,7 @@ def run_sim(a: argparse.Namespace, seed: int) -> dict:
 def run_ros(a: argparse.Namespace, seed: int) -> dict:
     env = ros_env(a.prefix.resolve(), 100 + (os.getpid() + seed) % 100)
     env.pop("ROS_LOCALHOST_ONLY", None)
-    face_cmd = [sys.executable, "-m", "world.ros_face", "--robots", str(a.robots), "--arena", str(a.arena),
+    face_cmd = [sys.executable, "-m", "dsa", "dots", "world", "--robots", str(a.robots), "--arena", str(a.arena),
                 "--seed", str(seed), "--sim-duration", str(a.sim_duration), "--wait-robots", "300",
                 "--duration", "1800", "--json"]
     procs: list[subprocess.Popen] = []

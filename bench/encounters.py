@@ -16,7 +16,7 @@ import argparse
 
 import numpy as np
 
-from protocol import paper
+from dsa.protocol import paper
 
 
 def t_met_half(seed: int, walls: str, n: int, arena: float, t_max: float, hz: float = 60.0) -> float:

@@ -24,8 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from protocol import keys
-from protocol import session as zs
+from dsa.protocol import keys
+from dsa.shells import session as zs
 from tests.test_zenoh_hostile import Hostile
 from tests.zenoh_helpers import comparable
 
@@ -33,7 +33,7 @@ from tests.zenoh_helpers import comparable
 def _run(args: list[str], burst: float) -> tuple[dict, int]:
     ep = zs.endpoint(port=zs.free_port())
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", "--zenoh-listen", ep, "--json", "--no-progress",
+    p = subprocess.Popen([sys.executable, "-m", "dsa.cli", "run", "--zenoh-listen", ep, "--json", "--no-progress",
                           "--viewer", "none", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
                          env=env, stdin=subprocess.DEVNULL, start_new_session=True)
     sent = 0
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--burst", type=float, default=8.0, help="wall seconds of flooding from the first real traffic")
     a = ap.parse_args(argv)
     args = ["--robots", str(a.robots), "--arena", str(a.arena), "--duration", str(a.duration), "--seed", str(a.seed)]
-    sim = json.loads(subprocess.run([sys.executable, "-m", "deploy.cli", "sim", "--json", *args], capture_output=True,
+    sim = json.loads(subprocess.run([sys.executable, "-m", "dsa.cli", "sim", "--json", *args], capture_output=True,
                                     text=True, cwd=ROOT, check=True).stdout)
     out: dict = {"settings": args, "sim": {"t_conv_s": sim["t_conv_s"], "r_error_m": sim["r_error_m"]}}
     for name, burst in (("quiet", 0.0), ("attacked", a.burst)):

@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 import time
 
-from agent.firmware import Firmware
-from deploy.settings import make_settings
-from protocol import gcpolicy
-from world.core import World
+from dsa.agent.firmware import Firmware
+from dsa.protocol import gcpolicy
+from dsa.settings import make_settings
+from dsa.world.core import World
 
 
 def split(robots: int, arena: float, duration: float, seed: int) -> dict:

@@ -31,9 +31,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from deploy import netns
-from deploy.bench.scale import identical_results
-from deploy.netns import in_ns as _in
+from dsa import netns
+from dsa.bench.scale import identical_results
+from dsa.netns import in_ns as _in
 
 PORT = 7447
 NET = 79
@@ -87,7 +87,7 @@ def main() -> int:
            "cmd_timeouts": z.get("cmd_timeouts"),
            "load_average": os.getloadavg()[0]}
     if not a.no_sim:
-        s = json.loads(subprocess.run([sys.executable, "-m", "deploy.cli", "sim", *common, "--json", "--no-progress",
+        s = json.loads(subprocess.run([sys.executable, "-m", "dsa.cli", "sim", *common, "--json", "--no-progress",
                                        "--viewer", "none", "--no-rrd"], capture_output=True, check=True,
                                       cwd=ROOT, env=env).stdout)
         row["sim_rtf"] = s["rtf"]
@@ -125,17 +125,17 @@ def _run(a: argparse.Namespace, world_ns: str, hosts: list[tuple[str, str]], com
     listen = [x for _, addr in hosts for x in ("--zenoh-listen", f"tcp/{addr}:{PORT}")]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
-    world = start(_in(world_ns, "-m", "deploy.cli", "world", *listen, *common, "--json", "--require-all",
+    world = start(_in(world_ns, "-m", "dsa.cli", "world", *listen, *common, "--json", "--require-all",
                       "--join-timeout", "600", "--no-progress"), "world")
     for k, (ns, addr) in enumerate(hosts):
         via = f"tcp/{addr}:{PORT}"
         if not a.direct:
-            start(_in(ns, "-m", "deploy.cli", "router", "--listen", f"tcp/127.0.0.1:{PORT}", "--connect", via,
+            start(_in(ns, "-m", "dsa.cli", "router", "--listen", f"tcp/127.0.0.1:{PORT}", "--connect", via,
                       "--quiet"), f"router{k}")
             via = f"tcp/127.0.0.1:{PORT}"
         for j in range(pp):
             lo, hi = edges[k * pp + j], edges[k * pp + j + 1] - 1
-            start(_in(ns, "-m", "agent", "--ids", f"{lo}-{hi}", "--connect", via,
+            start(_in(ns, "-m", "dsa", "agent", "--ids", f"{lo}-{hi}", "--connect", via,
                       *(["--batch"] if hi > lo else [])), f"agents{k}-{j}")
     rc = world.wait(timeout=7200)
     wall = time.monotonic() - t0

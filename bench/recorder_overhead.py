@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from deploy.cli import main as dsa
+from dsa.cli import main as dsa
 
 
 def sim_args(a: argparse.Namespace) -> list[str]:
@@ -52,7 +52,7 @@ def timed_subprocess(argv: list[str]) -> tuple[float, float]:
     """(wall, user + sys CPU) of a whole `dsa` command line in a fresh interpreter."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     w0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "deploy.cli", *argv], cwd=ROOT, check=True,
+    subprocess.run([sys.executable, "-m", "dsa.cli", *argv], cwd=ROOT, check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     w = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)

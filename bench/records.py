@@ -18,7 +18,7 @@ import timeit
 
 import msgspec
 
-from protocol.frames import Command, ObjectKind, Sighting, Telemetry, TickFrame
+from dsa.protocol.frames import Command, ObjectKind, Sighting, Telemetry, TickFrame
 
 
 def plain_frozen_twin(cls: type) -> type:

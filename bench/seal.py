@@ -25,14 +25,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agent.firmware import Firmware
-from deploy.settings import make_settings
-from protocol import framecodec as fc
-from protocol import (
+from dsa.agent.firmware import Firmware
+from dsa.protocol import framecodec as fc
+from dsa.protocol import (
     keys,
     seal,
 )
-from world.core import World
+from dsa.settings import make_settings
+from dsa.world.core import World
 
 
 def _sample_frames() -> tuple[object, object]:
@@ -89,7 +89,7 @@ def whole_run(runs: int, robots: int, duration: float) -> dict[str, object]:
     cpu: dict[str, list[float]] = {"sealed": [], "unsealed": []}
     for _ in range(runs):
         for name, extra in (("sealed", []), ("unsealed", ["--no-seal"])):
-            p = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "--robots", str(robots), "--duration",
+            p = subprocess.run([sys.executable, "-m", "dsa.cli", "run", "--robots", str(robots), "--duration",
                                 str(duration), "--json", "--no-progress", "--viewer", "none", *extra],
                                capture_output=True, text=True, cwd=ROOT, env=env, timeout=3600, check=True)
             r = json.loads(p.stdout)

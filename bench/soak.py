@@ -10,7 +10,7 @@ What it does:
    threads, and how many agent processes of this swarm are alive (REPORT/samples.csv).
 3. At random (exponential gaps, mean --kill-every s) SIGKILLs one agent process (its K robots,
    batched) and starts a replacement for the same robots a few seconds later, as an operator
-   rebooting robots would (`python -m agent --ids A-B --batch --secret-file F`). The world
+   rebooting robots would (`python -m dsa agent --ids A-B --batch --secret-file F`). The world
    marks the robots dead, then rejoined.
 4. At the end: `dsa run` must exit 0 with one JSON object on stdout, metrics.json must be
    valid and its final figures the last row of robots.csv; no process of the swarm may
@@ -38,8 +38,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from protocol import seal as sealing
-from protocol import session as zs
+from dsa.protocol import seal as sealing
+from dsa.shells import session as zs
 
 
 def _status(pid: int) -> dict[str, float] | None:
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     swarm = f"soak{os.getpid()}"
     rng = random.Random(args.seed)
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    cmd = [sys.executable, "-m", "deploy.cli", "run", "--clock", "realtime", "--robots", str(args.robots),
+    cmd = [sys.executable, "-m", "dsa.cli", "run", "--clock", "realtime", "--robots", str(args.robots),
            "--arena", str(args.arena), "--duration", str(args.duration), "--seed", str(args.seed),
            "--swarm", swarm, "--zenoh-listen", ep, "--secret-file", str(secret_file),
            "--agents-per-process", str(args.agents_per_process), *(["--batch"] if args.agents_per_process > 1 else []),
@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
                         log = open(rep / "logs" / f"restart-{ids[0]}-{restarts}.log", "wb")  # noqa: SIM115 -- the child's log
                         idarg = f"{ids[0]}-{ids[-1]}" if len(ids) > 1 else str(ids[0])
                         restarted.append(subprocess.Popen(
-                            [sys.executable, "-m", "agent", "--ids", idarg, *(["--batch"] if len(ids) > 1 else []),
+                            [sys.executable, "-m", "dsa", "agent", "--ids", idarg, *(["--batch"] if len(ids) > 1 else []),
                              "--swarm", swarm, "--connect", ep, "--secret-file", str(secret_file),
                              "--config-timeout", "20"],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log, cwd=ROOT, env=env,

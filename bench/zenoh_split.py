@@ -37,12 +37,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agent.firmware import Firmware
-from deploy.settings import make_settings
-from protocol import framecodec as fc
-from protocol import keys
-from protocol import seal as sealing
-from world.core import World
+from dsa.agent.firmware import Firmware
+from dsa.protocol import framecodec as fc
+from dsa.protocol import keys
+from dsa.protocol import seal as sealing
+from dsa.settings import make_settings
+from dsa.world.core import World
 
 PARTS = (
     ("world_frames", "world: build the frames"),
@@ -117,8 +117,8 @@ def zenoh(robots: int, duration: float, seed: int, repeats: int) -> dict[str, fl
                                                    "run_world_us", "run_agent_us")}
     for i in range(repeats):
         print(f"zenoh split: floor / dsa run, {i + 1} of {repeats}", file=sys.stderr, flush=True)
-        f = _json_of(["-m", "deploy.bench.floor", "--agents", str(robots), "--ticks", str(ticks), "--json"])
-        r = _json_of(["-m", "deploy.cli", "run", "--robots", str(robots), "--duration", str(duration), "--seed",
+        f = _json_of(["-m", "dsa.bench.floor", "--agents", str(robots), "--ticks", str(ticks), "--json"])
+        r = _json_of(["-m", "dsa.cli", "run", "--robots", str(robots), "--duration", str(duration), "--seed",
                       str(seed), "--json", "--no-progress", "--viewer", "none", "--no-rrd"])
         z, n = r["zenoh"], r["ticks"]
         rows["floor_rtf"].append(f["rtf_ceiling"])

@@ -41,8 +41,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from protocol import acl, keys
-from protocol.errors import SettingsError
+from dsa.protocol import acl, keys
+from dsa.protocol.errors import SettingsError
 
 FORMAT = 1
 INVENTORY = "swarm.json"

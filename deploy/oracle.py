@@ -27,11 +27,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agent import exchange
-from protocol import wire
+from dsa.agent import exchange
+from dsa.protocol import wire
 
 if TYPE_CHECKING:
-    from agent.firmware import Firmware
+    from dsa.agent.firmware import Firmware
 
 Key = tuple[int, int]
 """A swarm variable: (robot id, timestep)."""

@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from protocol.errors import SettingsError
-from world.metrics import ROBOT_COLUMNS, TIMESERIES_COLUMNS
-from world.rowstream import FILE_MODE, CsvStream
+from dsa.protocol.errors import SettingsError
+from dsa.world.metrics import ROBOT_COLUMNS, TIMESERIES_COLUMNS
+from dsa.world.rowstream import FILE_MODE, CsvStream
 
 SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
     ("scenario", "scenario", "{}"),

@@ -1,7 +1,8 @@
 """One run's settings, built once from the CLI and handed, unchanged, to every backend.
 
-`dsa sim` (in-process) and `dsa run` (Zenoh) take the same options through
-`add_run_arguments`, and a RunSettings travels to the world and agent processes as JSON
+`dsa sim` (in-process) and `dsa run` (Zenoh) take the same options (RunOptions: their flags
+are deploy/cli/run_flags.py's, tests and sweeps name them as make_settings' keywords), and a
+RunSettings travels to the world and agent processes as JSON
 (`to_dict` / `from_dict`), so a sweep, a lockstep run over Zenoh and the in-process runner
 of the same seed are configured identically. Impossible settings fail here, at start, with
 one line that says what to change.
@@ -9,19 +10,19 @@ one line that says what to change.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
-from agent.adversaries import ADVERSARIES, parse_adversary
-from agent.behaviours import BEHAVIOURS
-from agent.params import FIRST_MESSAGES, RW_COLLISIONS, FirmwareParams
-from protocol import paper, shapes
-from protocol.errors import SettingsError
-from protocol.wire import MAX_ID
-from world.params import VELOCITY_SENSORS, RadioParams, WorldParams
-from world.scenario import get_scenario, scenario_names
+from dsa.agent.adversaries import parse_adversary
+from dsa.agent.behaviours import BEHAVIOURS
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.protocol import paper, shapes
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.wire import MAX_ID
+from dsa.world.scenario import get_scenario
+from dsa.world.world_params import RadioParams, WorldParams
 
 PHYSICS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -101,60 +102,44 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def add_run_arguments(p: argparse.ArgumentParser, *, duration: float) -> None:
-    """The options shared by `dsa sim` and `dsa run`."""
-    g = p.add_argument_group("swarm and scenario")
-    g.add_argument("--scenario", default="convergence", help=f"one of: {', '.join(scenario_names())}")
-    g.add_argument("--robots", type=int, default=paper.DEFAULT_ROBOTS, help="number of robots")
-    g.add_argument("--arena", type=float, default=paper.DEFAULT_ARENA, help="arena side [m]")
-    g.add_argument("--duration", type=float, default=duration, help="simulated seconds")
-    g.add_argument("--seed", type=int, default=1, help="run seed (world and every robot derive theirs from it)")
-    g.add_argument("--behaviour", default=None,
-                   help="robot behaviour: rw, sf or ke (default: the scenario's: convergence rw, shapes sf, "
-                   "logistics ke)")
-    g = p.add_argument_group("GBP (paper Table 2 defaults)")
-    g.add_argument("--t-message", type=float, default=paper.T_MESSAGE, help="GBP update and exchange period [s]")
-    g.add_argument("--t-node", type=float, default=paper.T_NODE, help="variable creation interval [s]")
-    g.add_argument("--n-window", type=int, default=paper.N_WINDOW, help="variables kept per robot")
-    g.add_argument("--comms-dwell", type=float, default=0.0,
-                   help="seconds before asking the same robot again (paper: 0; authors' later code: 1)")
-    g.add_argument("--eager", action="store_true", help="recompute outward messages as soon as a reply arrives")
-    g.add_argument("--reanchor", choices=("marginal", "belief"), default="marginal",
-                   help="anchor of the new oldest variable on prune (docs/decisions.md)")
-    g.add_argument("--first-message", choices=FIRST_MESSAGES, default="creation",
-                   help="when a new outward factor computes its first message to the peer: at creation "
-                   "(default, as the paper's example) or when first fired at random (for comparison)")
-    g.add_argument("--standin", type=float, default=None, metavar="SIGMA",
-                   help="give a new outward factor a weak stand-in message of this sigma [m] until the "
-                   "peer's belief arrives (the paper has none; for comparison)")
-    g.add_argument("--rw-collision", choices=RW_COLLISIONS, default=FirmwareParams.rw_collision,
-                   help="DSA-RW on a collision: 'contact' reflects the heading about the contact normal "
-                   "when a contact begins, 'reflect' when the own velocity sensor shows the robot blocked, "
-                   f"'push' keeps pushing (default {FirmwareParams.rw_collision}; docs/decisions.md)")
-    g = p.add_argument_group("world")
-    g.add_argument("--velocity-sensor", choices=VELOCITY_SENSORS, default="moved",
-                   help="v_sense: the velocity that moved the robot over the last tick (default) or "
-                   "pymunk's post-step velocity, one tick ahead (for comparison)")
-    g.add_argument("--physics", choices=tuple(PHYSICS), default="paper",
-                   help="robot body: the paper's 2 kg disk with floor friction (default) or the "
-                   "authors' code's 0.049 kg disk without floor friction (for comparison)")
-    g = p.add_argument_group("applications")
-    g.add_argument("--carriers", type=int, default=None, help="carriers (logistics; default 5 there, 0 elsewhere)")
-    g.add_argument("--v-agg", type=float, default=0.0, help="aggregate mean carrier speed [m/s]")
-    g.add_argument("--shapes", default="", help="DSA-SF schedule, e.g. 'circle,horizontal_bar,wavy:k=3' "
-                   f"(default: {','.join(shapes.DEFAULT_SCHEDULE)})")
-    g.add_argument("--shape-interval", type=float, default=60.0, help="seconds each shape is held")
-    g = p.add_argument_group("radio (unset: the paper's perfect radio; world/radio.py)")
-    for name, flag, meta, text in RADIO_OPTIONS:
-        g.add_argument(flag, dest=_dest(flag), type=float, default=getattr(_PERFECT_RADIO, name), metavar=meta,
-                       help=text)
-    g = p.add_argument_group("adversaries and the defence")
-    g.add_argument("--adversary", action="append", default=[], metavar="ID:KIND[:ARG]",
-                   help=f"robot ID runs an adversary firmware (repeatable): {', '.join(ADVERSARIES)}; e.g. 3:spoof:1 "
-                   "(beliefs 1 m off at 1 mm sigma), 4:replay:2, 5:silent, 6:noisy:1 (agent/adversaries.py)")
-    g.add_argument("--defence", choices=("none", "robust"), default="none",
-                   help="none: the paper's GBP; robust: bounded precision, Huber factors and a detector that "
-                   "names and ignores a lying robot (agent/robust.py)")
+@dataclass(frozen=True)
+class RunOptions:
+    """One run as `dsa sim` and `dsa run` take it, before any check: the fields are their flags'
+    dests and make_settings' keywords; :func:`settings_from_options` checks them and makes the
+    RunSettings. The defaults are the flags' (but for ``duration``: each command has its own)."""
+
+    scenario: str = "convergence"
+    robots: int = paper.DEFAULT_ROBOTS
+    arena: float = paper.DEFAULT_ARENA
+    duration: float = 60.0
+    """Simulated seconds."""
+    seed: int = 1
+    behaviour: str | None = None
+    """rw, sf or ke; None: the scenario's."""
+    t_message: float = paper.T_MESSAGE
+    t_node: float = paper.T_NODE
+    n_window: int = paper.N_WINDOW
+    comms_dwell: float = 0.0
+    eager: bool = False
+    reanchor: str = "marginal"
+    first_message: str = "creation"
+    standin: float | None = None
+    """Sigma [m] of a new outward factor's stand-in message; None: none (the paper's)."""
+    rw_collision: str = FirmwareParams.rw_collision
+    velocity_sensor: str = "moved"
+    physics: str = "paper"
+    """A PHYSICS preset."""
+    carriers: int | None = None
+    """None: the scenario's."""
+    v_agg: float = 0.0
+    shapes: str = ""
+    """A DSA-SF schedule (protocol/shapes.py); "": the default one."""
+    shape_interval: float = 60.0
+    radio: Mapping[str, float] = field(default_factory=dict)
+    """RadioParams settings by field name; the others are the paper's perfect radio's."""
+    adversary: Sequence[str] = ()
+    """ID:KIND[:ARG] items (agent/adversaries.py)."""
+    defence: str = "none"
 
 
 _PERFECT_RADIO = RadioParams()
@@ -175,65 +160,86 @@ RADIO_OPTIONS: tuple[tuple[str, str, str, str], ...] = (
     ("budget_burst_s", "--radio-budget-burst", "S", "depth of the budget's token bucket [s of budget]"),
 )
 """(RadioParams field, flag, metavar, help): the CLI's radio options; make_settings' keywords
-and sweep spec keys are the flags' names (radio_loss, radio_latency, radio_budget, ...)."""
+and sweep spec keys are the flags' dests (radio_loss, radio_latency, radio_budget, ...)."""
 
 
-def _dest(flag: str) -> str:
+def radio_dest(flag: str) -> str:
+    """A radio flag's dest: --radio-loss -> radio_loss."""
     return flag.lstrip("-").replace("-", "_")
 
 
-def settings_from_args(args: argparse.Namespace) -> RunSettings:
-    scen = get_scenario(args.scenario)
-    from world.server_settings import check_duration
+RADIO_DESTS: dict[str, str] = {radio_dest(flag): name for name, flag, *_ in RADIO_OPTIONS}
+"""make_settings' radio keywords -> RadioParams fields."""
 
-    check_duration(args.duration)
-    if not 1 <= args.robots <= MAX_ID + 1:
+
+def run_options(**kw: Any) -> RunOptions:
+    """RunOptions from keywords named like the flags' dests (radio_loss, ... for the radio
+    settings); an unknown one is a SettingsError."""
+    known = {f.name for f in dataclasses.fields(RunOptions)} - {"radio"}
+    plain: dict[str, Any] = {}
+    radio: dict[str, Any] = {}
+    for k, v in kw.items():
+        if k in RADIO_DESTS:
+            radio[RADIO_DESTS[k]] = v
+        elif k in known:
+            plain[k] = v
+        else:
+            raise SettingsError(f"unknown setting '{k}'")
+    return RunOptions(**plain, radio=radio)
+
+
+def setting_defaults(duration: float = RunOptions.duration) -> dict[str, Any]:
+    """Every make_settings keyword with its default (a radio keyword's is the perfect radio's)."""
+    o = RunOptions(duration=duration)
+    d = {f.name: getattr(o, f.name) for f in dataclasses.fields(RunOptions) if f.name != "radio"}
+    return {**d, **{dest: getattr(_PERFECT_RADIO, name) for dest, name in RADIO_DESTS.items()}}
+
+
+def settings_from_options(o: RunOptions) -> RunSettings:
+    """The RunSettings of these options; SettingsError, in one line naming the flag, if one is impossible."""
+    scen = get_scenario(o.scenario)
+    from dsa.shells.server_settings import check_duration
+
+    check_duration(o.duration)
+    if not 1 <= o.robots <= MAX_ID + 1:
         raise SettingsError(f"--robots must be from 1 to {MAX_ID + 1} (ids fit the wire's 16-bit field), "
-                            f"not {args.robots}")
-    if args.seed < 0:
-        raise SettingsError(f"--seed must be >= 0, not {args.seed}")
-    behaviour = args.behaviour or scen.behaviour
+                            f"not {o.robots}")
+    if o.seed < 0:
+        raise SettingsError(f"--seed must be >= 0, not {o.seed}")
+    behaviour = o.behaviour or scen.behaviour
     if behaviour not in BEHAVIOURS:
         raise SettingsError(f"unknown behaviour '{behaviour}': choose from {', '.join(BEHAVIOURS)}")
-    schedule = shapes.parse_schedule(args.shapes)
-    if args.physics not in PHYSICS:
-        raise SettingsError(f"unknown physics '{args.physics}': choose from {', '.join(PHYSICS)}")
-    overrides: dict[str, Any] = {"n_robots": args.robots, "arena": args.arena, "carrier_v_agg": args.v_agg,
-                                 "shape_interval": args.shape_interval, "velocity_sensor": args.velocity_sensor,
-                                 **PHYSICS[args.physics]}
-    if args.carriers is not None:
-        overrides["n_carriers"] = args.carriers
-    if args.scenario == "shapes" or behaviour == "sf":  # the world scores what the robots form
+    schedule = shapes.parse_schedule(o.shapes)
+    if o.physics not in PHYSICS:
+        raise SettingsError(f"unknown physics '{o.physics}': choose from {', '.join(PHYSICS)}")
+    overrides: dict[str, Any] = {"n_robots": o.robots, "arena": o.arena, "carrier_v_agg": o.v_agg,
+                                 "shape_interval": o.shape_interval, "velocity_sensor": o.velocity_sensor,
+                                 **PHYSICS[o.physics]}
+    if o.carriers is not None:
+        overrides["n_carriers"] = o.carriers
+    if o.scenario == "shapes" or behaviour == "sf":  # the world scores what the robots form
         overrides["shapes"] = shapes.schedule_or_default(schedule)
-    radio = RadioParams.from_dict({name: getattr(args, _dest(flag)) for name, flag, *_ in RADIO_OPTIONS})
+    radio = RadioParams.from_dict(o.radio)
     if not radio.perfect:
         overrides["radio"] = radio
-    adversaries = [parse_adversary(a) for a in args.adversary]
+    adversaries = [parse_adversary(a) for a in o.adversary]
     if adversaries:
         overrides["adversaries"] = tuple(adversaries)
     world = scen.params(overrides)
     firmware = FirmwareParams(
-        n_robots=args.robots, t_message=args.t_message, t_node=args.t_node, n_window=args.n_window,
-        comms_dwell=args.comms_dwell, eager=args.eager, reanchor=args.reanchor, behaviour=behaviour,
-        rw_collision=args.rw_collision, first_message=args.first_message, sigma_standin=args.standin,
+        n_robots=o.robots, t_message=o.t_message, t_node=o.t_node, n_window=o.n_window,
+        comms_dwell=o.comms_dwell, eager=o.eager, reanchor=o.reanchor, behaviour=behaviour,
+        rw_collision=o.rw_collision, first_message=o.first_message, sigma_standin=o.standin,
         n_carriers=world.n_carriers, shapes=schedule,
-        shape_interval=args.shape_interval, defence=args.defence,
+        shape_interval=o.shape_interval, defence=o.defence,
     )
-    return RunSettings(args.scenario, args.seed, float(args.duration), world, firmware)
+    return RunSettings(o.scenario, o.seed, float(o.duration), world, firmware)
 
 
 def make_settings(scenario: str = "convergence", seed: int = 1, duration: float = 60.0,
                   **kw: Any) -> RunSettings:
     """Settings from keyword arguments named like the CLI options (for tests and sweeps)."""
-    parser = argparse.ArgumentParser()
-    add_run_arguments(parser, duration=duration)
-    ns = parser.parse_args([])
-    ns.scenario, ns.seed, ns.duration = scenario, seed, duration
-    for k, v in kw.items():
-        if not hasattr(ns, k):
-            raise SettingsError(f"unknown setting '{k}'")
-        setattr(ns, k, v)
-    return settings_from_args(ns)
+    return settings_from_options(run_options(scenario=scenario, seed=seed, duration=duration, **kw))
 
 
 def replace_firmware(s: RunSettings, **kw: Any) -> RunSettings:

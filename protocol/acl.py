@@ -1,7 +1,7 @@
 """Who may do what on the router: Zenoh 1.x access control derived from the keys. Sans-IO.
 
 Rule 1: every permission below is built from the key functions of protocol/keys.py (and the
-radio keys of protocol/dots.py), never from string literals, so the access control cannot
+radio keys of protocol/dots_radio.py), never from string literals, so the access control cannot
 drift from the keys. The default is deny: what is not granted here is dropped by the router.
 
 Rule 2: identities are certificate common names, proven by mutual TLS (the router checks
@@ -38,7 +38,7 @@ router's local traffic, so the world's grants matter only when it joins another 
 Rule 4: Zenoh 1.10 reports its decisions only in its log (target
 ``zenoh::net::routing::interceptor::access_control`` at TRACE, TLS handshake refusals from
 ``zenoh_link_tls`` at WARN). :class:`LogReader` turns those lines into events; the world
-process feeds it (world/security.py).
+process feeds it (deploy/shells/world_security.py).
 """
 
 from __future__ import annotations
@@ -48,7 +48,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from protocol import dots, keys
+from dsa.protocol import dots_radio as dots
+from dsa.protocol import keys
 
 WORLD = "world"
 """Common name (and file stem) of the world's certificate."""

@@ -51,8 +51,8 @@ from typing import Annotated, Any, Literal
 import msgspec
 from msgspec import Meta, Struct
 
-from protocol.frames import MAX_ITEMS, MAX_STR, Command, Count, Text, TickFrame
-from protocol.wire import ProtocolError
+from dsa.protocol.frames import MAX_ITEMS, MAX_STR, Command, Count, Text, TickFrame
+from dsa.protocol.wire import ProtocolError
 
 __all__ = [
     "CONTROL_END", "CONTROL_KINDS", "KIND_COMMAND", "KIND_COMMAND_BATCH", "KIND_CONFIG", "KIND_CONTROL",

@@ -6,7 +6,7 @@ immutable. The in-process runner hands them to the firmware as they are; the Zen
 serialises exactly these (protocol/framecodec.py: msgpack arrays, field by field in
 declaration order) and hands the decoded copies to the same firmware; the DOTS shell
 builds them from ROS 2 topics. So the firmware cannot tell which transport it is on
-(DESIGN.md section 2).
+(docs/design.md section 2).
 
 Rule 2: frames carry sensor readings and radio payloads, never ground truth. Ground truth
 stays in the world.
@@ -19,7 +19,7 @@ frames from a foreign source validates them through the codec. Telemetry and
 CarrierEstimate are only reported, never acted on, so their floats may be non-finite.
 
 Frames: all positions and velocities are in the *world-aligned* axes (robots have a
-compass, DESIGN.md section 3), relative to the robot itself; the origin of the swarm frame
+compass, docs/design.md section 3), relative to the robot itself; the origin of the swarm frame
 is each robot's own estimate.
 
 Struct options, the same for every frame (`_Frame`): `array_like` (a frame is a msgpack

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import re
 
-from protocol.wire import MAX_ID, ProtocolError
+from dsa.protocol.wire import MAX_ID, ProtocolError
 
 ROOT = "dsa"
 DEFAULT_SWARM = "default"

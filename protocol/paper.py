@@ -2,8 +2,8 @@
 
 Source: Jones & Hauert, "Distributed Spatial Awareness for Robot Swarms", Table 2 and the
 Methods section; where the paper is silent, the authors' code defaults as recorded in
-DESIGN.md section 6. Both sides of the system read these: the firmware (agent/params.py)
-and the world (world/params.py) build their parameter dataclasses from them, so a number
+docs/design.md section 6. Both sides of the system read these: the firmware (agent/firmware_params.py)
+and the world (world/world_params.py) build their parameter dataclasses from them, so a number
 of the paper is written exactly once. Units are SI throughout.
 """
 
@@ -45,7 +45,7 @@ RW_DURATION_MEAN = 2.0
 RW_DURATION_SD = 1.0
 RW_DURATION_MIN = 0.1
 
-# --- Authors' code defaults (DESIGN.md section 6) -----------------------------------
+# --- Authors' code defaults (docs/design.md section 6) -----------------------------------
 SIGMA_PRIOR = 1.0
 """Weak prior on the very first variable, at (0, 0) [m]."""
 DEFAULT_ROBOTS = 10

@@ -32,7 +32,7 @@ import hmac
 import os
 import struct
 
-from protocol.wire import ProtocolError
+from dsa.protocol.wire import ProtocolError
 
 MAGIC = b"DS"
 PERSON = b"dsa-seal-v1"

@@ -1,4 +1,4 @@
-"""DSA-SF target shapes: in_shape(x, y) in the swarm frame [m] (DESIGN.md section 6).
+"""DSA-SF target shapes: in_shape(x, y) in the swarm frame [m] (docs/design.md section 6).
 
 Shared by the firmware (the behaviour asks in_shape(p_robot)) and the world (the metric
 maps ground truth into each robot's frame and asks the same question), so both sides

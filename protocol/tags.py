@@ -4,7 +4,7 @@ A DOTS robot sees other robots and carriers through fiducial tags on their sides
 camera at a time (``camN_tags``). The firmware wants, per tick, each object within r_sense
 as (kind, id, relative position of its *centre* in world-aligned axes). The tag node
 (deploy/ros2/dsa_dots) turns one into the other with :func:`sightings_from_tags`; the
-emulator's ROS 2 face (world/ros_face.py) makes detections from its sightings with the
+emulator's ROS 2 face (deploy/shells/ros_face.py) makes detections from its sightings with the
 inverse, :func:`tags_from_sighting`, so that the round trip is exact.
 
 The mapping, step by step (each a stated assumption that a robot's URDF and tag layout
@@ -33,8 +33,8 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from protocol import paper
-from protocol.frames import ObjectKind, Sighting
+from dsa.protocol import paper
+from dsa.protocol.frames import ObjectKind, Sighting
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The paper's naive wire protocol, byte for byte (DESIGN.md section 4). Sans-IO.
+"""The paper's naive wire protocol, byte for byte (docs/design.md section 4). Sans-IO.
 
 Every message is a 12-byte little-endian header followed by fixed-size items:
 

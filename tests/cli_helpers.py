@@ -12,7 +12,7 @@ import contextlib
 import io
 from unittest import mock
 
-from deploy.cli import main
+from dsa.cli import main
 
 
 class Reached(Exception):
@@ -23,9 +23,9 @@ def _reach(*_a, **_k):
     raise Reached
 
 
-ENTRY_POINTS = ("deploy.runners.inprocess.run_inprocess", "deploy.runners.launch.launch", "world.process.serve",
-                "agent.node.main", "agent.dots.run_shell", "deploy.bench.firmware.Loopback",
-                "deploy.bench.convergence.run_sweep")
+ENTRY_POINTS = ("dsa.runners.inprocess.run_inprocess", "dsa.runners.launch.launch", "dsa.shells.world_process.serve",
+                "dsa.shells.agent_process.main", "dsa.shells.dots_zenoh.run_shell", "dsa.bench.firmware.Loopback",
+                "dsa.bench.convergence.run_sweep")
 
 
 def run_cli(argv: list[str], *, real: tuple[str, ...] = ()) -> tuple[object, str, str]:
@@ -39,7 +39,7 @@ def run_cli(argv: list[str], *, real: tuple[str, ...] = ()) -> tuple[object, str
         for target in ENTRY_POINTS:
             if target not in real:
                 stack.enter_context(mock.patch(target, _reach))
-        stack.enter_context(mock.patch("deploy.runners.viewer.open_recorder", lambda *a, **k: None))
+        stack.enter_context(mock.patch("dsa.runners.viewer.open_recorder", lambda *a, **k: None))
         stack.enter_context(contextlib.redirect_stderr(err))
         stack.enter_context(contextlib.redirect_stdout(out))
         try:

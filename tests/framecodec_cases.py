@@ -13,8 +13,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from protocol import framecodec as fc
-from protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from dsa.protocol import framecodec as fc
+from dsa.protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
 
 FRAME = TickFrame(3, 10, 10 / 60, 1 / 60, (0.1, -0.2), (Sighting(ObjectKind.ROBOT, 2, (0.3, 0.1)),),
                   (Packet(1, 3, b"\x01\x02"),))

@@ -13,8 +13,8 @@ from collections.abc import Iterator
 
 import pytest
 
-from deploy import netns
-from deploy.netns import IP, Host
+from dsa import netns
+from dsa.netns import IP, Host
 
 __all__ = ["IP", "Host", "hosts", "in_ns"]
 

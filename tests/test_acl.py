@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from protocol import acl, dots, keys
-from protocol import session as zs
+from dsa.protocol import acl, keys
+from dsa.protocol import dots_radio as dots
+from dsa.shells import session as zs
 
 FIXTURE = Path(__file__).parent / "fixtures" / "zenoh_acl_log.txt"
 S = "lab"

@@ -7,7 +7,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from agent.adversaries import (
+from dsa.agent.adversaries import (
     ADVERSARIES,
     SPOOF_LAMBDA,
     Noisy,
@@ -16,12 +16,12 @@ from agent.adversaries import (
     make_firmware,
     parse_adversary,
 )
-from agent.firmware import Firmware
-from agent.params import FirmwareParams
-from deploy.runners.loopback import Loopback
-from protocol import wire
-from protocol.errors import SettingsError
-from protocol.wire import INVALID_FLAG, MessageType
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.protocol import wire
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.wire import INVALID_FLAG, MessageType
+from dsa.runners.loopback import Loopback
 
 POS = {0: (0.0, 0.0), 1: (0.4, 0.0), 2: (0.0, 0.4), 3: (0.4, 0.4)}
 SEES = {i: tuple(j for j in POS if j != i) for i in POS}  # a clique: everybody sees everybody
@@ -187,7 +187,7 @@ def test_a_spoofer_drags_the_frame_the_defence_names_it_and_holds_the_frame():
 
 
 def test_adversary_runs_are_deterministic_and_settings_carry_them():
-    from deploy.settings import RunSettings, make_settings
+    from dsa.settings import RunSettings, make_settings
 
     s = make_settings(duration=1.0, robots=4, adversary=["1:noisy:0.3", "2:replay"], defence="robust")
     assert s.world.adversaries == ((1, "noisy:0.3"), (2, "replay"))

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from agent.behaviours import DsaKE, Senses
-from agent.firmware import Firmware
-from agent.knowledge import KnowledgeTable
-from agent.params import FirmwareParams
-from protocol import paper, wire
-from protocol.frames import ObjectKind, Packet, Sighting, TickFrame
-from protocol.wire import KnowledgeEntry, KnowledgeRequest, KnowledgeResponse
+from dsa.agent.behaviours import DsaKE, Senses
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.knowledge import KnowledgeTable
+from dsa.protocol import paper, wire
+from dsa.protocol.frames import ObjectKind, Packet, Sighting, TickFrame
+from dsa.protocol.wire import KnowledgeEntry, KnowledgeRequest, KnowledgeResponse
 
 # --- the table ---------------------------------------------------------------------------
 

@@ -9,17 +9,17 @@ import sys
 import numpy as np
 import pytest
 
-from deploy.runners.inprocess import run_inprocess
-from deploy.settings import make_settings
-from protocol.frames import ObjectKind
+from dsa.protocol.frames import ObjectKind
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings
+from dsa.world.core import World
 from tests.cli_helpers import run_cli
-from world.core import World
 
-RUNNER = "deploy.runners.inprocess.run_inprocess"  # the arena and carrier checks are its first step
+RUNNER = "dsa.runners.inprocess.run_inprocess"  # the arena and carrier checks are its first step
 
 
 def _dsa(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "dsa.cli", *args], capture_output=True, text=True,
                           timeout=300, check=check)
 
 

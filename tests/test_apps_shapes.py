@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from deploy.runners.inprocess import run_inprocess
-from deploy.settings import make_settings
-from protocol import shapes
-from protocol.errors import SettingsError
-from protocol.frames import Command, Telemetry
-from world.core import World
-from world.metrics import shape_formation_of
-from world.params import WorldParams
+from dsa.protocol import shapes
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.frames import Command, Telemetry
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings
+from dsa.world.core import World
+from dsa.world.shape_metrics import shape_formation_of
+from dsa.world.world_params import WorldParams
 
-# (x, y) inside / outside each default shape, worked out by hand from DESIGN.md section 6.
+# (x, y) inside / outside each default shape, worked out by hand from docs/design.md section 6.
 POINTS = {
     "circle": ([(2.0, 0.0), (0.0, -2.4), (1.5, 1.5)], [(0.0, 0.0), (0.0, 2.6), (1.0, 1.0), (1.65, 0.0)]),
     "horizontal_bar": ([(0.0, 0.0), (2.9, 0.5), (-2.9, -0.5)], [(0.0, 0.7), (3.1, 0.0), (0.0, -0.65)]),

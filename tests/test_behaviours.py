@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from agent.behaviours import RandomWalk
-from agent.params import FirmwareParams
+from dsa.agent.behaviours import RandomWalk
+from dsa.agent.firmware_params import FirmwareParams
 
 
 def _walker(mode: str, heading: float) -> RandomWalk:
@@ -48,8 +48,8 @@ def test_other_readings_ignore_the_contact_sense():
 def test_contact_reflection_in_a_whole_run_keeps_walkers_off_the_walls():
     """10 walkers, 60 s: with reflection on contact they spend less time pressed against a
     wall than walkers that keep pushing (the 'ballistic' reading's purpose)."""
-    from deploy.runners.inprocess import run_inprocess
-    from deploy.settings import make_settings
+    from dsa.runners.inprocess import run_inprocess
+    from dsa.settings import make_settings
 
     def wall_time(mode: str) -> float:
         s = make_settings(duration=60.0, seed=2, rw_collision=mode)

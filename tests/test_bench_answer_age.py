@@ -7,15 +7,15 @@ import collections
 import numpy as np
 import pytest
 
-from agent import exchange
 from bench.answer_age import one_run
+from dsa.agent import exchange
 
 
 @pytest.fixture(scope="module")
 def runs():
     """One short swarm three ways: untraced, traced, and traced with every answer dropped."""
-    from deploy.runners.inprocess import run_inprocess
-    from deploy.settings import make_settings
+    from dsa.runners.inprocess import run_inprocess
+    from dsa.settings import make_settings
 
     plain = run_inprocess(make_settings(seed=3, duration=12.0, robots=10, arena=5.0))
     plain_pos = np.array([fw._p_robot() for fw in plain.firmware.values()])
@@ -29,7 +29,7 @@ def runs():
 def test_tracing_is_transparent_and_restores_the_exchange(runs):
     plain_pos, traced, _, _, _ = runs
     assert np.array_equal(plain_pos, traced["p_robot"])  # bit for bit: the wrapper only counts
-    assert exchange.apply_flat.__module__ == "agent.exchange"
+    assert exchange.apply_flat.__module__ == "dsa.agent.exchange"
 
 
 def test_ages_are_counted_within_the_window(runs):

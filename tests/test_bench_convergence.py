@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deploy.bench import convergence as bc
+from dsa.bench import convergence as bc
 
 
 def test_a_variant_spec_names_only_what_differs_from_the_defaults():

@@ -11,8 +11,8 @@ import sys
 
 import pytest
 
-from deploy import cli
-from deploy.bench.oracle import format_table
+from dsa import cli
+from dsa.bench.oracle import format_table
 
 SMALL = ["--seeds", "1", "--robots", "3", "--arena", "2", "--duration", "6", "--max-rounds", "100"]
 """A young graph (weak anchors) that 100 rounds do not settle: the figures' correctness is

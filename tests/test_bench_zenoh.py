@@ -12,7 +12,7 @@ from tests.zenoh_helpers import Procs, children_of
 
 @pytest.mark.parametrize("extra", [[], ["--per-process", "2", "--batch"]])
 def test_zenoh_floor_runs_the_lockstep_handshake(procs: Procs, tmp_path, extra):
-    p = procs.start(["-m", "deploy.bench.floor", "--agents", "3", "--ticks", "60", "--json", *extra],
+    p = procs.start(["-m", "dsa.bench.floor", "--agents", "3", "--ticks", "60", "--json", *extra],
                     tmp_path, "floor")
     assert p.wait(timeout=180) == 0, p.stderr()
     r = json.loads(p.stdout())
@@ -24,7 +24,7 @@ def test_zenoh_floor_runs_the_lockstep_handshake(procs: Procs, tmp_path, extra):
 
 
 def test_bench_scale_reports_dsa_run_beside_the_floor_and_in_process(procs: Procs, tmp_path):
-    p = procs.start(["-m", "deploy.cli", "bench", "scale", "--sizes", "2", "--shared", "",
+    p = procs.start(["-m", "dsa.cli", "bench", "scale", "--sizes", "2", "--shared", "",
                      "--duration", "0.5", "--json"], tmp_path, "scale")
     assert p.wait(timeout=300) == 0, p.stderr()
     (row,) = json.loads(p.stdout())["rows"]
@@ -34,7 +34,9 @@ def test_bench_scale_reports_dsa_run_beside_the_floor_and_in_process(procs: Proc
 
 
 def test_cold_cost_times_the_same_calls_in_every_process_of_each_leg(procs: Procs, tmp_path):
-    p = procs.start(["bench/cold_cost.py", "--robots", "2", "--duration", "1", "--repeats", "1", "--json"],
+    # 3 s (180 ticks), not less: a process's CPU time is counted in 10 ms clock ticks, and an
+    # agent of a shorter run can show none on a loaded machine
+    p = procs.start(["bench/cold_cost.py", "--robots", "2", "--duration", "3", "--repeats", "1", "--json"],
                     tmp_path, "cold")
     assert p.wait(timeout=300) == 0, p.stderr()
     r = json.loads(p.stdout())

@@ -10,11 +10,11 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from deploy.certs import SwarmPKI
-from deploy.cli import main as dsa_main
-from protocol import acl
-from protocol import session as zs
-from protocol.errors import SettingsError
+from dsa.certs import SwarmPKI
+from dsa.cli import main as dsa_main
+from dsa.protocol import acl
+from dsa.protocol.errors import SettingsError
+from dsa.shells import session as zs
 
 NOW = dt.datetime(2026, 12, 16, 12, 0, tzinfo=dt.UTC)
 

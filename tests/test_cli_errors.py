@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from deploy.cli import build_parser
+from dsa.cli import build_parser
 from tests.cli_helpers import run_cli
 from tests.zenoh_helpers import ROOT
 
@@ -93,7 +93,7 @@ def test_bad_inputs_seen_with_a_traceback_are_one_line_errors(argv, says):
 
 
 def _dsa(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "dsa.cli", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT, stdin=subprocess.DEVNULL)
 
 

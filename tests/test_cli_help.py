@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import re
 
-from deploy.cli import build_parser
+from dsa.cli import build_parser
 
 
 def _parsers():
@@ -28,7 +28,7 @@ def test_every_help_states_defaults_once_and_documents_every_option():
         for a in p._actions:
             if not a.option_strings or a.help == argparse.SUPPRESS:
                 continue
-            if not name.startswith("dsa dots"):  # the ROS 2 port's parsers (agent/dots.py, world/ros_face.py)
+            if not name.startswith("dsa dots"):  # the ROS 2 port's parsers (deploy/cli/dots.py, deploy/cli/dots_world.py)
                 assert a.help, f"{name} {a.option_strings[0]} has no help"
             h = a.help or ""
             assert len(re.findall(r"\(default", h)) <= 1, (name, h)
@@ -44,7 +44,7 @@ def test_descriptions_are_not_cut_mid_sentence():
 
 
 def test_compiled_firmware_modules_are_named(tmp_path):
-    from deploy.cli import compiled_firmware_modules
+    from dsa.cli import compiled_firmware_modules
 
     assert compiled_firmware_modules(tmp_path) == []
     for name in ("firmware.cpython-311-x86_64-linux-gnu.so", "_native__mypyc.cpython-311-x86_64-linux-gnu.so",

@@ -1,4 +1,4 @@
-"""agent/dots.DotsCore: frames from topics (heading from the compass, never the odom yaw), garbage
+"""agent/dots_core.DotsCore: frames from topics (heading from the compass, never the odom yaw), garbage
 counted and dropped, radio addressing."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from agent.dots import DotsCore, DotsError, DotsOptions
-from protocol import ros2, wire
-from protocol.frames import ObjectKind, Packet, Sighting
+from dsa.agent.dots_core import DotsCore, DotsError, DotsOptions
+from dsa.protocol import ros2, wire
+from dsa.protocol.frames import ObjectKind, Packet, Sighting
 
 S = 1_000_000_000
 T0 = 1_800_000_000 * S  # a UNIX time [ns]

@@ -1,6 +1,6 @@
 """End to end, direct Zenoh: a small swarm converges with every robot running the direct-Zenoh
-shell (agent/dots.py, one process each) against the emulator's face in its rmw_zenoh transport
-(world/ros_face.py --transport zenoh), which hosts the Zenoh router on 127.0.0.1 (multicast
+shell (deploy/shells/dots_zenoh.py, one process each) against the emulator's face in its rmw_zenoh transport
+(dsa dots world --transport zenoh), which hosts the Zenoh router on 127.0.0.1 (multicast
 scouting off). The real ROS 2 swarm is tests/test_ros_swarm.py.
 
 The shells live on the wall clock (as on a robot), so the face keeps the world on it too,
@@ -15,7 +15,7 @@ import json
 
 import pytest
 
-from protocol import session as zs
+from dsa.shells import session as zs
 from tests.dots_helpers import wait_until
 
 N = 3
@@ -23,17 +23,17 @@ ARENA = 1.5
 SEED = 1  # robot 2 starts out of everyone's range: the swarm converges only by moving
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 @pytest.mark.timeout(480)
 def test_small_swarm_converges_through_ros2_over_zenoh(procs, tmp_path):
     ep = zs.endpoint(port=zs.free_port())
-    face = procs.start(["-m", "world.ros_face", "--transport", "zenoh", "--observations", "direct",
+    face = procs.start(["-m", "dsa", "dots", "world", "--transport", "zenoh", "--observations", "direct",
                         "--robots", str(N), "--arena", str(ARENA), "--seed", str(SEED), "--listen", ep,
                         "--duration", "300", "--wait-robots", "120", "--stop-at-conv", "--json", "-v"],
                        tmp_path, "face")
     assert wait_until(lambda: "robots in a" in face.stderr() or face.p.poll() is not None, 60), face.stderr()
     assert face.p.poll() is None, face.stderr()
-    shells = [procs.start(["-m", "agent.dots", "--robot-id", str(i), "--robots", str(N), "--seed", str(SEED),
+    shells = [procs.start(["-m", "dsa", "dots", "robot", "--robot-id", str(i), "--robots", str(N), "--seed", str(SEED),
                            "--connect", ep, "--odom-timeout", "30", "-v"], tmp_path, f"robot{i}")
               for i in range(N)]
     assert face.wait(360) == 0, face.stderr()

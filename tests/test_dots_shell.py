@@ -1,4 +1,4 @@
-"""agent/dots.py as a process, against a stand-in robot bridge in the test (a Zenoh router on
+"""deploy/shells/dots_zenoh.py as a process, against a stand-in robot bridge in the test (a Zenoh router on
 127.0.0.1): a missing odom topic fails with one clear line; garbage on its topics is counted
 and dropped; cmd_vel carries rmw_zenoh's attachment; a skewed clock is warned about."""
 
@@ -13,10 +13,10 @@ import time
 import numpy as np
 import pytest
 
-from protocol import dots as dk
-from protocol import ros2
-from protocol import session as zs
-from protocol.frames import ObjectKind, Sighting
+from dsa.protocol import dots_radio as dk
+from dsa.protocol import ros2
+from dsa.protocol.frames import ObjectKind, Sighting
+from dsa.shells import session as zs
 from tests.dots_helpers import wait_until
 
 pytestmark = pytest.mark.timeout(180)
@@ -32,7 +32,7 @@ def bridge():
 
 
 def shell_args(ep: str, *extra: str) -> list[str]:
-    return ["-m", "agent.dots", "--robot-id", "0", "--robots", "2", "--connect", ep, "--time-timeout", "0.3", *extra]
+    return ["-m", "dsa", "dots", "robot", "--robot-id", "0", "--robots", "2", "--connect", ep, "--time-timeout", "0.3", *extra]
 
 
 def test_missing_odom_fails_with_one_clear_line(procs, bridge, tmp_path):
@@ -139,7 +139,7 @@ def test_garbage_is_dropped_cmd_vel_is_attached_and_skew_is_warned(procs, bridge
         got = list(cmds)
     assert tel and tel[-1].protocol_errors > 0 and tel[-1].garbage > 0 and tel[-1].robot_id == 0
     # cmd_vel: valid Twists with rmw_zenoh attachments, numbered from 1, stamped by the robot's clock.
-    # The control loop publishes with congestion control DROP (agent/dots.py), so on a loaded
+    # The control loop publishes with congestion control DROP (deploy/shells/dots_zenoh.py), so on a loaded
     # machine some samples are lost and delays reach 0.3 s. What is guaranteed: every delivered
     # sample decodes, numbers strictly increase (one publisher, one ordered link), none is
     # invented (at most one per stepped frame, plus the stop), stamps are the skewed clock at
@@ -162,7 +162,7 @@ def test_garbage_is_dropped_cmd_vel_is_attached_and_skew_is_warned(procs, bridge
 
 def test_arena_only_face_serves_time_and_counts_radio(procs, tmp_path):
     ep = zs.endpoint(port=zs.free_port())
-    face = procs.start(["-m", "world.ros_face", "--transport", "zenoh", "--robots", "0", "--listen", ep,
+    face = procs.start(["-m", "dsa", "dots", "world", "--transport", "zenoh", "--robots", "0", "--listen", ep,
                         "--duration", "6", "--epoch", "1767225600", "--json", "-v"], tmp_path, "arena")
     assert wait_until(lambda: "arena services" in face.stderr() or face.p.poll() is not None, 60), face.stderr()
     with zs.opened(zs.client_settings([ep])) as s:
@@ -179,7 +179,7 @@ def test_arena_only_face_serves_time_and_counts_radio(procs, tmp_path):
 
 
 def test_cli_rejects_bad_settings_in_one_line(capsys):
-    from deploy.cli import main
+    from dsa.cli import main
 
     assert main(["dots", "robot", "--robot-id", "0", "--set", "no_such_setting=1"]) == 2
     assert main(["dots", "robot", "--robot-id", "0", "--namespace", "/bad ns"]) == 2

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from protocol import ros2
-from protocol import tags as tg
-from protocol.frames import ObjectKind, Sighting
+from dsa.protocol import ros2
+from dsa.protocol import tags as tg
+from dsa.protocol.frames import ObjectKind, Sighting
 
 P = tg.TagParams()
 

@@ -1,4 +1,4 @@
-"""protocol/dots.py: radio keys and the time exchange; agent/dots.py: choosing the epoch."""
+"""protocol/dots_radio.py: radio keys and the time exchange; agent/dots_core.py: choosing the epoch."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from agent.dots import DAY_NS, choose_epoch
-from protocol import dots as dk
-from protocol.keys import KeyExprError
-from protocol.wire import ProtocolError
+from dsa.agent.dots_core import DAY_NS, choose_epoch
+from dsa.protocol import dots_radio as dk
+from dsa.protocol.keys import KeyExprError
+from dsa.protocol.wire import ProtocolError
 
 
 def test_radio_keys():

@@ -7,7 +7,7 @@ import random
 import numpy as np
 import pytest
 
-from agent.draws import BoundedDraws
+from dsa.agent.draws import BoundedDraws
 
 BOUNDS = [1, 2, 3, 5, 7, 10, 40, 1000, 65_537, 2**31 + 11, 2**32 - 1, 2**32, 2**32 + 1, 2**40]
 

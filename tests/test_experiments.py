@@ -9,9 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from deploy.cli import main
-from deploy.experiments.figures import EXPERIMENTS, get_experiment, parse_set, upsert_results_md
-from protocol.errors import SettingsError
+from dsa.cli import main
+from dsa.experiments.experiment import parse_set
+from dsa.experiments.registry import EXPERIMENTS, get_experiment
+from dsa.experiments.results_md import upsert_results_md
+from dsa.protocol.errors import SettingsError
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -104,7 +106,7 @@ def test_cached_only_writes_from_what_is_done(tmp_path):
 
 
 def _docs_snapshot() -> dict[str, bytes]:
-    from deploy.cli.experiment import project_root
+    from dsa.cli.experiment import project_root
 
     docs = project_root() / "docs"
     files = [docs / "results.md", *sorted((docs / "results").rglob("*"))]
@@ -131,7 +133,7 @@ def test_default_output_is_a_folder_of_the_users_own(tmp_path, monkeypatch, caps
 
 
 def test_update_docs_writes_the_projects_results_page(tmp_path, monkeypatch):
-    from deploy.cli import experiment as cli
+    from dsa.cli import experiment as cli
 
     checkout = tmp_path / "checkout"
     (checkout / "docs").mkdir(parents=True)
@@ -148,7 +150,7 @@ def test_update_docs_writes_the_projects_results_page(tmp_path, monkeypatch):
 
 
 def test_output_problems_fail_before_any_run(tmp_path, monkeypatch, capsys):
-    from deploy.cli import experiment as cli
+    from dsa.cli import experiment as cli
 
     cache = tmp_path / "cache"
     base = ["experiment", "density", "--preset", "smoke", "--workers", "1", "--cache", str(cache)]
@@ -167,7 +169,7 @@ def test_output_problems_fail_before_any_run(tmp_path, monkeypatch, capsys):
 
 
 def test_project_root_is_this_checkout():
-    from deploy.cli.experiment import project_root
+    from dsa.cli.experiment import project_root
 
     assert (project_root() / "docs" / "results.md").is_file()
     assert (project_root() / "pyproject.toml").is_file()

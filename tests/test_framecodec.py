@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol import framecodec as fc
-from protocol.frames import (
+from dsa.protocol import framecodec as fc
+from dsa.protocol.frames import (
     CarrierEstimate,
     Command,
     ObjectKind,
@@ -22,7 +22,7 @@ from protocol.frames import (
     Telemetry,
     TickFrame,
 )
-from protocol.wire import ProtocolError
+from dsa.protocol.wire import ProtocolError
 from tests import framecodec_cases as cases
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -97,9 +97,9 @@ def test_control_and_config_round_trip():
 
 def test_firmware_params_survive_the_config_round_trip():
     """The agent builds its FirmwareParams from the world's config: it must equal the original."""
-    from agent.params import FirmwareParams
-    from deploy.runners.launch import run_config
-    from deploy.settings import make_settings
+    from dsa.agent.firmware_params import FirmwareParams
+    from dsa.runners.launch import run_config
+    from dsa.settings import make_settings
 
     for kw in ({}, {"scenario": "shapes"}, {"scenario": "logistics", "comms_dwell": 1.0, "eager": True}):
         s = make_settings(duration=5, **kw)

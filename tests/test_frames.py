@@ -10,8 +10,8 @@ import pickle
 import msgspec
 import pytest
 
-from protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
-from protocol.wire import GbpResponse, WireItem
+from dsa.protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from dsa.protocol.wire import GbpResponse, WireItem
 
 FIELDS = {
     Sighting: ["kind", "id", "rel"],

@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent import gaussian as G
-from agent.factor_graph import (
+from dsa.agent import gaussian as G
+from dsa.agent.factor_graph import (
     LocalGraph,
     ObservationFactor,
     OdometryFactor,
     PriorFactor,
     Variable,
 )
-from agent.firmware import Firmware
-from agent.params import FirmwareParams
-from deploy.runners.loopback import Loopback
-from protocol import paper
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.protocol import paper
+from dsa.runners.loopback import Loopback
 
 
 def test_between_factor_messages_are_the_exact_marginal_both_ways():
@@ -201,8 +201,8 @@ def test_factors_pointing_at_pruned_variables_disappear_on_both_sides():
 
 def test_invalid_reply_removes_the_outward_factor():
     """A peer whose variable is gone answers 'invalid'; our factor on it must go."""
-    from agent import exchange
-    from protocol.wire import GbpResponse, WireItem
+    from dsa.agent import exchange
+    from dsa.protocol.wire import GbpResponse, WireItem
 
     p = FirmwareParams(n_robots=2)
     g = LocalGraph(p)
@@ -237,7 +237,7 @@ def test_same_seed_same_outputs_different_seed_differs():
 
 def test_firmware_generator_is_private():
     """Two firmware with the same (seed, id) agree even if the global numpy RNG is disturbed."""
-    from protocol.frames import TickFrame
+    from dsa.protocol.frames import TickFrame
 
     f1, f2 = Firmware(2, 11), Firmware(2, 11)
     outs = []
@@ -299,7 +299,7 @@ def test_the_reply_in_the_same_timestep_carries_the_new_message():
     """The paper's worked example: x has sensed y at ts 6 and asks y for {6}; y, which has
     sensed x too, replies with b(y_6) and m_{f->x6} in that same timestep, before y has fired
     its factor once. With first_message 'fired' the reply carries no message."""
-    from agent import exchange
+    from dsa.agent import exchange
 
     for first, n_messages in (("creation", 1), ("fired", 0)):
         p = FirmwareParams(n_robots=2, first_message=first)

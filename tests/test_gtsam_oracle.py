@@ -16,12 +16,12 @@ import copy
 import numpy as np
 import pytest
 
-from agent.factor_graph import BetweenFactor, LocalGraph
-from agent.gaussian import ONE32
-from deploy import oracle
-from deploy.runners.inprocess import run_inprocess
-from deploy.settings import make_settings, replace_firmware
-from protocol import paper
+from dsa import oracle
+from dsa.agent.factor_graph import BetweenFactor, LocalGraph
+from dsa.agent.gaussian import ONE32
+from dsa.protocol import paper
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings, replace_firmware
 
 gtsam = pytest.importorskip("gtsam", reason="the GTSAM oracle needs gtsam (pip install -e '.[test]')")
 
@@ -111,7 +111,7 @@ def test_exact_marginals_match_a_dense_least_squares_solve(swarm):
 def _paper_message(self, inc):
     """The paper's printed factor-to-variable message, ((1 - alpha) eta_f + alpha eta_p,
     alpha lam_p) with eta_f = lam_f z, used towards either end: right towards x_b, the wrong
-    sign of z towards x_a (DESIGN.md: "do not copy it")."""
+    sign of z towards x_a (docs/design.md section 3.5: "do not copy it")."""
     ex, ey, lam = inc
     alpha = self.lam_f / (self.lam_f + lam)
     keep = ONE32 - alpha

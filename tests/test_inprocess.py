@@ -10,11 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from deploy.runners.inprocess import run_inprocess
-from deploy.settings import make_settings
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings
 from tests.cli_helpers import run_cli
 
-RUNNER = "deploy.runners.inprocess.run_inprocess"  # the arena and carrier checks are its first step
+RUNNER = "dsa.runners.inprocess.run_inprocess"  # the arena and carrier checks are its first step
 
 REQUIRED = ("robots", "arena_m", "duration_s", "seed", "t_message_s", "comms_dwell_s", "eager", "t_conv_s",
             "t_settle_s", "r_error_m", "bandwidth_bytes_per_s_per_robot", "flops_per_s_per_robot",
@@ -23,7 +23,7 @@ WALL_CLOCK = {"wall_s", "rtf", "cpu_s", "rtf_cpu"}
 
 
 def _dsa(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "dsa.cli", *args], capture_output=True, text=True,
                           timeout=300, check=check)
 
 

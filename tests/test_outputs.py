@@ -14,11 +14,11 @@ from collections import namedtuple
 import numpy as np
 import pytest
 
-from deploy.cli import main
-from deploy.report import check_output_paths
-from protocol.errors import SettingsError
+from dsa.cli import main
+from dsa.protocol.errors import SettingsError
+from dsa.report import check_output_paths
+from dsa.world.rowstream import CsvStream
 from tests.zenoh_helpers import ROOT, read_csv, wait_for
-from world.rowstream import CsvStream
 
 
 def _sim(*args: str) -> list[str]:
@@ -32,7 +32,7 @@ def test_bad_output_paths_fail_before_the_run_in_one_line(case, tmp_path, capsys
     args = {"file": ["--out", str(f)], "under_file": ["--out", str(f / "sub")], "proc": ["--out", "/proc/nope"],
             "rrd_dir": ["--rrd", str(tmp_path)]}[case]
     ran = []
-    monkeypatch.setattr("deploy.runners.inprocess.World", lambda *a, **k: ran.append(1))
+    monkeypatch.setattr("dsa.runners.inprocess.World", lambda *a, **k: ran.append(1))
     assert main(["sim", "--duration", "3", "--viewer", "none", *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert (len(err) == 1 and "choose another" in err[0]) or "give a" in err[0], err
@@ -85,7 +85,7 @@ def test_a_write_that_fails_after_the_run_still_prints_the_result(tmp_path, monk
 def test_a_signal_writes_what_there_is_marked_partial(tmp_path, sig):
     out = tmp_path / "o"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "deploy.cli", *_sim("--out", str(out), "--json"),
+    p = subprocess.Popen([sys.executable, "-m", "dsa.cli", *_sim("--out", str(out), "--json"),
                           "--duration", "3000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, env=env,
                          stdin=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -125,7 +125,7 @@ def tiny_disk(tmp_path):
 def test_a_really_full_disk_stops_at_once_in_one_line(tiny_disk, cmd):
     target = str(tiny_disk / ("x.rrd" if cmd[1] == "--rrd" else "out"))
     # an hour of simulated time: a run that started would outlast the timeout by far
-    p = subprocess.run([sys.executable, "-m", "deploy.cli", cmd[0], "--robots", "4", "--duration", "3600",
+    p = subprocess.run([sys.executable, "-m", "dsa.cli", cmd[0], "--robots", "4", "--duration", "3600",
                         cmd[1], target, "--viewer", "none"], capture_output=True, text=True, cwd=ROOT,
                        timeout=240, stdin=subprocess.DEVNULL)
     assert p.returncode == 2, p.stderr

@@ -1,4 +1,4 @@
-"""world/recorder.py and deploy/runners/viewer.py: recordings that Rerun's own reader loads.
+"""deploy/shells/recorder.py and deploy/runners/viewer.py: recordings that Rerun's own reader loads.
 
 Short runs (a few simulated seconds, a few robots); no display, no network beyond 127.0.0.1.
 """
@@ -20,12 +20,13 @@ import pytest
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
-from deploy.cli import main as dsa  # noqa: E402
-from deploy.runners.inprocess import run_inprocess  # noqa: E402
-from deploy.runners.viewer import add_viewer_arguments, open_recorder  # noqa: E402
-from deploy.settings import make_settings  # noqa: E402
-from protocol.errors import SettingsError  # noqa: E402
-from world.recorder import APPLICATION_ID, STATES, Recorder, new_recording  # noqa: E402
+from dsa.cli import main as dsa  # noqa: E402
+from dsa.cli.viewer_flags import add_viewer_arguments  # noqa: E402
+from dsa.protocol.errors import SettingsError  # noqa: E402
+from dsa.runners.inprocess import run_inprocess  # noqa: E402
+from dsa.runners.viewer import open_recorder  # noqa: E402
+from dsa.settings import make_settings  # noqa: E402
+from dsa.shells.recorder import APPLICATION_ID, STATES, Recorder, new_recording  # noqa: E402
 
 ROBOTS = 4
 DURATION = 3.0
@@ -225,7 +226,7 @@ ANY_ADDRESS = "0.0.0.0"  # noqa: S104 -- never bound here: only command lines an
 
 
 def test_web_host_opens_both_servers_and_names_this_machine(monkeypatch) -> None:
-    from deploy.runners.viewer import DEFAULT_WEB_HOST, WebViewer, web_host, web_viewer_command
+    from dsa.runners.viewer import DEFAULT_WEB_HOST, WebViewer, web_host, web_viewer_command
 
     args = _viewer_args(Path("."), "--viewer", "web")
     assert args.web_host == DEFAULT_WEB_HOST == "127.0.0.1"
@@ -270,7 +271,7 @@ def test_dead_robot_stays_drawn_as_dead(tmp_path: Path) -> None:
 def test_per_robot_plots_decimated_for_large_swarms(tmp_path: Path) -> None:
     """Above PER_ROBOT_SCALARS_PER_FRAME robots the per-robot plots get every k-th frame only;
     the arena and the swarm-level plots keep every frame (here k forced to 3 on 4 robots)."""
-    from world.recorder import PER_ROBOT_SCALARS_PER_FRAME
+    from dsa.shells.recorder import PER_ROBOT_SCALARS_PER_FRAME
 
     s = make_settings(seed=4, duration=DURATION, robots=ROBOTS)
     big = make_settings(seed=4, duration=DURATION, robots=10 * PER_ROBOT_SCALARS_PER_FRAME + 1,

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agent import gaussian as G
-from agent.factor_graph import LocalGraph, ObservationFactor
-from agent.firmware import Firmware
-from agent.params import FirmwareParams
-from agent.robust import OPS_ROBUST_FACTOR, RobustGraph, make_graph
-from protocol.errors import SettingsError
+from dsa.agent import gaussian as G
+from dsa.agent.factor_graph import LocalGraph, ObservationFactor
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.robust import OPS_ROBUST_FACTOR, RobustGraph, make_graph
+from dsa.protocol.errors import SettingsError
 
 ROBUST = FirmwareParams(defence="robust")
 LAM_OBS = 1.0 / 0.02**2
@@ -105,7 +105,7 @@ def test_detector_names_a_persistent_liar_clears_a_peer_that_turns_consistent():
 
 
 def test_an_honest_firmware_reports_no_suspicion_without_the_defence():
-    from deploy.runners.loopback import Loopback
+    from dsa.runners.loopback import Loopback
 
     pos = {0: (0.0, 0.0), 1: (0.4, 0.0), 2: (0.2, 0.3)}
     sees = {i: tuple(j for j in pos if j != i) for i in pos}

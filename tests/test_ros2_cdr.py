@@ -12,10 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
-from protocol import ros2
-from protocol.frames import ObjectKind, Sighting
-from protocol.ros2 import Ros2Error
-from protocol.wire import ProtocolError
+from dsa.protocol import ros2
+from dsa.protocol.frames import ObjectKind, Sighting
+from dsa.protocol.ros2 import Ros2Error
+from dsa.protocol.wire import ProtocolError
 
 FIXTURES = Path(__file__).parent / "fixtures"
 finite = st.floats(-1e6, 1e6, allow_nan=False)

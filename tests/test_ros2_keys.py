@@ -8,8 +8,8 @@ import pytest
 import zenoh
 from zenoh import ext
 
-from protocol import ros2
-from protocol.ros2 import Attachment, Ros2Error
+from dsa.protocol import ros2
+from dsa.protocol.ros2 import Attachment, Ros2Error
 from tests.test_ros2_cdr import golden
 
 TWIST_HASH = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"

@@ -8,7 +8,7 @@ import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from protocol import ros2
+from dsa.protocol import ros2
 
 ROOT = Path(__file__).resolve().parent.parent
 ROS2 = ROOT / "deploy" / "ros2"
@@ -54,7 +54,7 @@ def test_robot_id_from_the_namespace():
 
     sys.path.insert(0, str(ROS2 / "dsa_dots"))
     try:
-        from dsa_dots.params import id_from_namespace, parse_settings, resolve_robot_id
+        from dsa_dots.node_params import id_from_namespace, parse_settings, resolve_robot_id
     finally:
         sys.path.pop(0)
     assert id_from_namespace("/robot_3") == 3 and id_from_namespace("/arena/dots12") == 12

@@ -8,8 +8,8 @@ import json
 import math
 from pathlib import Path
 
-from protocol import ros2
-from protocol.frames import ObjectKind, Sighting
+from dsa.protocol import ros2
+from dsa.protocol.frames import ObjectKind, Sighting
 from tests.ros_helpers import run_ros_python
 
 RCLPY = r"""

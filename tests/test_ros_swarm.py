@@ -1,5 +1,5 @@
 """End to end on real ROS 2: a swarm of dsa_dots robot processes (firmware node + tag node, rclpy,
-Fast DDS on loopback) converges against the emulator's ROS 2 face (world/ros_face.py, itself a
+Fast DDS on loopback) converges against the emulator's ROS 2 face (deploy/shells/ros_face.py, itself a
 rclpy node), with the face's imperfections on: encoder yaw drift, message drops, jitter.
 
 Small and fast on a loaded machine: 3 robots in a 1.5 m arena, seed 1, whose start puts robot 2
@@ -37,10 +37,10 @@ n.destroy_node(); rclpy.shutdown()
 EXPECTED_NODES = ["/dsa_world"] + [f"/robot_{i}/{name}" for i in range(N) for name in ("dsa_firmware", "dsa_tags")]
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 @pytest.mark.timeout(600)
 def test_swarm_of_real_ros2_nodes_converges_against_the_face(ros, procs, tmp_path):
-    face = procs.start(["-m", "world.ros_face", "--robots", str(N), "--arena", str(ARENA), "--seed", str(SEED),
+    face = procs.start(["-m", "dsa", "dots", "world", "--robots", str(N), "--arena", str(ARENA), "--seed", str(SEED),
                         "--stop-at-conv", "--duration", "480", "--wait-robots", "240", "--json", "-v"],
                        tmp_path, "face")
     assert wait_until(lambda: "robots in a" in face.stderr() or face.p.poll() is not None, 120), face.stderr()

@@ -7,10 +7,10 @@ import random
 
 import pytest
 
-from protocol import framecodec as fc
-from protocol import seal
-from protocol.frames import Command, ObjectKind, Sighting, TickFrame
-from protocol.wire import ProtocolError
+from dsa.protocol import framecodec as fc
+from dsa.protocol import seal
+from dsa.protocol.frames import Command, ObjectKind, Sighting, TickFrame
+from dsa.protocol.wire import ProtocolError
 
 KEY = "dsa/default/tick/3"
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from deploy.experiments import stats as st
+from dsa.experiments import stats as st
 
 N = 40  # seeds per sample where t_conv is compared (house rule)
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from deploy.experiments import sweep
-from deploy.experiments.sweep import load_cached, results_only, run_one, run_sweep, spec_key
+from dsa.experiments import sweep
+from dsa.experiments.sweep import load_cached, results_only, run_one, run_sweep, spec_key
 from tests.zenoh_helpers import alive, children_of, wait_for
 
 WALL_CLOCK = ("wall_s", "rtf", "cpu_s", "rtf_cpu")
@@ -112,7 +112,7 @@ SIGINT_SCRIPT = textwrap.dedent("""
     # ignored, and Python keeps an ignored SIGINT ignored; the test is of the sweep, not of that.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.path.insert(0, {root!r})
-    from deploy.experiments.sweep import run_sweep
+    from dsa.experiments.sweep import run_sweep
 
     def slow(spec):
         time.sleep(0.4)
@@ -189,7 +189,7 @@ def test_dask_local_cluster_gives_the_same_results_as_processes(tmp_path):
 
 
 def test_unknown_executor_is_a_one_line_error(tmp_path):
-    from protocol.errors import SettingsError
+    from dsa.protocol.errors import SettingsError
 
     with pytest.raises(SettingsError, match="unknown executor"):
         run_sweep([{"x": 1}], tmp_path, executor="ray", fn=_count, progress=False)
@@ -197,7 +197,7 @@ def test_unknown_executor_is_a_one_line_error(tmp_path):
 
 def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
     """A KE fix must invalidate cached KE runs and leave RW, SF and convergence runs valid."""
-    from deploy.experiments import sweep
+    from dsa.experiments import sweep
 
     rw = {"scenario": "logistics", "behaviour": "rw", "seed": 1}
     ke = {"scenario": "logistics", "behaviour": "ke", "seed": 1}
@@ -218,7 +218,7 @@ def test_behaviour_revision_changes_only_that_behaviours_keys(monkeypatch):
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the process tree from /proc")
 def test_sigterm_to_dsa_experiment_stops_its_workers(tmp_path):
     """`kill PID` (a scheduler's stop) on the parent alone must not orphan the pool's workers."""
-    cmd = [sys.executable, "-m", "deploy.cli", "experiment", "density", "--preset", "smoke",
+    cmd = [sys.executable, "-m", "dsa.cli", "experiment", "density", "--preset", "smoke",
            "--set", "duration=3000", "--workers", "2", "--cache", str(tmp_path / "cache"),
            "--out", str(tmp_path / "out")]
     p = subprocess.Popen(cmd, cwd=Path(__file__).parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol import wire
-from protocol.wire import (
+from dsa.protocol import wire
+from dsa.protocol.wire import (
     GbpRequest,
     GbpResponse,
     KnowledgeEntry,

@@ -6,11 +6,11 @@ import numpy as np
 import pymunk
 import pytest
 
-from protocol.errors import SettingsError
-from protocol.frames import Command
-from world.arena import Arena, BodyIO, place_robots
-from world.core import World
-from world.params import WorldParams
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.frames import Command
+from dsa.world.arena import Arena, BodyIO, place_robots
+from dsa.world.core import World
+from dsa.world.world_params import WorldParams
 
 
 def drive(world: World, cmd: dict[int, tuple[float, float]], ticks: int) -> None:
@@ -220,7 +220,7 @@ def test_contact_sense_at_a_wall_and_a_glancing_angle():
 
 
 def test_contact_frames_survive_the_zenoh_codec():
-    from protocol.framecodec import decode_tick, encode_tick
+    from dsa.protocol.framecodec import decode_tick, encode_tick
 
     w = World(WorldParams(n_robots=2, arena=5.0), 0)
     w.teleport([[-0.5, 0.2], [0.5, 0.2]])
@@ -238,7 +238,7 @@ def test_contact_frames_survive_the_zenoh_codec():
 def test_authors_physics_preset_is_a_light_disk_without_floor_friction():
     """`--physics authors` (comparison only): 0.049 kg, no friction; the drive alone reaches the
     commanded velocity, and a robot commanded 0 slows exponentially instead of stopping dead."""
-    from deploy.settings import make_settings, physics_name
+    from dsa.settings import make_settings, physics_name
 
     s = make_settings(physics="authors")
     assert (s.world.robot_mass, s.world.friction) == (0.049, 0.0)

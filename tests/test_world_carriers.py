@@ -1,12 +1,12 @@
-"""Carrier motion model (DESIGN.md section 3): one at a time, 1 m, at v_agg * n."""
+"""Carrier motion model (docs/design.md section 3): one at a time, 1 m, at v_agg * n."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from world.arena import Carriers
-from world.params import WorldParams
+from dsa.world.arena import Carriers
+from dsa.world.world_params import WorldParams
 
 
 def make(n: int, v_agg: float, arena: float = 5.0, seed: int = 0) -> Carriers:

@@ -12,10 +12,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from protocol.frames import Command, ObjectKind, Packet, Telemetry
-from protocol.wire import GbpRequest, encode
-from world.core import World
-from world.params import WorldParams
+from dsa.protocol.frames import Command, ObjectKind, Packet, Telemetry
+from dsa.protocol.wire import GbpRequest, encode
+from dsa.world.core import World
+from dsa.world.world_params import WorldParams
 
 REQ = encode(GbpRequest(0, 0, 0, (1, 2)))
 

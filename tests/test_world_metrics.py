@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from protocol.frames import CarrierEstimate, Command, Telemetry
-from world.core import World
-from world.metrics import proxy_after_conv_fraction, r_error_of, t_conv_of, t_settle_of
-from world.params import WorldParams
+from dsa.protocol.frames import CarrierEstimate, Command, Telemetry
+from dsa.world.convergence import proxy_after_conv_fraction, r_error_of, t_conv_of, t_settle_of
+from dsa.world.core import World
+from dsa.world.world_params import WorldParams
 
 
 def tel(p_robot, *, converged=False, t_met_half=None, flops=0, damping=0, carriers=()):

@@ -13,10 +13,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from world.arena import _PLACE_BATCH, place_robots
-from world.neighbours import DENSE_MAX, neighbours
-from world.params import WorldParams
-from world.recorder import sighting_pairs
+from dsa.shells.recorder import sighting_pairs
+from dsa.world.arena import _PLACE_BATCH, place_robots
+from dsa.world.neighbours import DENSE_MAX, neighbours
+from dsa.world.world_params import WorldParams
 
 R_LINK = 0.625
 

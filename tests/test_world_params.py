@@ -6,10 +6,10 @@ import json
 
 import pytest
 
-from protocol import paper
-from protocol.errors import SettingsError
-from world.params import WorldParams
-from world.scenario import get_scenario, scenario_names
+from dsa.protocol import paper
+from dsa.protocol.errors import SettingsError
+from dsa.world.scenario import get_scenario, scenario_names
+from dsa.world.world_params import WorldParams
 
 
 def test_defaults_are_the_papers():

@@ -8,12 +8,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol import wire
-from protocol.errors import SettingsError
-from protocol.frames import Command, Packet
-from world.core import World
-from world.params import RadioParams, WorldParams
-from world.radio import (
+from dsa.protocol import wire
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.frames import Command, Packet
+from dsa.world.core import World
+from dsa.world.radio import (
     DROP_CAUSES,
     TYPE_NAMES,
     ModelRadio,
@@ -21,6 +20,7 @@ from world.radio import (
     make_radio,
     type_index,
 )
+from dsa.world.world_params import RadioParams, WorldParams
 
 REQ = wire.encode(wire.GbpRequest(0, 0, 0, (1, 2, 3)))  # 24 bytes
 RESP = wire.encode(wire.GbpResponse(0, 0, 0, (wire.WireItem(1, (0.0, 0.0), 1.0),), ()))  # 28 bytes

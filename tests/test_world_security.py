@@ -1,4 +1,4 @@
-"""world/security.py: loading --tls DIR, and the report of what the router refused (fed with a
+"""deploy/shells/world_security.py: loading --tls DIR, and the report of what the router refused (fed with a
 real Zenoh 1.10.2 log and link events, no network)."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from deploy.certs import SwarmPKI
-from protocol import acl, keys
-from protocol import session as zs
-from protocol.errors import SettingsError
-from world.security import SecurityMonitor, WorldSecurity
+from dsa.certs import SwarmPKI
+from dsa.protocol import acl, keys
+from dsa.protocol.errors import SettingsError
+from dsa.shells import session as zs
+from dsa.shells.world_security import SecurityMonitor, WorldSecurity
 
 FIXTURE = Path(__file__).parent / "fixtures" / "zenoh_acl_log.txt"
 ROBOT2 = "bcace45c6beadd171f8717a09836cc90"

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.frames import Command, ObjectKind
-from world.core import World
-from world.params import WorldParams
-from world.sensors import NormalPool, Sensors, carrier_distance, robot_links
+from dsa.protocol.frames import Command, ObjectKind
+from dsa.world.core import World
+from dsa.world.sensors import NormalPool, Sensors, carrier_distance, robot_links
+from dsa.world.world_params import WorldParams
 
 
 def test_robot_range_is_r_sense_plus_body_radius():

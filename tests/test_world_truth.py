@@ -9,13 +9,13 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from agent.firmware import Firmware
-from deploy.report import summary_table
-from deploy.runners.inprocess import run_inprocess
-from deploy.settings import make_settings
-from protocol.frames import Command, Telemetry
-from world.core import World
-from world.params import WorldParams
+from dsa.agent.firmware import Firmware
+from dsa.protocol.frames import Command, Telemetry
+from dsa.report import summary_table
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings
+from dsa.world.core import World
+from dsa.world.world_params import WorldParams
 
 
 def _tel(p, flops=0):
@@ -146,11 +146,11 @@ def test_a_world_no_agent_joined_has_no_result_and_exits_1():
     import subprocess
     import sys
 
-    from protocol import session as zs
+    from dsa.shells import session as zs
     from tests.zenoh_helpers import ROOT
 
     ep = zs.endpoint(port=zs.free_port())
-    p = subprocess.run([sys.executable, "-m", "deploy.cli", "world", "--zenoh-listen", ep, "--duration", "2",
+    p = subprocess.run([sys.executable, "-m", "dsa.cli", "world", "--zenoh-listen", ep, "--duration", "2",
                         "--join-timeout", "1", "--json"], capture_output=True, text=True, timeout=240, cwd=ROOT,
                        stdin=subprocess.DEVNULL)
     assert p.returncode == 1, p.stderr

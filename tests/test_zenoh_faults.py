@@ -10,13 +10,13 @@ import time
 import numpy as np
 import pytest
 
-from protocol import framecodec as fc
-from protocol import keys, seal
-from protocol import session as zs
-from protocol.frames import Command, ObjectKind, Sighting, TickFrame
+from dsa.protocol import framecodec as fc
+from dsa.protocol import keys, seal
+from dsa.protocol.frames import Command, ObjectKind, Sighting, TickFrame
+from dsa.shells import session as zs
 from tests.zenoh_helpers import comparable, endpoint, read_csv, sim_json, wait_for
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.e2e
 
 
 class Observer:
@@ -80,7 +80,7 @@ def test_sigkill_agent_noticed_by_liveliness_robot_stays_run_goes_on(procs, tmp_
     t_dead = r["dead"][0]["t_s"]
     assert len(pos) > 0 and pos[:, 0].max() <= t_dead + 0.2
     assert _positions(read_csv(out / "robots.csv"), 3)[:, 0].max() > 39.0
-    from deploy.report import summary_table
+    from dsa.report import summary_table
     assert "robots lost" in summary_table(r) and "2 at" in summary_table(r)
 
 
@@ -189,12 +189,12 @@ def test_two_swarms_on_one_router_do_not_interfere(procs, tmp_path):
     args_a = ["--robots", "4", "--duration", "60", "--seed", "11"]
     args_b = ["--robots", "3", "--duration", "15", "--seed", "12"]
     wa = procs.world(tmp_path, ep, *args_a, "--swarm", "alpha", "--require-all", name="world-a")
-    wb = procs.start(["-m", "deploy.cli", "world", "--zenoh-connect", ep, "--json", *args_b, "--swarm", "beta",
+    wb = procs.start(["-m", "dsa.cli", "world", "--zenoh-connect", ep, "--json", *args_b, "--swarm", "beta",
                       "--require-all"], tmp_path, "world-b")
     for i in range(4):
-        procs.start(["-m", "agent", "--id", str(i), "--swarm", "alpha", "--connect", ep], tmp_path, f"a{i}")
+        procs.start(["-m", "dsa", "agent", "--id", str(i), "--swarm", "alpha", "--connect", ep], tmp_path, f"a{i}")
     for i in range(3):
-        procs.start(["-m", "agent", "--id", str(i), "--swarm", "beta", "--connect", ep], tmp_path, f"b{i}")
+        procs.start(["-m", "dsa", "agent", "--id", str(i), "--swarm", "beta", "--connect", ep], tmp_path, f"b{i}")
     assert wb.wait(timeout=400) == 0, wb.stderr()
     assert wa.p.poll() is None, "alpha (the router) ended before beta: lengthen alpha's run"
     assert wa.wait(timeout=400) == 0, wa.stderr()

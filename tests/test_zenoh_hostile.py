@@ -11,13 +11,13 @@ import time
 
 import pytest
 
-from protocol import framecodec as fc
-from protocol import keys
-from protocol import session as zs
-from protocol.frames import Command, TickFrame
+from dsa.protocol import framecodec as fc
+from dsa.protocol import keys
+from dsa.protocol.frames import Command, TickFrame
+from dsa.shells import session as zs
 from tests.zenoh_helpers import comparable, endpoint, sim_json, wait_for
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.e2e
 
 
 class Hostile:
@@ -79,7 +79,7 @@ class Hostile:
 def test_hostile_burst_is_dropped_and_lockstep_result_is_unchanged(procs, tmp_path):
     ep = endpoint()
     args = ["--robots", "4", "--arena", "3", "--duration", "20", "--seed", "4"]
-    run = procs.start(["-m", "deploy.cli", "run", "--zenoh-listen", ep, "--json", "--cmd-timeout", "120",
+    run = procs.start(["-m", "dsa.cli", "run", "--zenoh-listen", ep, "--json", "--cmd-timeout", "120",
                        "--no-progress", *args], tmp_path, "run")
     wait_for(lambda: "world: starting" in run.stderr() or run.p.poll() is not None, 240, "the run to start")
     bad = Hostile(ep, keys.DEFAULT_SWARM)  # opened after every process of the test is spawned

@@ -12,7 +12,7 @@ import pytest
 
 from tests.zenoh_helpers import alive, children_of, comparable, endpoint, sim_json, wait_for
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.e2e
 
 
 def _lines(text: str) -> list[str]:
@@ -26,7 +26,7 @@ def test_a_second_agent_for_a_live_id_is_refused_and_the_result_unchanged(procs,
     for i in range(3):
         procs.agent(tmp_path, ep, str(i))
     wait_for(lambda: "world: starting" in world.stderr(), 240, "the world to start")
-    dup = procs.start(["-m", "agent", "--id", "1", "--connect", ep], tmp_path, "dup")
+    dup = procs.start(["-m", "dsa", "agent", "--id", "1", "--connect", ep], tmp_path, "dup")
     assert dup.wait(timeout=120) == 2, dup.stderr()
     lines = _lines(dup.stderr())
     assert len(lines) == 1 and "already run by another agent" in lines[0], dup.stderr()
@@ -41,11 +41,11 @@ def test_a_second_world_in_the_same_namespace_refuses_to_start(procs, tmp_path):
     first = procs.world(tmp_path, ep, "--robots", "2", "--duration", "30", "--join-timeout", "120")
     wait_for(lambda: "waiting for agents" in first.stderr(), 120, "the first world")
     time.sleep(1.0)
-    second = procs.start(["-m", "deploy.cli", "world", "--zenoh-connect", ep, "--robots", "2", "--duration", "5"],
+    second = procs.start(["-m", "dsa.cli", "world", "--zenoh-connect", ep, "--robots", "2", "--duration", "5"],
                          tmp_path, "second")
     assert second.wait(timeout=120) == 2, second.stderr()
     assert "another world already serves swarm 'default'" in second.stderr()
-    other = procs.start(["-m", "deploy.cli", "world", "--zenoh-connect", ep, "--robots", "2", "--duration", "1",
+    other = procs.start(["-m", "dsa.cli", "world", "--zenoh-connect", ep, "--robots", "2", "--duration", "1",
                          "--swarm", "other", "--join-timeout", "1"], tmp_path, "other")
     assert other.wait(timeout=120) == 1, other.stderr()  # its own namespace: starts (and no robot joins)
 
@@ -56,7 +56,7 @@ def test_dsa_run_on_a_taken_port_fails_before_any_agent_starts(procs, tmp_path):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        p = procs.start(["-m", "deploy.cli", "run", "--robots", "3", "--duration", "5", "--zenoh-listen",
+        p = procs.start(["-m", "dsa.cli", "run", "--robots", "3", "--duration", "5", "--zenoh-listen",
                          f"tcp/127.0.0.1:{port}", "--agent-logs", str(logs)], tmp_path, "run")
         assert p.wait(timeout=120) == 2, p.stderr()
     assert "in use" in p.stderr() and "Traceback" not in p.stderr()
@@ -64,7 +64,7 @@ def test_dsa_run_on_a_taken_port_fails_before_any_agent_starts(procs, tmp_path):
 
 
 def test_launcher_killed_while_agents_join_leaves_no_process(procs, tmp_path):
-    p = procs.start(["-m", "deploy.cli", "run", "--robots", "6", "--duration", "30", "--join-timeout", "600"],
+    p = procs.start(["-m", "dsa.cli", "run", "--robots", "6", "--duration", "30", "--join-timeout", "600"],
                     tmp_path, "run")
     kids: set[int] = set()
 
@@ -81,7 +81,7 @@ def test_launcher_killed_while_agents_join_leaves_no_process(procs, tmp_path):
 def test_agents_whose_world_vanishes_exit_non_zero_with_one_line(procs, tmp_path):
     ep = endpoint()
     world = procs.world(tmp_path, ep, "--robots", "2", "--duration", "600", "--require-all")
-    agents = [procs.start(["-m", "agent", "--id", str(i), "--connect", ep], tmp_path, f"a{i}") for i in range(2)]
+    agents = [procs.start(["-m", "dsa", "agent", "--id", str(i), "--connect", ep], tmp_path, f"a{i}") for i in range(2)]
     wait_for(lambda: "world: starting" in world.stderr(), 240, "the world to start")
     time.sleep(1.0)
     world.signal(signal.SIGKILL)

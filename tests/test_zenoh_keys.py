@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from protocol import keys
-from protocol.wire import ProtocolError
+from dsa.protocol import keys
+from dsa.protocol.wire import ProtocolError
 
 
 def test_layout():

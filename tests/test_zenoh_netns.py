@@ -20,7 +20,7 @@ from tests.netns_helpers import IP, in_ns
 from tests.netns_helpers import hosts as netns_hosts
 from tests.zenoh_helpers import comparable, sim_json
 
-pytestmark = [pytest.mark.slow, pytest.mark.netns]
+pytestmark = [pytest.mark.e2e, pytest.mark.netns]
 
 
 @pytest.fixture
@@ -39,16 +39,16 @@ def test_world_and_agents_on_separate_hosts(hosts, procs, tmp_path):
         listen += ["--zenoh-listen", f"tcp/{addr}:{port}"]
     # Procs runs `python -c ...` which execs `ip netns exec NS python ...`, which execs python inside
     # NS: one pid all along, in its own process group, so the teardown kills it like any other
-    world = procs.start(in_ns(world_ns, "-m", "deploy.cli", "world", *listen, "--json", "--require-all", *args),
+    world = procs.start(in_ns(world_ns, "-m", "dsa.cli", "world", *listen, "--json", "--require-all", *args),
                         tmp_path, "world")
     # host 1 runs its own router, peered with the world's (docs/multihost.md: its agents reach
     # the world through it, one link crossing the "network"); host 2's agents connect directly
     (ns1, addr1), _ = agent_hosts
-    procs.start(in_ns(ns1, "-m", "deploy.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
+    procs.start(in_ns(ns1, "-m", "dsa.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
                       "--connect", f"tcp/{addr1}:{port}"), tmp_path, "router1")
     for k, ((ns, addr), ids) in enumerate(zip(agent_hosts, ("0-2", "3-5"))):
         via = f"tcp/127.0.0.1:{port}" if k == 0 else f"tcp/{addr}:{port}"
-        procs.start(in_ns(ns, "-m", "agent", "--ids", ids, "--connect", via, "-v", *(["--batch"] if k == 0 else [])),
+        procs.start(in_ns(ns, "-m", "dsa", "agent", "--ids", ids, "--connect", via, "-v", *(["--batch"] if k == 0 else [])),
                     tmp_path, f"host{k + 1}")
     assert world.wait(timeout=400) == 0, world.stderr()
     r = json.loads(world.stdout())

@@ -12,11 +12,15 @@ import pytest
 
 from tests.zenoh_helpers import Procs, alive, children_of, comparable, dsa, read_csv, wait_for
 
-pytestmark = pytest.mark.slow
+E2E = pytest.mark.e2e
+"""`pytest -m e2e`: the rest of the end-to-end runs. The default `pytest` keeps one lockstep run
+equal to `dsa sim` bit for bit, and Ctrl-C leaving no process behind."""
 
 
-@pytest.mark.parametrize("per_process,batch,dispatch", [(1, False, "inline"), (3, False, "inline"),
-                                                        (3, True, "inline"), (2, False, "loop")])
+@pytest.mark.parametrize("per_process,batch,dispatch", [(1, False, "inline"),
+                                                        pytest.param(3, False, "inline", marks=E2E),
+                                                        pytest.param(3, True, "inline", marks=E2E),
+                                                        pytest.param(2, False, "loop", marks=E2E)])
 def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispatch):
     args = ["--robots", "6", "--duration", "15", "--seed", "3"]
     run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(per_process),
@@ -31,7 +35,7 @@ def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispa
     z = r["zenoh"]
     assert z["agent_processes"] == -(-6 // per_process)
     n = (2 if batch else 6) * 900  # 15 s of 60 Hz ticks; messages: a batch is one
-    # a command the world waited for 2 s has its frame resent (world/server.py): its repeat is
+    # a command the world waited for 2 s has its frame resent (deploy/shells/world_server.py): its repeat is
     # counted as a duplicate or stale command, never applied
     assert z["frames_out"] == n and z["commands_in"] - z["duplicate_commands"] - z["stale_commands"] == n
     assert z["batching_hosts"] == (2 if batch else 0)
@@ -40,6 +44,7 @@ def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispa
     assert z["agent_exit_codes"] == [0]
 
 
+@E2E
 def test_lockstep_run_with_a_lossy_radio_liars_and_the_defence_equals_sim_bit_for_bit(tmp_path):
     """The radio model lives in the world core and adversaries are firmware: both paths get
     them, and every random draw (radio, adversary) stays bit-identical over Zenoh."""
@@ -60,12 +65,14 @@ def test_lockstep_run_with_a_lossy_radio_liars_and_the_defence_equals_sim_bit_fo
         assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
 
 
+@E2E
 def test_summary_table_has_the_sim_rows_and_the_zenoh_rows():
     out = dsa("run", "--robots", "3", "--duration", "3", "--seed", "1").stdout
     for label in ("r_error final", "bandwidth [B/s/robot]", "zenoh carried [B/s/robot]", "real-time factor"):
         assert label in out, out
 
 
+@E2E
 def test_realtime_clock_runs_at_wall_speed_and_reports_lateness():
     t0 = time.monotonic()
     r = json.loads(dsa("run", "--robots", "4", "--duration", "5", "--clock", "realtime", "--json").stdout)
@@ -78,7 +85,7 @@ def test_realtime_clock_runs_at_wall_speed_and_reports_lateness():
 
 
 def _start_run(procs: Procs, tmp_path, n: int, *extra: str):
-    p = procs.start(["-m", "deploy.cli", "run", "--robots", str(n), "--duration", "3000", *extra], tmp_path, "run")
+    p = procs.start(["-m", "dsa.cli", "run", "--robots", str(n), "--duration", "3000", *extra], tmp_path, "run")
     wait_for(lambda: "world: starting" in p.stderr(), 240, "dsa run to start ticking")
     kids = children_of(p.pid)
     assert len(kids) >= n, kids
@@ -94,6 +101,7 @@ def test_interrupt_leaves_no_process_behind(procs, tmp_path, sig):
     wait_for(lambda: not any(alive(k) for k in kids), 30, "every agent process to exit")
 
 
+@E2E
 def test_an_agent_process_killed_during_the_run_is_reaped_at_once(procs, tmp_path):
     """The launcher collects a dead agent process while the run goes on: no zombie waits for
     the end of the run (a soak kills and restarts agents for hours)."""
@@ -106,6 +114,7 @@ def test_an_agent_process_killed_during_the_run_is_reaped_at_once(procs, tmp_pat
     assert p.wait(timeout=60) == 128 + signal.SIGTERM, p.stderr()
 
 
+@E2E
 def test_launcher_killed_hard_agents_exit_by_themselves(procs, tmp_path):
     """SIGKILL leaves the launcher no chance to clean up: the agents see the world's liveliness
     token vanish and exit on their own."""

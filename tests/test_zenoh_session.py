@@ -1,4 +1,4 @@
-"""protocol/session.py: importing it changes nothing; opening a session sizes zenoh's runtime.
+"""deploy/shells/session.py: importing it changes nothing; opening a session sizes zenoh's runtime.
 
 Each check that imports zenoh runs in a fresh interpreter: zenoh reads ZENOH_RUNTIME once per
 process, and other tests in this process have opened sessions already.
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol import session as zs
+from dsa.shells import session as zs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +32,7 @@ def test_import_leaves_the_environment_unchanged() -> None:
     got = _python(
         "import json, os\n"
         "before = dict(os.environ)\n"
-        "import protocol.session\n"
+        "import dsa.shells.session\n"
         "print(json.dumps({'same': dict(os.environ) == before, 'runtime': os.environ.get('ZENOH_RUNTIME')}))\n")
     assert got == {"same": True, "runtime": None}
 
@@ -41,7 +41,7 @@ def test_import_leaves_the_environment_unchanged() -> None:
 def test_open_session_sets_the_runtime_unless_the_user_did(user_value: str | None) -> None:
     code = (
         "import json, os\n"
-        "from protocol import session as zs\n"
+        "from dsa.shells import session as zs\n"
         "s = zs.open_session(zs.router_settings([zs.endpoint(port=zs.free_port())]))\n"
         "try:\n"
         "    print(json.dumps({'runtime': os.environ.get('ZENOH_RUNTIME')}))\n"

@@ -19,8 +19,8 @@ import sys
 
 import pytest
 
-from deploy.certs import SwarmPKI
-from protocol import keys
+from dsa.certs import SwarmPKI
+from dsa.protocol import keys
 from tests.netns_helpers import hosts, in_ns
 from tests.zenoh_helpers import ROOT, comparable, dsa, endpoint, sim_json, wait_for
 
@@ -36,7 +36,7 @@ def _robot_links(sec: dict) -> dict[str, list[dict]]:
     return out
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 @pytest.mark.netns
 def test_tls_swarm_converges_across_hosts(procs, tmp_path):
     with hosts(2) as (world_ns, (h1, h2)):
@@ -45,10 +45,10 @@ def test_tls_swarm_converges_across_hosts(procs, tmp_path):
         pki.bundle(tmp_path / "h1", [0, 1])
         pki.bundle(tmp_path / "h2", [2, 3])
         listen = [a for h in (h1, h2) for a in ("--zenoh-listen", f"tls/{h.world_addr}:{PORT}")]
-        world = procs.start(in_ns(world_ns, "-m", "deploy.cli", "world", "--tls", str(tmp_path / "world"), *listen,
+        world = procs.start(in_ns(world_ns, "-m", "dsa.cli", "world", "--tls", str(tmp_path / "world"), *listen,
                                   "--json", "--require-all", *CONVERGING), tmp_path, "world")
         for h, ids, d in ((h1, "0-1", "h1"), (h2, "2-3", "h2")):
-            procs.start(in_ns(h.ns, "-m", "agent", "--ids", ids, "--tls", str(tmp_path / d),
+            procs.start(in_ns(h.ns, "-m", "dsa", "agent", "--ids", ids, "--tls", str(tmp_path / d),
                               "--connect", f"tls/{h.world_addr}:{PORT}", "-v"), tmp_path, f"agents-{d}")
         assert world.wait(timeout=400) == 0, world.stderr()
         procs.kill_all()
@@ -67,7 +67,7 @@ def test_tls_swarm_converges_across_hosts(procs, tmp_path):
     assert r["zenoh"]["garbage_dropped_by_world"] == {"cmd": 0, "other": 0}
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 @pytest.mark.netns
 def test_refusals_across_hosts_are_in_the_world_report(procs, tmp_path):
     """Host 1 runs the swarm's robots. Host 2 has robot 2's certificate (stolen), an expired
@@ -91,13 +91,13 @@ def test_refusals_across_hosts_are_in_the_world_report(procs, tmp_path):
         other.bundle(tmp_path / "foreign", [2])
         shutil.copy(pki.dir / "ca.pem", tmp_path / "foreign" / "ca.pem")
         ep1, ep2 = f"tls/{h1.world_addr}:{PORT}", f"tls/{h2.world_addr}:{PORT}"
-        world = procs.start(in_ns(world_ns, "-m", "deploy.cli", "world", "--tls", str(tmp_path / "world"),
+        world = procs.start(in_ns(world_ns, "-m", "dsa.cli", "world", "--tls", str(tmp_path / "world"),
                                   "--zenoh-listen", ep1, "--zenoh-listen", ep2, "--json", "--require-all",
                                   "--join-timeout", "600", *CONVERGING), tmp_path, "world")
         wait_for(lambda: "waiting for agents" in world.stderr(), 120, "the world to listen")
 
         def agent(h, ids, d, ep, *extra, name):
-            return procs.start(in_ns(h.ns, "-m", "agent", "--ids", ids, "--tls", str(tmp_path / d), "--connect", ep,
+            return procs.start(in_ns(h.ns, "-m", "dsa", "agent", "--ids", ids, "--tls", str(tmp_path / d), "--connect", ep,
                                      "-v", *extra), tmp_path, name)
 
         agent(h1, "0,2", "h1", ep1, name="robots-0-2")
@@ -168,15 +168,15 @@ def test_refusals_across_hosts_are_in_the_world_report(procs, tmp_path):
     assert legit == set(), sec["messages_refused"]  # the swarm's own robots were refused nothing
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 @pytest.mark.netns
 def test_world_warns_when_it_listens_beyond_loopback_without_tls(procs, tmp_path):
     with hosts(1) as (world_ns, (h1,)):
         quick = ["--robots", "1", "--duration", "0.1", "--join-timeout", "60", "--json"]
         for name, ep in (("open", f"tcp/{h1.world_addr}:{PORT}"), ("loopback", "tcp/127.0.0.1:7447")):
-            p = procs.start(in_ns(world_ns, "-m", "deploy.cli", "world", "--zenoh-listen", ep, *quick), tmp_path, name)
+            p = procs.start(in_ns(world_ns, "-m", "dsa.cli", "world", "--zenoh-listen", ep, *quick), tmp_path, name)
             # one robot joins, so that the run has a result (a run no robot joined exits 1 with no JSON)
-            a = procs.start(in_ns(world_ns, "-m", "agent", "--ids", "0", "--connect", ep), tmp_path, f"{name}-agent")
+            a = procs.start(in_ns(world_ns, "-m", "dsa", "agent", "--ids", "0", "--connect", ep), tmp_path, f"{name}-agent")
             assert p.wait(timeout=120) == 0, p.stderr()
             a.wait(timeout=60)
             sec = json.loads(p.stdout())["security"]
@@ -195,7 +195,7 @@ def pki(tmp_path):
     return SwarmPKI.init(tmp_path / "pki", range(3))
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 def test_dsa_run_over_tls_matches_dsa_sim(pki):
     args = ["--robots", "3", "--duration", "5", "--seed", "2"]
     r = json.loads(dsa("run", "--tls", str(pki.dir), "--json", *args).stdout)
@@ -213,13 +213,13 @@ def test_a_robot_certificate_cannot_pose_as_the_world(procs, pki, tmp_path):
     ep = endpoint().replace("tcp/", "tls/")
     rogue = procs.start(["-c", (
         "import sys, time\n"
-        "from protocol import session as zs\n"
+        "from dsa.shells import session as zs\n"
         f"t = zs.TLSSettings(ca={str(pki.dir / 'ca.pem')!r}, cert={str(pki.dir / 'robot-1.pem')!r}, "
         f"key={str(pki.dir / 'robot-1.key')!r})\n"
         f"with zs.opened(zs.SessionSettings(mode='router', listen=({ep!r},), tls=t)):\n"
         "    print('ready', flush=True); time.sleep(60)\n")], tmp_path, "rogue")
     wait_for(lambda: "ready" in rogue.stdout(), 60, "the rogue router")
-    agent = procs.start(["-m", "agent", "--id", "0", "--tls", str(pki.dir), "--connect", ep, "--config-timeout", "4"],
+    agent = procs.start(["-m", "dsa", "agent", "--id", "0", "--tls", str(pki.dir), "--connect", ep, "--config-timeout", "4"],
                         tmp_path, "agent")
     assert agent.wait(timeout=120) == 1
     assert "Unable to connect" in agent.stderr()
@@ -239,7 +239,7 @@ def test_a_robot_certificate_cannot_pose_as_the_world(procs, pki, tmp_path):
 ])
 def test_tls_settings_that_cannot_work_fail_at_start(pki, tmp_path, argv, message):
     argv = [a.format(pki=pki.dir, tmp=tmp_path) for a in argv]
-    p = subprocess.run([sys.executable, "-m", "deploy.cli", *argv], capture_output=True, text=True, timeout=120,
+    p = subprocess.run([sys.executable, "-m", "dsa.cli", *argv], capture_output=True, text=True, timeout=120,
                        cwd=ROOT, stdin=subprocess.DEVNULL, check=False)
     assert p.returncode == 2, (p.returncode, p.stderr)
     lines = p.stderr.strip().splitlines()

@@ -18,9 +18,9 @@ import json
 import sys
 import time
 
-from protocol import acl, framecodec, keys
-from protocol import session as zs
-from protocol.frames import Command, TickFrame
+from dsa.protocol import acl, framecodec, keys
+from dsa.protocol.frames import Command, TickFrame
+from dsa.shells import session as zs
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,7 +1,7 @@
 """Process helpers for the Zenoh tests: every child in its own process group, always killed.
 
 Everything binds 127.0.0.1 on a free port; multicast scouting is off in every config
-(protocol/session.py). Wall-clock bounds are generous: the test machine has 2 loaded cores.
+(deploy/shells/session.py). Wall-clock bounds are generous: the test machine has 2 loaded cores.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from protocol import session as zs
+from dsa.shells import session as zs
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -89,10 +89,10 @@ class Procs(list):
         return p
 
     def world(self, out_dir: Path, ep: str, *args: str, name: str = "world") -> Proc:
-        return self.start(["-m", "deploy.cli", "world", "--zenoh-listen", ep, "--json", *args], out_dir, name)
+        return self.start(["-m", "dsa.cli", "world", "--zenoh-listen", ep, "--json", *args], out_dir, name)
 
     def agent(self, out_dir: Path, ep: str, ids: str, *args: str) -> Proc:
-        return self.start(["-m", "agent", "--ids", ids, "--connect", ep, "-v", *args], out_dir, f"agent-{ids}")
+        return self.start(["-m", "dsa", "agent", "--ids", ids, "--connect", ep, "-v", *args], out_dir, f"agent-{ids}")
 
     def kill_all(self) -> None:
         for p in reversed(self):
@@ -102,7 +102,7 @@ class Procs(list):
 def dsa(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "dsa.cli", *args], capture_output=True, text=True,
                           timeout=timeout, check=True, cwd=ROOT, env=env)
 
 

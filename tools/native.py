@@ -33,26 +33,27 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 BUILD = ROOT / "build" / "native"
 
-from deploy.cli import compiled_firmware_modules
+from dsa.cli import compiled_firmware_modules
+from tools.typecheck import link_tree
 
 FIRMWARE_CORE: tuple[str, ...] = (
-    "agent.firmware",
-    "agent.factor_graph",
-    "agent.gaussian",
-    "agent.exchange",
-    "agent.behaviours",
-    "agent.draws",
-    "agent.knowledge",
-    "agent.robust",
-    "agent.adversaries",
+    "dsa.agent.firmware",
+    "dsa.agent.factor_graph",
+    "dsa.agent.gaussian",
+    "dsa.agent.exchange",
+    "dsa.agent.behaviours",
+    "dsa.agent.draws",
+    "dsa.agent.knowledge",
+    "dsa.agent.robust",
+    "dsa.agent.adversaries",
 )
 """The modules `Firmware.step` reaches, and the adversaries (an interpreted class cannot
 inherit from a compiled Firmware). protocol/ stays interpreted (its frames are msgspec
-Structs, which mypyc cannot compile as native classes), and so does agent/params.py:
+Structs, which mypyc cannot compile as native classes), and so does agent/firmware_params.py:
 FirmwareParams is read once per robot, not per tick, and its class attributes are the CLI's
 defaults, where a compiled class holds descriptors."""
 
-GROUP = "agent._native"
+GROUP = "dsa.agent._native"
 """mypyc's shared library for the group: agent/_native__mypyc.cpython-*.so."""
 
 MANIFEST = "agent/_native.json"
@@ -81,6 +82,11 @@ def _missing() -> str | None:
     return None
 
 
+def _source(module: str) -> Path:
+    """dsa.agent.x -> agent/x.py in this checkout."""
+    return ROOT / "agent" / (module.rpartition(".")[2] + ".py")
+
+
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -91,9 +97,16 @@ def build() -> int:
     from mypyc.build import mypycify
     from setuptools import Distribution
 
-    os.chdir(ROOT)  # module names come from the paths, and --inplace writes beside them
-    paths = [m.replace(".", "/") + ".py" for m in FIRMWARE_CORE]
+    # Module names come from the paths, and --inplace writes beside them: build in the namespace's
+    # link tree (tools/typecheck.py), whose dsa/agent is a link to agent/, so the modules are
+    # named dsa.agent.* and land in agent/.
     BUILD.mkdir(parents=True, exist_ok=True)
+    tree = BUILD / "tree"
+    shutil.rmtree(tree, ignore_errors=True)
+    tree.mkdir()
+    link_tree(tree)
+    os.chdir(tree)
+    paths = [m.replace(".", "/") + ".py" for m in FIRMWARE_CORE]
     exts = mypycify(["--config-file", str(ROOT / "pyproject.toml"), "--no-warn-unused-configs", *paths],
                     opt_level="3", target_dir=str(BUILD / "c"), group_name=GROUP)
     # A bare Distribution, not setup(): setup() would read this project's pyproject.toml.
@@ -102,7 +115,7 @@ def build() -> int:
     cmd.inplace = True
     cmd.build_temp = str(BUILD / "temp")
     dist.run_command("build_ext")
-    manifest = {m: _sha(ROOT / p) for m, p in zip(FIRMWARE_CORE, paths, strict=True)}
+    manifest = {m: _sha(_source(m)) for m in FIRMWARE_CORE}
     tmp = ROOT / (MANIFEST + ".tmp")
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
     tmp.replace(ROOT / MANIFEST)
@@ -131,7 +144,7 @@ def status() -> dict[str, str]:
     compiled = set(compiled_firmware_modules(ROOT / "agent"))  # what `dsa` warns about
     out = {}
     for mod in FIRMWARE_CORE:
-        src = ROOT / (mod.replace(".", "/") + ".py")
+        src = _source(mod)
         if src.stem not in compiled:
             out[mod] = "interpreted"
         elif built.get(mod) == _sha(src):

@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from deploy.experiments.sweep import CACHE_VERSION, spec_key
+from dsa.experiments.sweep import CACHE_VERSION, spec_key
 
 
 def main(argv: list[str] | None = None) -> int:

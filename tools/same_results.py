@@ -57,10 +57,11 @@ FILES = ("graph.json", "timeseries.csv", "robots.csv")
 def _run(tree: Path, name: str, out: Path) -> None:
     """One scenario in `tree`, outputs in `out` (summary.json plus the files of FILES)."""
     out.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-c", "import sys; from deploy.cli import main; sys.exit(main(sys.argv[1:]))",
+    path, entry = _layout(tree)
+    cmd = [sys.executable, "-c", f"import sys; from {entry} import main; sys.exit(main(sys.argv[1:]))",
            "sim", *SCENARIOS[name], "--json", "--out", str(out / "run"), "--export-graph", str(out / "graph.json"),
            "--viewer", "none", "--no-rrd", "--no-progress"]
-    env = {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
+    env = {**os.environ, "PYTHONPATH": str(path), "PYTHONHASHSEED": "0"}
     p = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, check=False)
     if p.returncode:
         raise SystemExit(f"{name} failed in {tree} (exit {p.returncode}): {p.stderr.strip().splitlines()[-1:]}")
@@ -75,6 +76,27 @@ def _run(tree: Path, name: str, out: Path) -> None:
     for f in ("timeseries.csv", "robots.csv"):
         shutil.move(out / "run" / f, out / f)
     shutil.rmtree(out / "run")
+
+
+def _layout(tree: Path) -> tuple[Path, str]:
+    """(the PYTHONPATH entry, the CLI's module) that run `tree`'s own code.
+
+    This checkout runs as installed (`pip install -e .`: the `dsa` namespace). A revision from
+    before the one namespace (docs/decisions.md#d89) imports its folders by their bare
+    names from the tree itself. A reference revision that has the namespace is laid out as the
+    wheel would be (deploy/ as dsa/, the three cores inside it) in the exported copy, so that it
+    does not import this checkout's installed code instead of its own.
+    """
+    if tree == ROOT:
+        return ROOT, "dsa.cli"
+    if '"dsa" = "deploy"' not in (tree / "pyproject.toml").read_text():
+        return tree, "deploy.cli"
+    ns = tree / "_namespace"
+    if not ns.exists():
+        shutil.copytree(tree / "deploy", ns / "dsa")
+        for core in ("agent", "world", "protocol"):
+            shutil.copytree(tree / core, ns / "dsa" / core)
+    return ns, "dsa.cli"
 
 
 def _export(rev: str, dest: Path) -> str:

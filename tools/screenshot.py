@@ -110,7 +110,7 @@ class _WebSocket:
 
 def start_sim(args: argparse.Namespace) -> tuple[subprocess.Popen, str]:
     """`dsa sim --viewer web` in the background; returns it and the web viewer URL."""
-    cmd = [sys.executable, "-m", "deploy.cli", "sim", "--viewer", "web", "--no-progress",
+    cmd = [sys.executable, "-m", "dsa.cli", "sim", "--viewer", "web", "--no-progress",
            "--duration", str(args.duration), "--seed", str(args.seed), "--robots", str(args.robots),
            "--scenario", args.scenario, "--linger", str(args.wait + 120)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

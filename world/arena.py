@@ -2,17 +2,17 @@
 
 Rules:
 1. pymunk is stepped single-threaded, once per tick, with fixed dt: bit-identical for the
-   same inputs (DESIGN.md section 8). All per-robot state goes through the batch API and
+   same inputs (docs/design.md section 8). All per-robot state goes through the batch API and
    numpy arrays in robot-id order; there is no per-body Python loop on the hot path.
-2. Top-down friction (DESIGN.md section 8): each robot has a PivotJoint and a GearJoint to
+2. Top-down friction (docs/design.md section 8): each robot has a PivotJoint and a GearJoint to
    the static body with max_bias 0 and max_force at the friction limit (mu m g, and
    mu m g r for spin). The drive is a proportional velocity controller with a feed-forward
    term equal to the friction limit along the commanded direction, so a robot settles at
    exactly the commanded velocity, and stops (friction plus controller) when commanded 0.
 3. Carriers are NOT pymunk bodies: they are sensor-only axis-aligned squares kept in numpy,
-   moved kinematically by the carrier model of DESIGN.md section 3. Robots pass through them.
+   moved kinematically by the carrier model of docs/design.md section 3. Robots pass through them.
 4. World coordinates: the arena is the square [-arena/2, arena/2]^2, y up.
-5. What the senses read (DESIGN.md section 3, paper Table 1): `vel_sensed` is the velocity
+5. What the senses read (docs/design.md section 3, paper Table 1): `vel_sensed` is the velocity
    that moved each robot over the last step. pymunk integrates positions before velocities,
    so the velocity it holds after a step is the one that will move the robot in the *next*
    step (one tick ahead of the motion); the velocity held before the step is the one that
@@ -28,8 +28,8 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-from protocol.errors import SettingsError
-from world.params import GRAVITY, WorldParams
+from dsa.protocol.errors import SettingsError
+from dsa.world.world_params import GRAVITY, WorldParams
 
 _PLACE_BATCH = 64
 _PLACE_BATCHES_PER_ROBOT = 200
@@ -392,7 +392,7 @@ class Arena:
 
 
 class Carriers:
-    """Sensor-only square carriers and their motion model (DESIGN.md section 3).
+    """Sensor-only square carriers and their motion model (docs/design.md section 3).
 
     With aggregate mean speed v_agg and n carriers, one randomly picked carrier at a time moves
     in a straight line to a target carrier_move_distance away in a random direction (kept

@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from protocol.errors import SettingsError
-from protocol.frames import Command, ObjectKind, Sighting, TickFrame
-from world.arena import Arena, Carriers
-from world.metrics import Metrics
-from world.params import WorldParams
-from world.radio import make_radio
-from world.sensors import Sensors
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.frames import Command, ObjectKind, Sighting, TickFrame
+from dsa.world.arena import Arena, Carriers
+from dsa.world.metrics import Metrics
+from dsa.world.radio import make_radio
+from dsa.world.sensors import Sensors
+from dsa.world.world_params import WorldParams
 
 _ROBOT = ObjectKind.ROBOT
 _CARRIER = ObjectKind.CARRIER

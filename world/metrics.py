@@ -1,4 +1,4 @@
-"""Metrics from ground truth and telemetry (DESIGN.md section 5). World side only.
+"""Metrics from ground truth and telemetry (docs/design.md section 5). World side only.
 
 Definitions:
 - origin of robot i's frame in world coordinates: o_i = GT_i - p_robot_i (p_robot from the
@@ -29,7 +29,7 @@ Definitions:
   flag (when the applications are in force for the whole swarm); None if never.
 - s_error_mean: the mean of the s_error samples from the warm-up end on, the later of t_conv
   and t_all_converged: before that the frame, and the knowledge gathered in it, means nothing
-  shared (docs/decisions.md, "Logistics metrics"). None if either never happens;
+  shared (docs/decisions.md#d26). None if either never happens;
   s_error_mean_all is the mean over the whole run.
 - adversaries (when WorldParams.adversaries is set): the same r_error, t_conv and t_settle
   over the honest robots only (every tick), and their mean origin at the end, under
@@ -61,193 +61,62 @@ The metrics_hz rows (timeseries and robots) are kept in memory, about (20 + 7 * 
 bytes per sample, unless they are streamed to sinks (``stream``: `--out` does), in which
 case nothing per sample is kept but the timeseries of a shape run (shape formation needs it).
 
+Where each part lives: the formulas on a series (r_error_of, t_conv_of, t_settle_of, the beta
+check) in world/convergence.py, the shape scores in world/shape_metrics.py, the columns and
+CSV writing in world/metrics_rows.py; this module accumulates them over a run (Metrics) and
+re-exports the names callers import from here.
+
 Rule: cheap per tick. One numpy pass per tick for r_error; everything else at metrics_hz.
 """
 
 from __future__ import annotations
 
-import csv
 import math
 from array import array
-from collections.abc import Iterable, Mapping
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from protocol import shapes as _shapes
-from protocol.frames import Telemetry
-from world.params import WorldParams
-from world.radio import TYPE_NAMES, Radio
+from dsa.protocol.frames import Telemetry
+from dsa.world.convergence import (
+    MIN_ROBOTS_FOR_R_ERROR,
+    Convergence,
+    proxy_after_conv_fraction,
+    r_error_of,
+    t_conv_of,
+    t_settle_of,
+)
+from dsa.world.metrics_rows import ROBOT_COLUMNS, TIMESERIES_COLUMNS, RowSink, write_csv
+from dsa.world.radio import TYPE_NAMES, Radio
+from dsa.world.shape_metrics import (
+    SHAPE_GRID,
+    SHAPE_SIGNIFICANCE,
+    SHAPE_STEADY_SHARE,
+    ShapeScore,
+    shape_formation_of,
+)
+from dsa.world.world_params import WorldParams
 
 _sum = np.add.reduce
 
-TIMESERIES_COLUMNS: tuple[str, ...] = (
-    "t", "r_error", "converged_fraction", "bandwidth", *(f"bandwidth_{n}" for n in TYPE_NAMES),
-    "flops", "damping_ops", "s_error", "s_coverage", "n_alive",
-    "shape_index", "in_shape_fraction", "shape_believed_fraction", "shape_random_fraction",
-)
-"""Columns of World.timeseries(): bandwidth* in bytes/s/robot so far, flops and damping_ops
-in ops/s/robot so far, s_error [m] (NaN without carrier estimates), s_coverage in 0..1;
-shape_index (position in the schedule of the shape in force) and the three shape fractions
-in 0..1 (all NaN without a shape schedule)."""
-
-SHAPE_GRID = 80
-"""Grid points per side for the random-placement level (cell 0.09 m in a 7.5 m arena)."""
-SHAPE_STEADY_SHARE = 0.25
-"""The steady level of a shape is the mean in-shape fraction over this last share of it."""
-SHAPE_SIGNIFICANCE = 3.0
-"""A shape counts as formed only if its steady level beats random by this many binomial sd."""
-
-ROBOT_COLUMNS: tuple[str, ...] = ("t", "id", "gt_x", "gt_y", "est_x", "est_y", "converged")
-"""Columns of World.robot_rows(): est is the robot's p_robot in its own swarm frame (NaN
-before its first telemetry), converged is 0/1."""
-
-
-class RowSink(Protocol):
-    """Where streamed metrics rows go (world/rowstream.py's CsvStream)."""
-
-    def write(self, rows: np.ndarray) -> None:
-        """Rows (k, columns) in the column order of the stream."""
-
-
-MIN_ROBOTS_FOR_R_ERROR = 2
-"""r_error needs a shared frame: at least two robots in it."""
-
-
-def r_error_of(gt: np.ndarray, p_robot: np.ndarray) -> float:
-    """mean_i |o_i - mean_j o_j| with o = gt - p_robot; rows are robots. NaN for fewer than two."""
-    if len(gt) < MIN_ROBOTS_FOR_R_ERROR:
-        return math.nan
-    o = gt - p_robot
-    d = o - o.mean(axis=0)
-    return float(np.sqrt((d * d).sum(axis=1)).mean())
-
-
-def t_conv_of(r_error: Iterable[float], dt: float, threshold: float, ticks: int) -> float | None:
-    """Time of the tick on which r_error has been below threshold on `ticks` ticks in total."""
-    count = 0
-    for k, r in enumerate(r_error):
-        if r < threshold:
-            count += 1
-            if count >= ticks:
-                return k * dt
-    return None
-
-
-def t_settle_of(r_error: Iterable[float], dt: float, threshold: float, seconds: float) -> float | None:
-    """Start of the first run of consecutive below-threshold ticks lasting `seconds`."""
-    need = max(1, round(seconds / dt))
-    start, run = 0, 0
-    for k, r in enumerate(r_error):
-        if r < threshold:
-            if run == 0:
-                start = k
-            run += 1
-            if run >= need:
-                return start * dt
-        else:
-            run = 0
-    return None
-
-
-def proxy_after_conv_fraction(t_met_half: Iterable[float | None], beta: float, t_conv: float | None) -> float | None:
-    """Fraction of robots with beta * t_met_half > t_conv (never met half: counts as exceeding)."""
-    vals = list(t_met_half)
-    if t_conv is None or not vals:
-        return None
-    ok = sum(1 for t in vals if t is None or beta * t > t_conv)
-    return ok / len(vals)
-
-
-class ShapeScore:
-    """The shape in force and its three fractions, from ground truth and p_robot (see top)."""
-
-    def __init__(self, p: WorldParams) -> None:
-        self.schedule = p.shapes
-        self.interval = p.shape_interval
-        self.fns = [_shapes.shape_function(n, dict(kv)) for n, kv in p.shapes]
-        b = 0.5 * p.arena - p.robot_radius  # robot centres stay within [-b, b]^2
-        g = (np.arange(SHAPE_GRID) + 0.5) / SHAPE_GRID * 2.0 * b - b
-        gx, gy = np.meshgrid(g, g)
-        self.gx, self.gy = gx.ravel(), gy.ravel()
-
-    def index(self, t: float) -> int:
-        return _shapes.shape_at(self.schedule, self.interval, t)
-
-    def sample(self, t: float, gt: np.ndarray, p_robot: np.ndarray) -> tuple[int, float, float, float]:
-        """(shape index, in-shape, believed, random) for robots gt (n, 2) with estimates p_robot."""
-        k = self.index(t)
-        fn = self.fns[k]
-        ok = np.isfinite(p_robot).all(axis=1)
-        if not ok.any():
-            return k, math.nan, math.nan, math.nan
-        gt, p_robot = gt[ok], p_robot[ok]
-        origin = (gt - p_robot).mean(axis=0)  # the swarm's mean origin in world coordinates
-        q = gt - origin
-        inside = float(np.count_nonzero(fn(q[:, 0], q[:, 1]))) / len(q)
-        believed = float(np.count_nonzero(fn(p_robot[:, 0], p_robot[:, 1]))) / len(q)
-        rand = float(np.count_nonzero(fn(self.gx - origin[0], self.gy - origin[1]))) / len(self.gx)
-        return k, inside, believed, rand
-
-
-def shape_formation_of(ts: Mapping[str, np.ndarray], schedule, interval: float, level: float,
-                       t_all_converged: float | None, t_end: float) -> list[dict[str, Any]]:
-    """Per shape occurrence in [0, t_end): when it formed (see the module docstring).
-
-    ts needs the columns t, shape_index, in_shape_fraction, shape_random_fraction, n_alive.
-    """
-    t = np.asarray(ts["t"])
-    frac = np.asarray(ts["in_shape_fraction"])
-    rand = np.asarray(ts["shape_random_fraction"])
-    n_alive = np.asarray(ts["n_alive"])
-    out: list[dict[str, Any]] = []
-    k = 0
-    while k * interval < t_end:
-        start, end = k * interval, min((k + 1) * interval, t_end)
-        name = schedule[k % len(schedule)][0]
-        rec: dict[str, Any] = {"occurrence": k, "name": name, "t_start_s": start, "t_end_s": end,
-                               "complete": end >= (k + 1) * interval - 1e-9, "t_from_s": None,
-                               "t_form_s": None, "fraction_random": None, "fraction_steady": None,
-                               "fraction_final": None, "threshold": None}
-        out.append(rec)
-        k += 1
-        m = (t >= start) & (t < end) & np.isfinite(frac)
-        if m.any():
-            rec["fraction_final"] = float(frac[m][-1])
-        if t_all_converged is None or t_all_converged >= end:
-            continue
-        t_from = max(start, t_all_converged)
-        rec["t_from_s"] = t_from
-        w = m & (t >= t_from)
-        if not w.any():
-            continue
-        tw, fw, rw = t[w], frac[w], rand[w]
-        f_rand = float(np.mean(rw))
-        last = tw >= end - SHAPE_STEADY_SHARE * (end - t_from)
-        last[-1] = True  # a window shorter than one sample still has its last sample
-        steady = float(np.mean(fw[last]))
-        n = float(np.mean(n_alive[w]))
-        rec["fraction_random"] = f_rand
-        rec["fraction_steady"] = steady
-        sd = math.sqrt(max(f_rand * (1.0 - f_rand), 0.0) / max(n, 1.0))
-        if steady - f_rand <= SHAPE_SIGNIFICANCE * sd:
-            continue  # no shape to speak of
-        thr = f_rand + level * (steady - f_rand)
-        rec["threshold"] = thr
-        hit = np.flatnonzero(fw >= thr)
-        if len(hit):
-            rec["t_form_s"] = float(tw[hit[0]] - t_from)
-    return out
-
-
-def write_csv(path: str, columns: Mapping[str, np.ndarray | list]) -> None:
-    """Write columnar data (as returned by World.timeseries / robot_rows) to a CSV file."""
-    names = list(columns)
-    cols = [np.asarray(columns[n]).tolist() for n in names]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(names)
-        w.writerows(zip(*cols))
+__all__ = [
+    "MIN_ROBOTS_FOR_R_ERROR",
+    "ROBOT_COLUMNS",
+    "SHAPE_GRID",
+    "SHAPE_SIGNIFICANCE",
+    "SHAPE_STEADY_SHARE",
+    "TIMESERIES_COLUMNS",
+    "Convergence",
+    "Metrics",
+    "RowSink",
+    "ShapeScore",
+    "proxy_after_conv_fraction",
+    "r_error_of",
+    "shape_formation_of",
+    "t_conv_of",
+    "t_settle_of",
+    "write_csv",
+]
 
 
 class Metrics:
@@ -304,7 +173,7 @@ class Metrics:
         if p.adversaries:
             self._honest = np.ones(n, dtype=bool)
             self._honest[[i for i, _ in p.adversaries]] = False
-            self.honest = _Convergence(self.threshold, p.conv_ticks, self._settle_ticks, self.hz)
+            self.honest = Convergence(self.threshold, p.conv_ticks, self._settle_ticks, self.hz)
         self.named_first: dict[int, dict[int, float]] = {}
         """robot -> peer -> time it first named the peer [s] (Telemetry.suspicion >= 1)."""
 
@@ -589,35 +458,6 @@ class Metrics:
                 self.timeseries(), p.shapes, p.shape_interval, p.shape_form_level, self.t_all_converged,
                 elapsed)} if self.shape is not None else {}),
         }
-
-
-class _Convergence:
-    """t_conv and t_settle of one r_error series, fed tick by tick (the honest robots')."""
-
-    def __init__(self, threshold: float, conv_ticks: int, settle_ticks: int, hz: float) -> None:
-        self.threshold, self.conv_ticks, self.settle_ticks, self.hz = threshold, conv_ticks, settle_ticks, hz
-        self.t_conv: float | None = None
-        self.t_settle: float | None = None
-        self.n = self._below = self._run = self._run_start = 0
-        self.last = self.min = math.inf
-
-    def add(self, tick: int, r: float) -> None:
-        if not math.isfinite(r):
-            r = math.inf
-        self.n += 1
-        self.last = r
-        self.min = min(self.min, r)
-        if r < self.threshold:
-            self._below += 1
-            if self.t_conv is None and self._below >= self.conv_ticks:
-                self.t_conv = tick / self.hz
-            if self._run == 0:
-                self._run_start = tick
-            self._run += 1
-            if self.t_settle is None and self._run >= self.settle_ticks:
-                self.t_settle = self._run_start / self.hz
-        else:
-            self._run = 0
 
 
 def _f(x: float) -> float | None:

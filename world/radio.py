@@ -1,5 +1,5 @@
 """The ether: range-gated, counted delivery of radio packets; the paper's perfect radio, or a
-radio that drops, delays, duplicates and caps (RadioParams, world/params.py).
+radio that drops, delays, duplicates and caps (RadioParams, world/world_params.py).
 
 Rules (the perfect radio, `Radio`; `ModelRadio` keeps 2-5 and changes 1 as its rule 6 says):
 1. A packet in robot i's Command.tx at tick k is delivered in the TickFrame of tick k+1 to
@@ -31,11 +31,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.errors import SettingsError
-from protocol.frames import Packet
-from protocol.wire import HEADER_SIZE, MessageType, ProtocolError, peek_type
-from world.neighbours import Links
-from world.params import RadioParams, WorldParams
+from dsa.protocol.errors import SettingsError
+from dsa.protocol.frames import Packet
+from dsa.protocol.wire import HEADER_SIZE, MessageType, ProtocolError, peek_type
+from dsa.world.neighbours import Links
+from dsa.world.world_params import RadioParams, WorldParams
 
 TYPE_NAMES: tuple[str, ...] = ("gbp_request", "gbp_response", "knowledge_request", "knowledge_response", "malformed")
 """Accounting columns; index = MessageType value - 1, malformed last."""

@@ -1,4 +1,4 @@
-"""Scenarios, registered by name (STYLE.md 4): a world setup plus the behaviour it is run with.
+"""Scenarios, registered by name (CONTRIBUTING.md section 4.4): a world setup plus the behaviour it is run with.
 
 Rule: an unknown name is a one-line SettingsError listing the known ones. A scenario only
 sets world defaults; explicit settings passed to `Scenario.params` win.
@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
-from protocol import paper
-from protocol.errors import SettingsError
-from world.params import WorldParams
+from dsa.protocol import paper
+from dsa.protocol.errors import SettingsError
+from dsa.world.world_params import WorldParams
 
 
 @dataclass(frozen=True)

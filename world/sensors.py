@@ -1,6 +1,6 @@
 """Sensor models: noisy own velocity and noisy relative positions of robots and carriers.
 
-Rules (DESIGN.md section 3, paper Table 2):
+Rules (docs/design.md section 3, paper Table 2):
 1. v_sense = v_gt * N(1, sigma_velocity^2), the factor drawn independently per component
    (x and y) and per robot, every tick. So the odometry error grows with distance travelled
    (sigma_velocity per metre) and a robot at rest senses exactly zero velocity.
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from world.neighbours import DENSE_MAX, Links, neighbours, prepare, robot_links
-from world.params import WorldParams
+from dsa.world.neighbours import DENSE_MAX, Links, neighbours, prepare, robot_links
+from dsa.world.world_params import WorldParams
 
 __all__ = ("DENSE_MAX", "Links", "NormalPool", "SenseResult", "Sensors", "carrier_distance", "robot_links")
 

@@ -1,15 +1,15 @@
 """`dsa bench apps`: the paper's two applications over seeds (in-process, parallel, cached).
 
 Shapes (paper: "150 robots, 7.5 m arena, each shape forms in about 40 s"): DSA-SF with the
-default schedule, one shape every --shape-interval seconds on the shared clock; for every
-shape occurrence that starts after the whole swarm reports `converged` and runs its full
-interval, the world's time to form it (the rise time of the true in-shape fraction from the
-random-placement level to 80 % of the way to its steady level; docs/decisions.md, "Shape
-metrics"). Logistics (paper: "s_error about 0.04 m with static carriers; DSA-KE beats DSA-RW,
-by 38 % at 10 carriers and 0.01 m/s"): 10 robots in the 5 m arena with 10 carriers, DSA-RW
-and DSA-KE at v_agg 0 and 0.01 m/s; s_error is the mean after the warm-up (the later of
-t_conv and every robot converged). Same seed = same placement and the same carrier moves for
-rw and ke, so the ke/rw ratio is also taken per seed. Prints medians and [p25, p75].
+default schedule, one shape every --shape-interval seconds on the shared clock; for every shape
+occurrence that starts after the whole swarm reports `converged` and runs its full interval,
+the world's time to form it (the rise time of the true in-shape fraction from the random-
+placement level to 80 % of the way to its steady level; docs/decisions.md#d25). Logistics
+(paper: "s_error about 0.04 m with static carriers; DSA-KE beats DSA-RW, by 38 % at 10 carriers
+and 0.01 m/s"): 10 robots in the 5 m arena with 10 carriers, DSA-RW and DSA-KE at v_agg 0 and
+0.01 m/s; s_error is the mean after the warm-up (the later of t_conv and every robot
+converged). Same seed = same placement and the same carrier moves for rw and ke, so the ke/rw
+ratio is also taken per seed. Prints medians and [p25, p75].
 
 Cost (in-process runner, one core per run). 150 robots converge slowly: in a 7.5 m arena
 r_error falls below 0.1 m only after about 240 s and the robots' proxy flags (3 x t_met_half,
@@ -25,15 +25,15 @@ seeds x 1500 s (the runs of `dsa experiment shapes --preset full`, shared throug
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 from typing import Any
 
-from deploy.experiments import figures as experiments
-from deploy.experiments.sweep import median_spread, results_only, run_sweep
-from protocol import shapes as shape_lib
-from protocol.errors import SettingsError
+from dsa.bench import Flags
+from dsa.experiments import shapes as shape_experiment
+from dsa.experiments.sweep import median_spread, results_only, run_sweep
+from dsa.protocol import shapes as shape_lib
+from dsa.protocol.errors import SettingsError
 
 PRESETS: dict[str, dict[str, Any]] = {
     # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
@@ -44,30 +44,10 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--quick", action="store_true", help="the quick preset (see the module doc)")
-    p.add_argument("--parts", default="shapes,logistics", help="comma list of: shapes, logistics")
-    p.add_argument("--seeds", type=int, default=None, help="seeds for both parts (default: the preset's)")
-    p.add_argument("--shape-seeds", type=int, default=None, help="seeds of the shapes part (default: --seeds)")
-    p.add_argument("--logistics-seeds", type=int, default=None, help="seeds of the logistics part (default: --seeds)")
-    p.add_argument("--shapes", default=None, help="shape schedule (default: the preset's)")
-    p.add_argument("--shape-interval", type=float, default=60.0, help="seconds each shape is held")
-    p.add_argument("--shape-duration", type=float, default=None, help="simulated seconds per shapes run")
-    p.add_argument("--shape-robots", type=int, default=150, help="robots per shapes run")
-    p.add_argument("--shape-arena", type=float, default=7.5, help="arena side of the shapes runs [m]")
-    p.add_argument("--logistics-duration", type=float, default=None, help="simulated seconds per logistics run")
-    p.add_argument("--carriers", type=int, default=10, help="carriers per logistics run")
-    p.add_argument("--v-agg", default="0,0.01", help="comma list of aggregate carrier speeds [m/s]")
-    p.add_argument("--workers", type=int, default=2, help="parallel runs (this machine: 2 at most)")
-    p.add_argument("--cache", default="runs/cache",
-                   help="sweep cache directory, shared with `dsa experiment` (a rerun resumes)")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-
-
 _stats = median_spread  # median and 25-75 % spread
 
 
-def _cfg(args: argparse.Namespace) -> dict:
+def _cfg(args: Flags) -> dict:
     c = dict(PRESETS["quick" if args.quick else "full"])
     for k in ("shapes", "shape_duration", "logistics_duration"):
         if getattr(args, k) is not None:
@@ -80,15 +60,15 @@ def _cfg(args: argparse.Namespace) -> dict:
     return c
 
 
-def shape_specs(c: dict, args: argparse.Namespace) -> list[dict]:
+def shape_specs(c: dict, args: Flags) -> list[dict]:
     """The same runs as `dsa experiment shapes` for the same settings: one cache serves both."""
     grid = {"robots": args.shape_robots, "arena": args.shape_arena, "shapes": c["shapes"].split(","),
             "shape_interval": args.shape_interval, "duration": c["shape_duration"], "rows_every_s": 1.0,
             "seeds": c["shape_seeds"]}
-    return experiments.shape_specs(grid)
+    return shape_experiment.shape_specs(grid)
 
 
-def logistics_specs(c: dict, args: argparse.Namespace, speeds: list[float]) -> list[dict]:
+def logistics_specs(c: dict, args: Flags, speeds: list[float]) -> list[dict]:
     return [{"scenario": "logistics", "seed": s, "duration": c["logistics_duration"], "behaviour": b,
              "carriers": args.carriers, "v_agg": v}
             for v in speeds for b in ("rw", "ke") for s in range(1, c["logistics_seeds"] + 1)]
@@ -144,7 +124,7 @@ def _fmt(s: dict, unit: str = "", digits: int = 3) -> str:
     return f"{s['median']:.{digits}f}{unit} [{s['p25']:.{digits}f}, {s['p75']:.{digits}f}] (n={s['n']})"
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Flags) -> int:
     parts = [x.strip() for x in args.parts.split(",") if x.strip()]
     for x in parts:
         if x not in ("shapes", "logistics"):
@@ -180,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _print(out: dict, args: argparse.Namespace) -> None:
+def _print(out: dict, args: Flags) -> None:
     st = out["settings"]
     print("median [p25, p75] (n) over seeds")
     if "shapes" in out:

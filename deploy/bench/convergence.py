@@ -18,7 +18,6 @@ plus the schedule variants (comms_dwell 1 s, eager) and the authors' physics.
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -26,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from deploy.experiments.sweep import median_spread, results_only, run_sweep
+from dsa.bench import Flags
+from dsa.experiments.sweep import median_spread, results_only, run_sweep
 
 EARLIER: dict[str, Any] = {"first_message": "fired", "standin": 0.3, "velocity_sensor": "post_step",
                            "rw_collision": "reflect"}
@@ -57,11 +57,9 @@ DEFAULT_VARIANTS = ("defaults", "earlier", "earlier+first_message", "earlier-sta
 
 def _defaults() -> dict[str, Any]:
     """The CLI defaults of every setting a variant may name (make_settings' keywords)."""
-    from deploy.settings import add_run_arguments
+    from dsa.settings import setting_defaults
 
-    p = argparse.ArgumentParser()
-    add_run_arguments(p, duration=300.0)
-    return vars(p.parse_args([]))
+    return setting_defaults(duration=300.0)
 
 
 def variant_spec(variant: Mapping[str, Any], defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -70,26 +68,9 @@ def variant_spec(variant: Mapping[str, Any], defaults: Mapping[str, Any] | None 
     d = _defaults() if defaults is None else defaults
     unknown = sorted(set(variant) - set(d))
     if unknown:
-        from protocol.errors import SettingsError
+        from dsa.protocol.errors import SettingsError
         raise SettingsError(f"unknown setting(s) {', '.join(unknown)} in a variant")
     return {k: v for k, v in variant.items() if d[k] != v}
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seeds", type=int, default=40, help="seeds 1..N per variant (default 40)")
-    p.add_argument("--duration", type=float, default=300.0, help="simulated seconds per run")
-    p.add_argument("--robots", type=int, default=10, help="robots per run")
-    p.add_argument("--arena", type=float, default=5.0, help="arena side [m]")
-    p.add_argument("--t-message", type=float, default=0.1, help="GBP update and exchange period [s]")
-    p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
-                   help=f"comma list of: {', '.join(VARIANTS)} (default: {','.join(DEFAULT_VARIANTS)})")
-    p.add_argument("--against", default="defaults", help="reference variant of the differences")
-    p.add_argument("--stop", choices=("conv",), default=None,
-                   help="end each run at the first whole second after t_conv (cheaper; bandwidth and "
-                   "flops are then rates up to t_conv, not over --duration)")
-    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: one per core)")
-    p.add_argument("--cache", default=None, help="sweep cache directory (default: a temporary one)")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
 
 FIGURES = (
@@ -166,9 +147,9 @@ def _finite(v: Any) -> float | None:
     return v if np.isfinite(v) else None
 
 
-def run(args: argparse.Namespace) -> int:
-    from protocol.errors import SettingsError
-    from world.server_settings import check_duration
+def run(args: Flags) -> int:
+    from dsa.protocol.errors import SettingsError
+    from dsa.shells.server_settings import check_duration
 
     check_duration(args.duration)
     if not 1 <= args.seeds <= 10_000:

@@ -9,22 +9,16 @@ the timestep-boundary ticks that create a variable.
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 import time
 
-from agent.firmware import Firmware
-from agent.params import FirmwareParams
-from deploy.runners.loopback import HZ, Loopback
-from protocol.frames import Command, TickFrame
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds to time after warm-up")
-    p.add_argument("--warmup", type=float, default=10.0, help="simulated seconds before timing (fills the window)")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.bench import Flags
+from dsa.protocol.frames import Command, TickFrame
+from dsa.runners.loopback import HZ, Loopback
 
 
 class _Timed:
@@ -44,12 +38,12 @@ class _Timed:
         return cmd
 
 
-def run(args: argparse.Namespace) -> int:
-    from world.server_settings import check_duration
+def run(args: Flags) -> int:
+    from dsa.shells.server_settings import check_duration
 
     check_duration(args.seconds, "--seconds")
     if not (0 <= args.warmup <= 3600):
-        from protocol.errors import SettingsError
+        from dsa.protocol.errors import SettingsError
         raise SettingsError(f"--warmup must be between 0 and 3600 s, not {args.warmup}")
     pos = {0: (0.0, 0.0), 1: (0.35, 0.0), 2: (0.0, 0.35), 3: (-0.3, -0.2)}
     sees = {i: tuple(j for j in pos if j != i) for i in pos}

@@ -6,11 +6,11 @@ code costs, and the rest is Zenoh's Python binding and the OS. A "world" (the Ze
 in this process) publishes one payload per robot per tick, the way `dsa run` publishes tick
 frames, and waits until every "agent" (one client process each, or K robots per process)
 has answered, exactly the lockstep handshake, with the same session settings
-(protocol/session.py: loopback, multicast scouting off, direct callbacks, express puts).
+(deploy/shells/session.py: loopback, multicast scouting off, direct callbacks, express puts).
 Payloads are opaque bytes of the size of our tick frame and command (~130 and ~80 bytes).
 
-    python -m deploy.bench.floor                # 10 agent processes, 3000 ticks
-    python -m deploy.bench.floor --agents 10 --per-process 10 --batch
+    python -m dsa.bench.floor                # 10 agent processes, 3000 ticks
+    python -m dsa.bench.floor --agents 10 --per-process 10 --batch
 
 `dsa bench scale` runs it beside every case (the "floor" columns).
 
@@ -20,7 +20,6 @@ for the world and for the agents (their own rusage, reported back at the end).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import resource
@@ -31,7 +30,7 @@ import threading
 import time
 from typing import TypedDict
 
-from protocol import session as zs
+from dsa.shells import session as zs
 
 PHYSICS_HZ = 60
 TICK_BYTES = 130
@@ -132,7 +131,7 @@ def floor(n: int, per: int = 1, ticks: int = 3000, broadcast: bool = False, batc
     if broadcast:
         pubs.append(session.declare_publisher(f"{PREFIX}/ping/all", express=True,
                                               congestion_control=zs.CongestionControl.BLOCK))
-    procs = [subprocess.Popen([sys.executable, "-m", "deploy.bench.floor", "--echo", str(first),
+    procs = [subprocess.Popen([sys.executable, "-m", "dsa.bench.floor", "--echo", str(first),
                                "--count", str(min(per, n - first)), "--connect", connect]
                               + (["--broadcast"] if broadcast else []) + (["--batch"] if batch else []))
              for first in range(0, n, per)]
@@ -190,20 +189,10 @@ def floor(n: int, per: int = 1, ticks: int = 3000, broadcast: bool = False, batc
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--agents", type=int, default=10, help="robots (one ping/pong key each)")
-    ap.add_argument("--per-process", type=int, default=1, help="robots per agent process")
-    ap.add_argument("--ticks", type=int, default=3000, help="lockstep rounds")
-    ap.add_argument("--broadcast", action="store_true",
-                    help="one tick message for all robots on one key (each agent reads its part) "
-                    "instead of one per robot")
-    ap.add_argument("--batch", action="store_true",
-                    help="one tick message and one reply per agent process (dsa run --batch)")
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--echo", type=int, help=argparse.SUPPRESS)
-    ap.add_argument("--count", type=int, default=1, help=argparse.SUPPRESS)
-    ap.add_argument("--connect", help=argparse.SUPPRESS)
+    """`python -m dsa.bench.floor` (its flags: deploy/cli/bench_flags.py), or one of its agents (--echo)."""
+    from dsa.cli.bench_flags import floor_parser
+
+    ap = floor_parser(__doc__.split("\n\n")[0])
     a = ap.parse_args(argv)
     if a.echo is not None:
         return echo(a.echo, a.count, a.connect, a.broadcast, a.batch)

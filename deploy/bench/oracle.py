@@ -12,27 +12,15 @@ is held (live GBP has not taken in all the window holds yet). Needs gtsam (pip i
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from typing import Any
 
 import numpy as np
 
-from protocol import paper
-from protocol.errors import SettingsError
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seeds", type=int, default=10, help="seeds 1..N")
-    p.add_argument("--robots", type=int, default=10, help="robots per run")
-    p.add_argument("--arena", type=float, default=5.0, help="arena side [m]")
-    p.add_argument("--duration", type=float, default=120.0, help="simulated seconds before the graph is held")
-    p.add_argument("--max-rounds", type=int, default=5000, help="GBP rounds on the held graph, at most")
-    p.add_argument("--tol", type=float, default=1e-5,
-                   help="fixed point: no mean moves more than this over 50 rounds [m]")
-    p.add_argument("--json", action="store_true",
-                   help="print exactly one JSON object on stdout (with every variable's row)")
+from dsa.bench import Flags
+from dsa.protocol import paper
+from dsa.protocol.errors import SettingsError
 
 
 def _quantiles(xs: list[float]) -> dict[str, float] | None:
@@ -48,17 +36,17 @@ def _carrier_sigma(sigma_robot: float) -> float:
     return float(np.hypot(paper.SIGMA_POSITION, sigma_robot))
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Flags) -> int:
     try:
         import gtsam  # noqa: F401
     except ImportError:
-        from deploy.oracle import INSTALL_HINT
+        from dsa.oracle import INSTALL_HINT
         raise SettingsError(f"the GTSAM oracle needs gtsam: {INSTALL_HINT}") from None
     if args.seeds < 1 or args.max_rounds < 1 or not args.tol > 0:
         raise SettingsError("--seeds and --max-rounds must be >= 1 and --tol > 0")
-    from deploy import oracle
-    from deploy.runners.inprocess import run_inprocess
-    from deploy.settings import make_settings
+    from dsa import oracle
+    from dsa.runners.inprocess import run_inprocess
+    from dsa.settings import make_settings
 
     per_seed: list[dict[str, Any]] = []
     loopy, newest, newest_live, tree, fixed_err, live_err = [], [], [], [], [], []

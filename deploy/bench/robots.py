@@ -16,7 +16,6 @@ its growth per robot against the smallest size (start-up imports take ~80 MiB wh
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -27,26 +26,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from deploy.bench.scale import DENSITY, cell, identical_results, render
+from dsa.bench import Flags
+from dsa.bench.scale import DENSITY, cell, identical_results, render
 
 DEFAULT_SIZES = "10,30,100,300,1000,2000"
 DEFAULT_RUN_MAX = 1000
 DEFAULT_PROCS = 2
 """Batched agent processes for `dsa run`: one per core on the 2-core reference machine."""
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sizes", default=DEFAULT_SIZES, help="swarm sizes, comma-separated")
-    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per case")
-    p.add_argument("--seed", type=int, default=1, help="run seed of every case")
-    p.add_argument("--run-max", type=int, default=DEFAULT_RUN_MAX,
-                   help="largest size also run with `dsa run` (0: in-process only)")
-    p.add_argument("--procs", type=int, default=DEFAULT_PROCS,
-                   help="batched agent processes per `dsa run` (robots per process = ceil(N / procs))")
-    p.add_argument("--figure", metavar="FILE", help="write the log-log figure here (png or svg)")
-    p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
-    p.add_argument("--out", metavar="FILE", help="also write the rows as JSON here")
-    p.add_argument("--timeout", type=float, default=3600.0, help="wall-clock limit per case [s]")
 
 
 def arena_for(n: int) -> float:
@@ -55,14 +41,14 @@ def arena_for(n: int) -> float:
 
 
 def _child(argv: list[str], timeout: float) -> tuple[dict[str, Any], float]:
-    """Run `python -m deploy.cli argv --json` in a fresh process: (its JSON, its peak RSS [MiB]).
+    """Run `python -m dsa argv --json` in a fresh process: (its JSON, its peak RSS [MiB]).
 
     The peak RSS is the child's own (os.wait4), not that of the processes it starts."""
     root = str(Path(__file__).resolve().parent.parent.parent)
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        p = subprocess.Popen([sys.executable, "-m", "deploy.cli", *argv, "--json", "--no-progress"],
+        p = subprocess.Popen([sys.executable, "-m", "dsa.cli", *argv, "--json", "--no-progress"],
                              stdout=out, stderr=err, env=env, cwd=root)
         t0 = time.monotonic()
         while True:
@@ -83,7 +69,7 @@ def _child(argv: list[str], timeout: float) -> tuple[dict[str, Any], float]:
         return json.loads(out.read()), ru.ru_maxrss / 1024
 
 
-def _case(n: int, args: argparse.Namespace) -> dict[str, Any]:
+def _case(n: int, args: Flags) -> dict[str, Any]:
     arena = arena_for(n)
     common = ["--robots", str(n), "--arena", str(arena), "--duration", str(args.duration), "--seed", str(args.seed),
               "--viewer", "none", "--no-rrd"]
@@ -118,7 +104,7 @@ def _case(n: int, args: argparse.Namespace) -> dict[str, Any]:
     return row
 
 
-def bench_robots(args: argparse.Namespace) -> list[dict[str, Any]]:
+def bench_robots(args: Flags) -> list[dict[str, Any]]:
     sizes = [int(x) for x in str(args.sizes).split(",") if x.strip()]
     rows: list[dict[str, Any]] = []
     for n in sizes:
@@ -201,7 +187,7 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Flags) -> int:
     for f in (args.out, args.figure):
         if f and not Path(f).parent.is_dir():
             print(f"dsa bench robots: no directory for {f}", file=sys.stderr)

@@ -20,7 +20,6 @@ rtf / floor rtf is the share our own code (codec, firmware, world) leaves.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -30,33 +29,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from dsa.bench import Flags
+
 DEFAULT_SIZES = "10,50,100,150"
 DEFAULT_SHARED = "150:10,150:10b,150:25b"
 DENSITY = 0.4
 """Robots per m^2: the paper's 10 robots in 25 m^2."""
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sizes", default=DEFAULT_SIZES, help="swarm sizes run with one robot per agent process")
-    p.add_argument("--shared", default=DEFAULT_SHARED,
-                   help="N:K cases with K robots per agent process, comma-separated; N:Kb batches their "
-                   "frames (dsa run --batch); '' for none")
-    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per case")
-    p.add_argument("--arena", type=float, default=None,
-                   help="arena side [m] for every case (default: sqrt(N / 0.4), the paper's density)")
-    p.add_argument("--seed", type=int, default=1, help="run seed of every case")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
-                   help="the world's clock in every case (dsa run --clock)")
-    p.add_argument("--no-inprocess", action="store_true", help="skip the in-process comparison runs")
-    p.add_argument("--no-floor", action="store_true",
-                   help="skip the Zenoh floor runs (deploy/bench/floor.py: the same lockstep handshake with "
-                   "no firmware and no world, the fastest any Python lockstep over Zenoh goes here)")
-    p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
-    p.add_argument("--out", metavar="FILE", help="also write the rows as JSON here")
-    p.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit per case [s]")
-
-
-def _cases(args: argparse.Namespace) -> list[tuple[int, int, bool]]:
+def _cases(args: Flags) -> list[tuple[int, int, bool]]:
     cases = [(int(n), 1, False) for n in str(args.sizes).split(",") if n.strip()]
     for item in str(args.shared).split(","):
         item = item.strip()
@@ -67,7 +48,7 @@ def _cases(args: argparse.Namespace) -> list[tuple[int, int, bool]]:
     return cases
 
 
-def _arena(args: argparse.Namespace, n: int) -> float:
+def _arena(args: Flags, n: int) -> float:
     return args.arena or round(math.sqrt(n / DENSITY), 2)
 
 
@@ -85,7 +66,7 @@ def _module_json(module: str, argv: list[str], timeout: float) -> dict[str, Any]
 
 
 def _dsa(argv: list[str], timeout: float) -> dict[str, Any]:
-    return _module_json("deploy.cli", [*argv, "--json", "--no-progress"], timeout)
+    return _module_json("dsa.cli", [*argv, "--json", "--no-progress"], timeout)
 
 
 _NOT_COMPARED = {"wall_s", "rtf", "cpu_s", "rtf_cpu", "backend", "clock", "swarm", "zenoh", "faults",
@@ -99,7 +80,7 @@ def identical_results(a: dict[str, Any], b: dict[str, Any]) -> bool:
     return ka == kb
 
 
-def bench_scale(args: argparse.Namespace) -> list[dict[str, Any]]:
+def bench_scale(args: Flags) -> list[dict[str, Any]]:
     """Run every case; return one row per case (and print progress lines on stderr)."""
     rows: list[dict[str, Any]] = []
     sim_cache: dict[tuple[int, float], dict[str, Any]] = {}
@@ -150,7 +131,7 @@ def bench_scale(args: argparse.Namespace) -> list[dict[str, Any]]:
             row["identical_to_inprocess"] = identical_results(r, s) if args.clock == "lockstep" else None
         if not args.no_floor and args.clock == "lockstep":
             try:
-                f = _module_json("deploy.bench.floor",
+                f = _module_json("dsa.bench.floor",
                                  ["--agents", str(n), "--per-process", str(k), "--ticks", str(r["ticks"]), "--json",
                                   *(["--batch"] if batch else [])], args.timeout)
                 row["floor_rtf"] = f["rtf_ceiling"]
@@ -207,7 +188,7 @@ def table(rows: list[dict[str, Any]]) -> str:
                   "no firmware and no world (deploy/bench/floor.py); of floor = rtf / floor rtf.")
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: Flags) -> int:
     rows = bench_scale(args)
     if args.out:
         Path(args.out).write_text(json.dumps({"rows": rows}, indent=1) + "\n")

@@ -15,7 +15,6 @@ real-time factor follows the other jobs; CPU seconds per simulated second are th
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -25,25 +24,16 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from dsa.bench import Flags
+
 ROOT = Path(__file__).resolve().parents[2]
 NOT_COMPARED = {"wall_s", "rtf", "cpu_s", "rtf_cpu", "backend", "clock", "swarm", "zenoh", "faults",
                 "zenoh_bytes_per_s_per_robot", "agent_process_stats", "late_commands", "security", "security_summary"}
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robots", type=int, default=10, help="robots in the swarm (agent processes)")
-    p.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
-    p.add_argument("--seed", type=int, default=1, help="scenario seed (the same in every run)")
-    p.add_argument("--repeats", type=int, default=3, help="runs per case, alternated")
-    p.add_argument("--json", action="store_true", help="print the rows and medians as one JSON object")
-    p.add_argument("--timeout", type=float, default=1800.0, help="wall-clock limit per run [s]")
-    p.add_argument("--no-acl-log", action="store_true",
-                   help="add a third case: TLS without reading the access control's decisions (dsa run --no-acl-log)")
-
-
 def _run(argv: list[str], timeout: float, env_extra: dict[str, str] | None = None) -> dict[str, Any]:
     env = dict(os.environ, **(env_extra or {}))
-    p = subprocess.run([sys.executable, "-m", "deploy.cli", "run", *argv, "--json", "--no-progress"],
+    p = subprocess.run([sys.executable, "-m", "dsa.cli", "run", *argv, "--json", "--no-progress"],
                        capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env, check=False,
                        stdin=subprocess.DEVNULL)
     if p.returncode != 0:
@@ -68,8 +58,8 @@ def _mann_whitney(a: list[float], b: list[float]) -> float:
     return float(mannwhitneyu(a, b, alternative="two-sided").pvalue) if len(a) > 1 and len(b) > 1 else float("nan")
 
 
-def run(args: argparse.Namespace) -> int:
-    from deploy.certs import SwarmPKI
+def run(args: Flags) -> int:
+    from dsa.certs import SwarmPKI
 
     base = ["--robots", str(args.robots), "--duration", str(args.duration), "--seed", str(args.seed)]
     rows: list[dict[str, Any]] = []

@@ -14,24 +14,27 @@ import importlib
 import sys
 from pathlib import Path
 
-from deploy.cli.helpformat import HelpFormatter
-from protocol.errors import SettingsError, exit_code_of
+from dsa.cli.helpformat import HelpFormatter
+from dsa.protocol.errors import SettingsError, exit_code_of
 
 # name -> module; the order is the order of `dsa --help`.
 COMMANDS: dict[str, str] = {
-    "run": "deploy.cli.run",
-    "sim": "deploy.cli.sim",
-    "world": "deploy.cli.world",
-    "agent": "deploy.cli.agent",
-    "router": "deploy.cli.router",
-    "bench": "deploy.cli.bench",
-    "experiment": "deploy.cli.experiment",
-    "dots": "deploy.cli.dots",
-    "certs": "deploy.cli.certs",
+    "run": "dsa.cli.run",
+    "sim": "dsa.cli.sim",
+    "world": "dsa.cli.world",
+    "agent": "dsa.cli.agent",
+    "router": "dsa.cli.router",
+    "bench": "dsa.cli.bench",
+    "experiment": "dsa.cli.experiment",
+    "dots": "dsa.cli.dots",
+    "certs": "dsa.cli.certs",
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole `dsa` parser, or with `only` one subcommand's: an agent process or a robot's
+    shell (`python -m dsa agent`, `dsa dots robot`) imports its own subcommand and nothing of
+    the emulator's (the robot's slim install has no pymunk or rerun)."""
     parser = argparse.ArgumentParser(
         prog="dsa",
         description=(
@@ -42,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, modname in COMMANDS.items():
+        if only is not None and name != only:
+            continue
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -62,12 +67,13 @@ def compiled_firmware_modules(package_dir: Path) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help(sys.stderr)
         return 2
-    import agent
+    import dsa.agent as agent
 
     compiled = compiled_firmware_modules(Path(agent.__file__).parent)
     if compiled:  # results are the same bits, but a build older than its sources runs the old code

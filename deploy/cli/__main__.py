@@ -1,7 +1,7 @@
-"""`python -m deploy.cli ...` is `dsa ...` (tests and benchmarks start the CLI this way)."""
+"""`python -m dsa ...` is `dsa ...` (tests and benchmarks start the CLI this way)."""
 
 import sys
 
-from deploy.cli import main
+from dsa.cli import main
 
 sys.exit(main())

@@ -24,7 +24,7 @@ DESCRIPTION = __doc__.strip().splitlines()[0] + " " + __doc__.strip().splitlines
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from deploy.certs import DEFAULT_CA_DAYS, DEFAULT_DAYS, DEFAULT_WORLD_HOSTS
+    from dsa.certs import DEFAULT_CA_DAYS, DEFAULT_DAYS, DEFAULT_WORLD_HOSTS
 
     p.epilog = "\n".join(__doc__.strip().splitlines()[2:])
     p.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -74,10 +74,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from agent.node import parse_ids
-    from deploy.certs import DEFAULT_WORLD_HOSTS, SwarmPKI
-    from protocol import acl
-    from protocol.errors import SettingsError
+    from dsa.certs import DEFAULT_WORLD_HOSTS, SwarmPKI
+    from dsa.cli.agent import parse_ids
+    from dsa.protocol import acl
+    from dsa.protocol.errors import SettingsError
 
     def ids(text: str | None) -> list[int]:
         if not text:

@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _list() -> str:
-    from deploy.experiments.figures import EXPERIMENTS
+    from dsa.experiments.registry import EXPERIMENTS
 
     out = []
     for e in EXPERIMENTS.values():
@@ -75,7 +75,7 @@ def project_root() -> Path:
 def output_paths(args: argparse.Namespace, name: str) -> tuple[Path, Path | None]:
     """(directory for the CSV and PNG, results page for the row or None), checked writable
     before anything runs: a sweep can take hours, and its outputs must have somewhere to go."""
-    from protocol.errors import SettingsError
+    from dsa.protocol.errors import SettingsError
 
     md: Path | None
     if args.update_docs:
@@ -113,15 +113,18 @@ def _command(args: argparse.Namespace, name: str) -> str:
 
 
 def run_experiment(args: argparse.Namespace, name: str) -> dict:
-    from deploy.experiments.figures import get_experiment, parse_set, results_row, upsert_results_md, write_rows_csv
-    from deploy.experiments.sweep import load_cached, run_sweep
+    from dsa.experiments.experiment import parse_set
+    from dsa.experiments.registry import get_experiment
+    from dsa.experiments.results_md import results_row, upsert_results_md
+    from dsa.experiments.rows import write_rows_csv
+    from dsa.experiments.sweep import load_cached, run_sweep
 
     e = get_experiment(name)
     grid = e.grid(args.preset)
     grid = e.grid(args.preset, parse_set(args.set, grid))
     if args.seeds is not None:
         if args.seeds < 1:
-            from protocol.errors import SettingsError
+            from dsa.protocol.errors import SettingsError
             raise SettingsError(f"--seeds must be at least 1, not {args.seeds}")
         grid["seeds"] = args.seeds
     specs = e.specs(grid)
@@ -134,16 +137,14 @@ def run_experiment(args: argparse.Namespace, name: str) -> dict:
         records = run_sweep(specs, args.cache, workers=args.workers, executor=args.executor,
                             retry_failed=args.retry_failed, dask_address=args.dask_address)
     if not records:
-        from protocol.errors import SettingsError
+        from dsa.protocol.errors import SettingsError
         raise SettingsError(f"no finished runs of {name} ({args.preset}) in {args.cache}")
     rows = e.rows(records)
     csv_path = out_dir / f"{args.preset}.csv"
     png_path = out_dir / f"{args.preset}.png"
     write_rows_csv(csv_path, rows)
     e.plot(rows, grid, png_path, records)
-    files = [csv_path, png_path]
-    if e.extra_outputs is not None:
-        files += e.extra_outputs(records, grid, out_dir, args.preset)
+    files = [csv_path, png_path, *e.extra_outputs(records, grid, out_dir, args.preset)]
     ours, verdict = e.summarise(rows, grid)
     command = _command(args, name)
     if md is not None:
@@ -158,8 +159,8 @@ def run_experiment(args: argparse.Namespace, name: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.experiments.figures import EXPERIMENTS
-    from protocol.errors import SettingsError
+    from dsa.experiments.registry import EXPERIMENTS
+    from dsa.protocol.errors import SettingsError
 
     if args.list:
         print(_list())
@@ -167,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.name:
         raise SettingsError("name an experiment (dsa experiment --list shows them)")
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
-    from deploy.cli.signals import stop_on_signals
+    from dsa.cli.signals import stop_on_signals
 
     # SIGTERM (a scheduler, `timeout`, `kill`) stops the sweep's workers as Ctrl-C does;
     # without it the parent died at once and left its workers running their current runs.

@@ -14,9 +14,9 @@ import sys
 import time
 from typing import Any
 
-from deploy.report import RunOutputs, check_output_paths, print_result
-from deploy.settings import RunSettings
-from protocol.errors import exit_code_of
+from dsa.protocol.errors import exit_code_of
+from dsa.report import RunOutputs, check_output_paths, print_result
+from dsa.settings import RunSettings
 
 
 def _err(what: str, msg: str) -> None:
@@ -25,7 +25,7 @@ def _err(what: str, msg: str) -> None:
 
 def prepare_outputs(args: argparse.Namespace, settings: RunSettings) -> RunOutputs | None:
     """Check --out, --rrd and --export-graph (SettingsError in one line); the --out writer."""
-    from deploy.runners.viewer import rrd_path
+    from dsa.runners.viewer import rrd_path
 
     w = settings.world
     rrd = rrd_path(args) if hasattr(args, "no_rrd") else None
@@ -53,7 +53,7 @@ class RunCapture:
 
     def interrupted(self, exc: BaseException, as_json: bool, what: str) -> int:
         """Write and print what there is, marked partial; the exit code for the signal."""
-        from deploy.runners.inprocess import RunResult
+        from dsa.runners.inprocess import RunResult
 
         code = exit_code_of(exc)
         name = getattr(exc, "name", "SIGINT")

@@ -32,9 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.cli.signals import stop_on_signals
-    from protocol import session as zs
-    from world.server_settings import check_endpoint
+    from dsa.cli.signals import stop_on_signals
+    from dsa.shells import session as zs
+    from dsa.shells.server_settings import check_endpoint
 
     listen = tuple(args.listen or (zs.endpoint(),))
     for ep in listen:
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     for ep in args.connect:
         check_endpoint(ep, "--connect")
     # keep trying to reach the world's router (it may start later, or restart): a router's
-    # connect retries for ever by default; the period as a client's (protocol/session.py)
+    # connect retries for ever by default; the period as a client's (deploy/shells/session.py)
     s = zs.SessionSettings(mode="router", listen=listen, connect=tuple(args.connect), lease_ms=args.lease_ms,
                            extra={"connect/retry": {"period_init_ms": 50, "period_max_ms": 1000,
                                                     "period_increase_factor": 1.5}})

@@ -1,6 +1,6 @@
 """`dsa run`: the swarm as separate processes over Zenoh (the main job).
 
-Starts the world in this process as the Zenoh router, spawns one `python -m agent` process
+Starts the world in this process as the Zenoh router, spawns one `python -m dsa agent` process
 per robot (or per --agents-per-process robots), waits until every agent has joined, runs the
 scenario with a progress bar, prints the same summary (or --json object) as `dsa sim` plus
 what Zenoh carried, writes the same --out files, and leaves no process behind.
@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import argparse
 
-from deploy.runners.viewer import add_viewer_arguments
-from deploy.settings import add_run_arguments, settings_from_args
+from dsa.cli.run_flags import add_run_arguments, settings_from_args
+from dsa.cli.server_flags import add_server_arguments, server_settings_from_args
+from dsa.cli.viewer_flags import add_viewer_arguments
 
 DEFAULT_DURATION = 180.0
 """Long enough for the default seed to converge (t_conv 129 s; the median over 20 seeds is
@@ -27,8 +28,6 @@ DESCRIPTION = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from world.server_settings import add_server_arguments
-
     add_run_arguments(p, duration=DEFAULT_DURATION)
     add_server_arguments(p, zenoh_prefix=True)
     g = p.add_argument_group("agent processes")
@@ -51,12 +50,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.cli.finish import RunCapture, abandon, finish_run, prepare_outputs
-    from deploy.cli.signals import stop_on_signals
-    from deploy.runners.launch import LaunchOptions, chunk_ids, default_join_timeout, launch
-    from deploy.runners.progress import RunProgress
-    from deploy.runners.viewer import open_recorder
-    from world.server_settings import server_settings_from_args
+    from dsa.cli.finish import RunCapture, abandon, finish_run, prepare_outputs
+    from dsa.cli.signals import stop_on_signals
+    from dsa.runners.launch import LaunchOptions, chunk_ids, default_join_timeout, launch
+    from dsa.runners.progress import RunProgress
+    from dsa.runners.viewer import open_recorder
 
     settings = settings_from_args(args)
     n_procs = len(chunk_ids(range(settings.world.n_robots), args.agents_per_process))

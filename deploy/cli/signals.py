@@ -19,7 +19,7 @@ import sys
 import threading
 from collections.abc import Iterator
 
-from protocol.errors import Interrupted
+from dsa.protocol.errors import Interrupted
 
 GRACE_S = 30.0
 """Wall seconds a stopping command may take (agents' shutdown included) before the watchdog ends it."""

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from deploy.runners.viewer import add_viewer_arguments
-from deploy.settings import add_run_arguments, settings_from_args
+from dsa.cli.run_flags import add_run_arguments, settings_from_args
+from dsa.cli.viewer_flags import add_viewer_arguments
 
 HELP = "run the swarm in one process: same firmware and world as `dsa run`, no network, fast"
 DESCRIPTION = (
@@ -29,12 +29,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.cli.finish import RunCapture, abandon, finish_run, prepare_outputs
-    from deploy.cli.signals import stop_on_signals
-    from deploy.report import write_graphs
-    from deploy.runners.inprocess import run_inprocess
-    from deploy.runners.progress import RunProgress
-    from deploy.runners.viewer import log_final_graphs, open_recorder
+    from dsa.cli.finish import RunCapture, abandon, finish_run, prepare_outputs
+    from dsa.cli.signals import stop_on_signals
+    from dsa.report import write_graphs
+    from dsa.runners.inprocess import run_inprocess
+    from dsa.runners.progress import RunProgress
+    from dsa.runners.viewer import log_final_graphs, open_recorder
 
     settings = settings_from_args(args)
     outputs = prepare_outputs(args, settings)  # every output path checked before the run

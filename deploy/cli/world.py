@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import argparse
 
-from deploy.settings import add_run_arguments, settings_from_args
+from dsa.cli.run_flags import add_run_arguments, settings_from_args
+from dsa.cli.server_flags import add_server_arguments, server_settings_from_args
 
 HELP = "run only the world process over Zenoh; start the robots with `dsa agent`"
 DESCRIPTION = __doc__.strip().splitlines()[0]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from world.server_settings import add_server_arguments
-
     add_run_arguments(p, duration=120.0)
     add_server_arguments(p, zenoh_prefix=True)
     g = p.add_argument_group("output")
@@ -31,14 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from deploy.cli.finish import RunCapture, finish_run, prepare_outputs
-    from deploy.cli.signals import stop_on_signals
-    from deploy.runners.inprocess import RunResult
-    from deploy.runners.launch import run_config, summary_extra
-    from deploy.runners.progress import RunProgress
-    from world.core import World
-    from world.process import announce_start, serve
-    from world.server_settings import server_settings_from_args
+    from dsa.cli.finish import RunCapture, finish_run, prepare_outputs
+    from dsa.cli.signals import stop_on_signals
+    from dsa.runners.inprocess import RunResult
+    from dsa.runners.launch import run_config, summary_extra
+    from dsa.runners.progress import RunProgress
+    from dsa.shells.world_process import announce_start, serve
+    from dsa.world.core import World
 
     settings = settings_from_args(args)
     server = server_settings_from_args(args, settings.duration)

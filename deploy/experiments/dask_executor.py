@@ -22,7 +22,7 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from protocol.errors import SettingsError
+from dsa.protocol.errors import SettingsError
 
 
 def _import():

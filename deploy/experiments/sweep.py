@@ -34,8 +34,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from protocol.errors import SettingsError
-from world.scenario import get_scenario
+from dsa.protocol.errors import SettingsError
+from dsa.world.scenario import get_scenario
 
 CACHE_VERSION = 3
 """Bump when a change of the code makes every old cached result wrong.
@@ -90,10 +90,10 @@ def run_one(spec: Spec) -> dict[str, Any]:
     Always: 't_met_half_s' (one entry per robot, None if it never met half the swarm) and
     'stopped_early'. The RUN_KEYS add or change what is kept (see there).
     """
-    from deploy.report import jsonable
-    from deploy.runners.inprocess import RunResult, run_inprocess
-    from deploy.settings import make_settings
-    from protocol.errors import SettingsError
+    from dsa.protocol.errors import SettingsError
+    from dsa.report import jsonable
+    from dsa.runners.inprocess import RunResult, run_inprocess
+    from dsa.settings import make_settings
 
     spec = dict(spec)
     run = {k: spec.pop(k) for k in RUN_KEYS if k in spec}
@@ -103,7 +103,7 @@ def run_one(spec: Spec) -> dict[str, Any]:
     try:
         settings = make_settings(**spec)
         if run.get("skip_impossible"):
-            from world.core import World
+            from dsa.world.core import World
 
             World(settings.world, settings.seed)  # placement is checked here
     except SettingsError as exc:
@@ -266,12 +266,12 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
             else:
                 _run_pool(n, fn, specs, todo, finish)
         elif executor == "dask":
-            from deploy.experiments.dask_executor import run_on_dask
+            from dsa.experiments.dask_executor import run_on_dask
 
             run_on_dask(fn, specs, todo, finish, workers=workers, address=dask_address, safe=_safe,
                         task_key=spec_key)
         else:
-            from protocol.errors import SettingsError
+            from dsa.protocol.errors import SettingsError
 
             raise SettingsError(f"unknown executor '{executor}': choose process or dask")
     finally:

@@ -2,7 +2,7 @@
 # Build deploy/ros2/dsa_msgs against the ROS 2 Kilted wheels of the active virtual environment
 # (pip install '.[ros]'), without colcon, and install it into PREFIX (default build/dsa_msgs).
 # Then `eval "$(deploy/ros2/build_dsa_msgs.sh --env PREFIX)"` sets what rclpy needs.
-# On a robot with ROS 2 from apt use colcon instead (docs/dots.md, "Install").
+# On a robot with ROS 2 from apt use colcon instead (docs/dots.md, "From a fresh DOTS robot to a running swarm").
 #
 # The build (rosidl's generators, CMake, about 80 s of CPU) is cached: an install made from the
 # same inputs (every file of dsa_msgs, this script, wheels.cmake, the Python version, the

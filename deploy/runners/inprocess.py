@@ -12,12 +12,12 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from agent.adversaries import make_firmware
-from agent.firmware import Firmware
-from deploy.settings import RunSettings
-from protocol import gcpolicy
-from protocol.frames import Command
-from world.core import World
+from dsa.agent.adversaries import make_firmware
+from dsa.agent.firmware import Firmware
+from dsa.protocol import gcpolicy
+from dsa.protocol.frames import Command
+from dsa.settings import RunSettings
+from dsa.world.core import World
 
 Progress = Callable[[World], None]
 OnTick = Callable[[World, Mapping[int, Command]], None]

@@ -2,7 +2,7 @@
 
 Rules:
 1. Never fork after a Zenoh session is open (the child hangs). So the agents are spawned
-   first (subprocess.Popen: fork+exec of a fresh `python -m agent`), and only then does this
+   first (subprocess.Popen: fork+exec of a fresh `python -m dsa agent`), and only then does this
    process open its session as the Zenoh router and run the world. The agents keep retrying
    to connect until the router is up.
 2. Nothing is left behind. Every agent process gets its own session (process group); on any
@@ -21,6 +21,7 @@ Rules:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import os
 import resource
@@ -35,16 +36,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from deploy.report import jsonable
-from deploy.runners.inprocess import RunResult
-from deploy.settings import RunSettings
-from protocol import seal as sealing
-from protocol import session as zs
-from protocol.errors import SettingsError
-from world.core import World
-from world.process import announce_start
-from world.server import WorldServer
-from world.server_settings import ServerSettings
+from dsa.protocol import seal as sealing
+from dsa.protocol.errors import SettingsError
+from dsa.report import jsonable
+from dsa.runners.inprocess import RunResult
+from dsa.settings import RunSettings
+from dsa.shells import session as zs
+from dsa.shells.server_settings import ServerSettings
+from dsa.shells.world_process import announce_start
+from dsa.shells.world_server import WorldServer
+from dsa.world.core import World
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,7 @@ class AgentFleet:
         self.shutdown(graceful=exc_type is None)
 
     def command(self, ids: Sequence[int]) -> list[str]:
-        cmd = [self.opts.python, "-m", "agent", "--ids", _ids_arg(ids), "--swarm", self.swarm,
+        cmd = [self.opts.python, "-m", "dsa", "agent", "--ids", _ids_arg(ids), "--swarm", self.swarm,
                "--dispatch", self.opts.dispatch, "--config-timeout", str(self.config_timeout), "--secret-stdin"]
         for ep in self.connect:
             cmd += ["--connect", ep]
@@ -264,6 +265,156 @@ def default_join_timeout(n_agents_processes: int) -> float:
     return max(60.0, 1.0 * n_agents_processes)
 
 
+NOTE_EVERY_S = 5.0
+"""Wall seconds between the "N of M robots joined" notes while the agents join."""
+
+
+@dataclass(frozen=True)
+class LaunchPlan:
+    """The settings of one launch, resolved once before any process starts."""
+
+    server: ServerSettings
+    """With the run's secret (when sealing and none was given) and, as router, the listen endpoints."""
+    opts: LaunchOptions
+    """With the TLS directory when the world runs with --tls."""
+    connect: tuple[str, ...]
+    """Where the agents connect: the router's reachable endpoints, or the routers joined as client."""
+    agent_config_timeout: float
+    """How long an agent waits for the run config: longer than the world waits for the join."""
+
+
+def plan_launch(world: World, server: ServerSettings, opts: LaunchOptions) -> LaunchPlan:
+    """Resolve every setting of the launch, or fail with one line, before any agent is spawned.
+
+    Why here and once: a secret, a TLS directory or a listen port found missing or taken
+    after the agents started would leave them to be shut down; and every later step reads
+    one plan instead of settings that change on the way."""
+    secret = sealing.new_secret() if server.seal and not server.secret else server.secret
+    tls_dir = opts.tls_dir
+    if server.security is not None:
+        if opts.batch and opts.agents_per_process > 1:
+            raise SettingsError("--batch is not available with --tls: each robot keeps its own certificate")
+        tls_dir = server.security.dir
+        missing = [rid for rid in world.robot_ids if rid not in server.security.identities.robots]
+        if missing:
+            raise SettingsError(f"--tls {server.security.dir}: no certificate for robots {missing}: "
+                                f"`dsa certs issue {server.security.dir} --ids ...`")
+    listen = server.listen
+    connect = tuple(server.connect)
+    if server.mode == "router":
+        proto = "tls" if server.security is not None else "tcp"
+        listen = tuple(server.listen) or (zs.endpoint(port=zs.free_port(), proto=proto),)
+        check_listen(listen)
+        connect = tuple(_reachable(ep) for ep in listen)
+    return LaunchPlan(server=dataclasses.replace(server, secret=secret, listen=listen),
+                      opts=dataclasses.replace(opts, tls_dir=tls_dir), connect=connect,
+                      agent_config_timeout=max(120.0, server.join_timeout + 30))
+
+
+class _Launch:
+    """One launch under way: the fleet, the hooks of the caller, and the CPU and memory marks
+    the report is made of (the world server calls the on_* methods)."""
+
+    def __init__(self, settings: RunSettings, world: World, plan: LaunchPlan, announce: bool,
+                 note: Callable[[str], None] | None, progress: Callable[[Any], None] | None) -> None:
+        self.settings = settings
+        self.world = world
+        self.plan = plan
+        self.announce = announce
+        self.note = note
+        self.progress = progress
+        self.fleet = AgentFleet(world.robot_ids, plan.connect, plan.server.swarm, plan.opts, plan.server.lease_ms,
+                                config_timeout=plan.agent_config_timeout, secret=plan.server.secret)
+        self.cpu_self0 = 0.0
+        self.children0: resource.struct_rusage | None = None
+        self.children1: resource.struct_rusage | None = None
+        self.cpu_world0: float | None = None
+        self.cpu_world = 0.0
+        self.agents0: dict[int, dict[str, Any]] = {}
+        self.agents1: list[dict[str, Any]] = []
+        self.next_note = 0.0
+
+    def serve(self, on_fleet: Callable[[AgentFleet], None] | None,
+              on_tick: Callable[[Any, dict], None] | None) -> dict[str, Any]:
+        """Spawn the agents, then open the world's session and run it; returns the world's report.
+
+        Why this order: a process must not fork once a Zenoh session is open (rule 1). The
+        fleet is shut down on every way out (rule 2): gracefully after the run's end, at
+        once on an error or Ctrl-C. The CPU marks start before the spawn: the agents' CPU is
+        counted from their start."""
+        self.cpu_self0 = time.process_time()
+        self.children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        with self.fleet:
+            if on_fleet is not None:
+                on_fleet(self.fleet)
+            self.next_note = time.monotonic() + NOTE_EVERY_S
+            with WorldServer(self.world, self.plan.server, run_config(self.settings)) as srv:
+                report = srv.run(progress=self.on_progress, on_tick=on_tick, on_wait=self.on_wait,
+                                 on_start=self.on_start, on_finish=self.on_finish)
+            # closing the session told the agents to exit; the fleet reaps them
+        self.children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return report
+
+    def on_wait(self, srv: WorldServer) -> None:
+        """While the agents join: fail at once if one died, and say how many joined every few
+        seconds (a join of hundreds of processes takes a while)."""
+        self.fleet.check()
+        if self.announce and time.monotonic() > self.next_note:
+            self.next_note = time.monotonic() + NOTE_EVERY_S
+            msg = f"dsa run: {len(srv.roster.joined)} of {len(srv.ids)} robots joined"
+            if self.note is not None:
+                self.note(msg)
+            else:
+                print(msg, file=sys.stderr, flush=True)
+
+    def on_start(self, srv: WorldServer) -> None:
+        """Every agent joined, tick 0 is next: announce it and mark the CPU, so that the report
+        counts the run and not the join."""
+        if self.announce:
+            announce_start(srv, self.note)
+        self.cpu_world0 = time.process_time()
+        self.agents0 = {s["pid"]: s for s in self.fleet.stats()}
+
+    def on_finish(self, srv: WorldServer) -> None:
+        """After the last tick, before the agents are told to exit: the last CPU marks (the
+        agents' figures are gone once they exited)."""
+        self.cpu_world = time.process_time() - (self.cpu_self0 if self.cpu_world0 is None else self.cpu_world0)
+        self.agents1 = self.fleet.stats()
+
+    def on_progress(self, pr: Any) -> None:
+        """Every progress_every wall seconds: reap the agents that ended (no zombies while the
+        run goes on), then the caller's progress."""
+        self.fleet.reap()
+        if self.progress is not None:
+            self.progress(pr)
+
+    def result(self, report: dict[str, Any]) -> RunResult:
+        """The `dsa sim` result object with the processes' figures: they go into the report's
+        zenoh section (in place) and, with summary_extra, into the result's extra fields."""
+        per_proc = []
+        for s in self.agents1:
+            s0 = self.agents0.get(s["pid"])
+            per_proc.append({**s, "cpu_run_s": s["cpu_s"] - (s0["cpu_s"] if s0 else 0.0)})
+        opts = self.plan.opts
+        ch0, ch1 = self.children0, self.children1
+        assert ch0 is not None and ch1 is not None  # serve() ran
+        z = report["zenoh"]
+        z["agent_processes"] = len(self.fleet.procs)
+        z["agents_per_process"] = opts.agents_per_process
+        z["agent_dispatch"] = opts.dispatch
+        z["agent_batch"] = opts.batch
+        z["cpu_world_run_s"] = self.cpu_world
+        z["cpu_agents_run_s"] = sum(p["cpu_run_s"] for p in per_proc)
+        z["cpu_agents_total_s"] = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
+        z["agent_peak_rss_mib_max"] = max((p["peak_rss_mib"] for p in per_proc), default=None)
+        z["agent_peak_rss_mib_mean"] = (sum(p["peak_rss_mib"] for p in per_proc) / len(per_proc)) if per_proc else None
+        z["world_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        z["agent_exit_codes"] = sorted({c for c in self.fleet.exit_codes() if c is not None})
+        extra = {**summary_extra(report), "agent_process_stats": per_proc}
+        cpu_total = self.cpu_world + z["cpu_agents_run_s"]
+        return RunResult(self.settings, self.world, None, z["wall_run_s"], extra, cpu_total if cpu_total > 0 else None)
+
+
 def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = LaunchOptions(),
            progress: Callable[[Any], None] | None = None,
            on_tick: Callable[[Any, dict], None] | None = None,
@@ -276,97 +427,16 @@ def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = 
     world and agents join the routers in ``server.connect``. ``on_fleet(fleet)`` is called
     once the agents are spawned (tests use it to find pids); ``prepare(world)`` before
     anything else (output streams, a handle for a partial result). Without a secret in
-    ``server`` one is made for this run."""
-    import dataclasses
+    ``server`` one is made for this run.
 
-    world = World(settings.world, settings.seed, settings.n_ticks)  # fails fast on impossible settings
+    Steps: the world (it fails fast on impossible settings), the caller's prepare, the plan
+    (every setting resolved), then the agents and the world's run, then the result."""
+    world = World(settings.world, settings.seed, settings.n_ticks)
     if prepare is not None:
         prepare(world)
-    if server.seal and not server.secret:
-        server = dataclasses.replace(server, secret=sealing.new_secret())
-    if server.security is not None:
-        if opts.batch and opts.agents_per_process > 1:
-            raise SettingsError("--batch is not available with --tls: each robot keeps its own certificate")
-        opts = dataclasses.replace(opts, tls_dir=server.security.dir)
-        missing = [rid for rid in world.robot_ids if rid not in server.security.identities.robots]
-        if missing:
-            raise SettingsError(f"--tls {server.security.dir}: no certificate for robots {missing}: "
-                                f"`dsa certs issue {server.security.dir} --ids ...`")
-    if server.mode == "router":
-        proto = "tls" if server.security is not None else "tcp"
-        listen = list(server.listen) or [zs.endpoint(port=zs.free_port(), proto=proto)]
-        check_listen(listen)
-        server = dataclasses.replace(server, listen=tuple(listen))
-        connect = [_reachable(ep) for ep in listen]
-    else:
-        connect = list(server.connect)
-    fleet = AgentFleet(world.robot_ids, connect, server.swarm, opts, server.lease_ms,
-                       config_timeout=max(120.0, server.join_timeout + 30), secret=server.secret)
-    extra: dict[str, Any] = {}
-    c_self0 = time.process_time()
-    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    with fleet:  # spawned now, before this process opens any Zenoh session
-        if on_fleet is not None:
-            on_fleet(fleet)
-        marks: dict[str, Any] = {}
-
-        def on_start(srv: WorldServer) -> None:
-            if announce:
-                announce_start(srv, note)
-            marks["cpu_world0"] = time.process_time()
-            marks["agents0"] = {s["pid"]: s for s in fleet.stats()}
-
-        def on_finish(srv: WorldServer) -> None:
-            marks["cpu_world"] = time.process_time() - marks.get("cpu_world0", c_self0)
-            marks["agents1"] = fleet.stats()
-
-        next_note = [time.monotonic() + 5.0]
-
-        def on_wait(srv: WorldServer) -> None:
-            fleet.check()
-            if announce and time.monotonic() > next_note[0]:
-                next_note[0] = time.monotonic() + 5.0
-                msg = f"dsa run: {len(srv.roster.joined)} of {len(srv.ids)} robots joined"
-                if note is not None:
-                    note(msg)
-                else:
-                    print(msg, file=sys.stderr, flush=True)
-
-        def progress_and_reap(pr: Any) -> None:  # every progress_every wall seconds
-            fleet.reap()
-            if progress is not None:
-                progress(pr)
-
-        with WorldServer(world, server, run_config(settings)) as srv:
-            report = srv.run(progress=progress_and_reap, on_tick=on_tick, on_wait=on_wait, on_start=on_start,
-                             on_finish=on_finish)
-        cpu_world = marks["cpu_world"]
-        agents1 = marks["agents1"]
-        # closing the session told the agents to exit; the fleet reaps them
-    ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    a0 = marks.get("agents0", {})
-    per_proc = []
-    for s in agents1:
-        s0 = a0.get(s["pid"])
-        per_proc.append({**s, "cpu_run_s": s["cpu_s"] - (s0["cpu_s"] if s0 else 0.0)})
-    z = report["zenoh"]
-    z["agent_processes"] = len(fleet.procs)
-    z["agents_per_process"] = opts.agents_per_process
-    z["agent_dispatch"] = opts.dispatch
-    z["agent_batch"] = opts.batch
-    z["cpu_world_run_s"] = cpu_world
-    z["cpu_agents_run_s"] = sum(p["cpu_run_s"] for p in per_proc)
-    z["cpu_agents_total_s"] = (ch1.ru_utime + ch1.ru_stime) - (ch0.ru_utime + ch0.ru_stime)
-    z["agent_peak_rss_mib_max"] = max((p["peak_rss_mib"] for p in per_proc), default=None)
-    z["agent_peak_rss_mib_mean"] = (sum(p["peak_rss_mib"] for p in per_proc) / len(per_proc)) if per_proc else None
-    z["world_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    z["agent_exit_codes"] = sorted({c for c in fleet.exit_codes() if c is not None})
-    extra.update(summary_extra(report))
-    extra["agent_process_stats"] = per_proc
-    wall = z["wall_run_s"]
-    cpu_total = cpu_world + z["cpu_agents_run_s"]
-    result = RunResult(settings, world, None, wall, extra, cpu_total if cpu_total > 0 else None)
-    return result, report
+    run = _Launch(settings, world, plan_launch(world, server, opts), announce, note, progress)
+    report = run.serve(on_fleet, on_tick)
+    return run.result(report), report
 
 
 def summary_extra(report: dict[str, Any]) -> dict[str, Any]:

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from agent.firmware import Firmware
-from agent.params import FirmwareParams
-from protocol.frames import Command, ObjectKind, Packet, Sighting, TickFrame
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.protocol.frames import Command, ObjectKind, Packet, Sighting, TickFrame
 
 HZ = 60
 

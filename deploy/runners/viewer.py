@@ -28,7 +28,6 @@ Rules:
 
 from __future__ import annotations
 
-import argparse
 import atexit
 import importlib.util
 import ipaddress
@@ -44,11 +43,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from protocol.errors import SettingsError
+from dsa.protocol.errors import SettingsError
 
 if TYPE_CHECKING:  # rerun is imported only when a recorder is opened
-    from deploy.settings import RunSettings
-    from world.recorder import Recorder
+    from dsa.settings import RunSettings
+    from dsa.shells.recorder import Recorder
 
 VIEWERS = ("native", "web", "none")
 DEFAULT_WEB_PORT = 9090
@@ -70,32 +69,6 @@ def has_display() -> bool:
     if sys.platform in ("darwin", "win32"):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def add_viewer_arguments(p: argparse.ArgumentParser) -> None:
-    """The Rerun options shared by `dsa sim` and `dsa run`."""
-    g = p.add_argument_group("live view and recording (Rerun)")
-    g.add_argument("--viewer", choices=VIEWERS, default=None,
-                   help="native: spawn the Rerun viewer; web: serve the web viewer on localhost and print its "
-                        "URL; none (default: native if a display exists, else none)")
-    g.add_argument("--rrd", metavar="FILE", default=None,
-                   help=f"write a Rerun recording (default: {RRD_NAME} in the --out directory, when given)")
-    g.add_argument("--no-rrd", action="store_true", help="no recording file, even with --out")
-    g.add_argument("--connect", metavar="URL", default=None,
-                   help="log to an already running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
-    g.add_argument("--linger", metavar="S", type=float, default=None,
-                   help="--viewer web: keep serving S seconds after the run (default: until Ctrl-C)")
-    g.add_argument("--log-rate", metavar="HZ", type=float, default=10.0,
-                   help="logged frames per simulated second")
-    g.add_argument("--log-graphs", action="store_true",
-                   help="also log each robot's local factor graph under world/robots/<id>/graph "
-                        "(dsa sim: the final graphs, at the last tick)")
-    g.add_argument("--web-host", metavar="ADDR", default=DEFAULT_WEB_HOST,
-                   help="--viewer web: the IP address the viewer page and its data server listen on; "
-                        "0.0.0.0 opens both to every network this machine is on (anyone who can reach it "
-                        "can watch the run)")
-    g.add_argument("--web-port", type=int, default=DEFAULT_WEB_PORT, help="--viewer web: HTTP port of the viewer")
-    g.add_argument("--grpc-port", type=int, default=DEFAULT_GRPC_PORT, help="--viewer web: port of the data server")
 
 
 def _note(msg: str) -> None:
@@ -238,7 +211,7 @@ def start_web_viewer(host: str, web_port: int, grpc_port: int) -> WebViewer:
     return viewer
 
 
-def viewer_mode(args: argparse.Namespace) -> str:
+def viewer_mode(args: Any) -> str:
     """The effective --viewer: the default and a missing display resolved, with a note."""
     mode = getattr(args, "viewer", None)
     if mode is None:
@@ -250,7 +223,7 @@ def viewer_mode(args: argparse.Namespace) -> str:
     return mode
 
 
-def rrd_path(args: argparse.Namespace) -> Path | None:
+def rrd_path(args: Any) -> Path | None:
     if getattr(args, "no_rrd", False):
         return None
     if getattr(args, "rrd", None):
@@ -260,7 +233,7 @@ def rrd_path(args: argparse.Namespace) -> Path | None:
     return None
 
 
-def open_recorder(args: argparse.Namespace, settings: RunSettings, *,
+def open_recorder(args: Any, settings: RunSettings, *,
                   recording_id: str | None = None) -> Recorder | None:
     """A Recorder logging to the sinks the options ask for, or None when they ask for none.
 
@@ -278,7 +251,7 @@ def open_recorder(args: argparse.Namespace, settings: RunSettings, *,
 
     import rerun as rr
 
-    from world.recorder import Recorder, default_blueprint, new_recording
+    from dsa.shells.recorder import Recorder, default_blueprint, new_recording
 
     rec = new_recording(recording_id)
     sinks: list[Any] = []

@@ -2,7 +2,7 @@
 
     ros2 run dsa_dots firmware_node --ros-args -r __ns:=/robot_3 -p robots:=5
 
-It is agent/dots.DotsCore with rclpy as its transport: subscriptions deliver the raw CDR of
+It is agent/dots_core.DotsCore with rclpy as its transport: subscriptions deliver the raw CDR of
 ``odom``, ``sensor/compass``, ``dsa/observations`` and the radio inbox, which the core decodes
 (protocol/ros2.py); a timer at ``rate`` steps the firmware and publishes ``cmd_vel`` (body
 frame), ``dsa/telemetry`` and the radio packets (dsa_msgs/Packet on
@@ -21,11 +21,11 @@ from __future__ import annotations
 import sys
 import time
 
-from agent.dots import DotsCore, DotsOptions, choose_epoch, no_input_message
-from protocol import dots as dk
-from protocol import ros2
+from dsa.agent.dots_core import DotsCore, DotsOptions, choose_epoch, no_input_message
+from dsa.protocol import dots_radio as dk
+from dsa.protocol import ros2
 
-from .params import msg_classes, parse_settings, resolve_robot_id
+from .node_params import msg_classes, parse_settings, resolve_robot_id
 
 PARAMETERS = {
     "robot_id": -1,            # -1: from the namespace (/robot_<id>)

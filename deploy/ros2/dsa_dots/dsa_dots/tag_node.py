@@ -15,10 +15,10 @@ from __future__ import annotations
 import sys
 from collections import Counter
 
-from protocol import ros2
-from protocol import tags as tg
+from dsa.protocol import ros2
+from dsa.protocol import tags as tg
 
-from .params import msg_classes, resolve_robot_id
+from .node_params import msg_classes, resolve_robot_id
 
 PARAMETERS = {
     "robot_id": -1,
