@@ -1,5 +1,5 @@
-"""The world's tick coordinator (world/coordinator.py), without Zenoh: each rule by example,
-then property tests over event orders (hypothesis.stateful)."""
+"""The world's tick coordinator (world/coordinator.py, its records in world/tick_events.py),
+without Zenoh: each rule by example, then property tests over event orders (hypothesis.stateful)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from dsa.world import coordinator as co
+from dsa.world import tick_events
 
 BatchArrived = co.BatchArrived
 CommandArrived = co.CommandArrived
@@ -67,17 +68,29 @@ def cmd(r: int, k: int, t: float, inc: bytes | None = A, tag: str = "") -> Comma
 # --- the module itself --------------------------------------------------------------------
 
 
-def test_module_is_pure_stdlib():
-    """No I/O, threads, clocks or transport: only the standard library's pure parts."""
-    src = Path(co.__file__).read_text()
-    tree = ast.parse(src)
+@pytest.mark.parametrize("module", [co, tick_events])
+def test_module_is_pure_stdlib(module):
+    """No I/O, threads, clocks or transport: only the standard library's pure parts (and, for the
+    machine, its own records module)."""
+    tree = ast.parse(Path(module.__file__).read_text())
     mods = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            mods |= {a.name.split(".")[0] for a in node.names}
+            mods |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
-            mods.add(node.module.split(".")[0])
-    assert mods <= {"__future__", "collections", "dataclasses", "typing"}, mods
+            mods |= {f"{node.module}.{a.name}" if node.module == "dsa.world" else node.module for a in node.names}
+    ours = {"dsa.world.tick_events"} if module is co else set()
+    assert mods <= {"__future__", "collections.abc", "dataclasses", "typing"} | ours, mods
+
+
+def test_the_records_are_re_exported():
+    """world/tick_events.py holds the records; every one is importable from the coordinator."""
+    public = {n for n, v in vars(tick_events).items() if not n.startswith("_") and getattr(v, "__module__", "") ==
+              tick_events.__name__} | {"CLOCKS", "EVENTS", "EVENT_KINDS", "FINISHED", "JOINING", "REFUSED_MAX",
+                                       "RESEND_AFTER_S", "RUNNING", "STARTING", "Event", "Decision"}
+    assert public == set(tick_events.__all__)
+    assert all(getattr(co, n) is getattr(tick_events, n) for n in tick_events.__all__)
+    assert co.ranges([5, 0, 1, 2, 9, 8]) == "0-2,5,8-9" and co.ranges([]) == ""
 
 
 def test_constructor_checks_its_arguments():

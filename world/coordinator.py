@@ -1,10 +1,12 @@
 """When the world may step: the tick coordinator of the world server, without I/O (sans-IO).
 
-:class:`TickCoordinator` is the part of world/server.py's WorldServer that decides *when* to
-step and *with which commands*, as a pure state machine in the style of h11 (and of
-agent/dots.py's DotsCore): the shell feeds it events, each with the wall time at which it
-happened, and carries out the decisions it returns. It owns no socket, thread, lock, queue or
-clock, so every rule below can be tested by feeding events by hand, in any order, at any time.
+:class:`TickCoordinator` decides *when* the world steps and *with which commands*, for the
+world server (deploy/shells/world_server.py's WorldServer, its thin Zenoh driver), as a pure
+state machine in the style of h11 (and of agent/dots_core.py's DotsCore): the shell feeds it
+events, each with the wall time at which it happened, and carries out the decisions it
+returns (plain records: world/tick_events.py, re-exported here). It owns no socket, thread,
+lock, queue or clock, so every rule below can be tested by feeding events by hand, in any
+order, at any time.
 
 Rules:
 1. Time is what the events say. Every event carries ``t`` [s, a monotonic wall clock, the
@@ -40,8 +42,9 @@ Rules:
    applied at the next Step, in arrival order (the last to arrive gives the cmd_vel); one
    that missed its tick's deadline is late by ``step tick - command tick`` ticks. A live robot
    with nothing new is counted missed. Realtime never waits, resends or freezes, and has no
-   duplicates: two copies of one command both go to the next Step (the server's behaviour).
-   A Step that ends (:class:`Stepped`) more than one period after its deadline is an overrun.
+   duplicates: two copies of one command both go to the next Step, so its tx are sent twice
+   (the server's behaviour: a known bug, kept so that no result moves). A Step that ends
+   (:class:`Stepped`) more than one period after its deadline is an overrun.
 6. Commands are filed only from the agent they belong to. A robot (a batching host) is bound
    to the first agent incarnation that commands it, joined or not yet, since its token last
    went or it was revived; commands from another incarnation are impostor commands: counted,
@@ -65,7 +68,8 @@ Nothing here is Zenoh-specific: decoding, seals, byte counts and garbage that ne
 stay in the shell. Commands are opaque payloads (the shell passes protocol.frames.Command);
 the coordinator only reads the robot id and tick the shell gives beside them.
 
-Driving it (the shell's one loop; receive threads only put stamped events on its queue)::
+Driving it (the shell's one loop, as deploy/shells/world_server.py runs it; receive threads
+only put stamped events on its queue)::
 
     coord = TickCoordinator(n, ticks, clock, hz, cmd_timeout, join_timeout, t0=monotonic())
     while coord.state != FINISHED:
@@ -84,264 +88,11 @@ Driving it (the shell's one loop; receive threads only put stamped events on its
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import fields
 from typing import Any
 
-RESEND_AFTER_S = 2.0
-"""Lockstep: wall seconds without a robot's command before its tick frame is sent again."""
-REFUSED_MAX = 4096
-"""At most this many (robot or host, incarnation) pairs are told they are refused."""
-CLOCKS = ("lockstep", "realtime")
-
-JOINING = "joining"
-STARTING = "starting"
-RUNNING = "running"
-FINISHED = "finished"
-
-EVENT_KINDS = ("dead", "frozen", "recovered", "late_joined", "rejoined", "left_before_start")
-"""The fault events recorded, as world.roster.Roster records them."""
-
-
-# --- events (what the shell feeds) --------------------------------------------------------
-
-@dataclass(frozen=True)
-class Joined:
-    """Robot ``robot``'s liveliness token appeared."""
-
-    robot: int
-    t: float
-
-
-@dataclass(frozen=True)
-class Left:
-    """Robot ``robot``'s liveliness token vanished (its agent died, or its link dropped)."""
-
-    robot: int
-    t: float
-
-
-@dataclass(frozen=True)
-class HostJoined:
-    """A batching host's token appeared: it carries the frames and commands of ``members``."""
-
-    host: int
-    members: frozenset[int]
-    t: float
-
-
-@dataclass(frozen=True)
-class HostLeft:
-    host: int
-    members: frozenset[int]
-    t: float
-
-
-@dataclass(frozen=True)
-class CommandArrived:
-    """A command that decoded and verified: robot ``robot``'s command for ``tick``, sent by agent
-    incarnation ``incarnation`` (the seal's sender; ``None`` when the run is not sealed: no
-    binding then). ``command`` is carried through to :class:`Step` untouched.
-    ``agent_garbage``: the agent's own count of garbage it dropped (kept as a maximum, once
-    the sender is known to be the robot's agent)."""
-
-    robot: int
-    tick: int
-    incarnation: bytes | None
-    t: float
-    command: Any = None
-    agent_garbage: int = 0
-
-
-@dataclass(frozen=True)
-class BatchArrived:
-    """A batching host's commands, decoded and verified: ``commands`` is a tuple of
-    ``(robot, tick, command)``."""
-
-    host: int
-    commands: tuple[tuple[int, int, Any], ...]
-    incarnation: bytes | None
-    t: float
-    agent_garbage: int = 0
-
-
-@dataclass(frozen=True)
-class Timer:
-    """Nothing happened, but time passed: deliver one at ``next_deadline()`` (or earlier)."""
-
-    t: float
-
-
-@dataclass(frozen=True)
-class Started:
-    """The shell did what it does before tick 0 (after :class:`Start`): open tick 0 now."""
-
-    t: float
-
-
-@dataclass(frozen=True)
-class Stepped:
-    """The shell finished carrying out ``Step(tick)`` (world.step returned) at ``t``. Realtime
-    counts overruns from it; lockstep ignores it. It only reports: it never yields decisions
-    and moves no clock (the next event or Timer does), so the shell can feed it and go on.
-    Optional: without it no overrun is counted."""
-
-    tick: int
-    t: float
-
-
-@dataclass(frozen=True)
-class Signal:
-    """SIGINT/SIGTERM (``name``): finish now, without stepping further."""
-
-    name: str
-    t: float
-
-
-Event = Joined | Left | HostJoined | HostLeft | CommandArrived | BatchArrived | Timer | Started | Stepped | Signal
-_EVENTS = (Joined, Left, HostJoined, HostLeft, CommandArrived, BatchArrived, Timer, Started, Stepped, Signal)
-
-
-# --- decisions (what the shell carries out, in the order given) -----------------------------
-
-@dataclass(frozen=True)
-class Start:
-    """The join is over: tick 0 is next. ``absent``: robots that had not joined (they may join
-    later). The shell runs its on_start work (or refuses to start when all were required),
-    then feeds :class:`Started`."""
-
-    joined: tuple[int, ...]
-    absent: tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class SendFrame:
-    """Tick ``tick`` is open: publish its frames to ``robots`` (the live robots). Those in
-    ``batches`` (host -> its robots among them) go in their host's batch, the others alone."""
-
-    tick: int
-    robots: tuple[int, ...]
-    batches: Mapping[int, tuple[int, ...]] = field(default_factory=dict, hash=False)
-
-    @property
-    def alone(self) -> tuple[int, ...]:
-        """The robots whose frames go alone, on their own tick key."""
-        hosted = {r for rs in self.batches.values() for r in rs}
-        return tuple(r for r in self.robots if r not in hosted)
-
-
-@dataclass(frozen=True)
-class Resend:
-    """Lockstep: send tick ``tick``'s frames again, as published, to ``robots`` (alone) and to
-    ``hosts`` (their batch). ``waiting``: every robot still waited for."""
-
-    tick: int
-    robots: tuple[int, ...]
-    hosts: tuple[int, ...]
-    waiting: tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class Step:
-    """Step the world for tick ``tick``. ``commands``: robot -> the commands to apply, in
-    arrival order. Lockstep: exactly one, the robot's command for ``tick``. Realtime: every
-    command received since the robot's previous Step; the world takes the newest's cmd_vel
-    and every one's tx, stamped with ``tick`` (world.server merges them). A robot that is
-    not in ``commands`` keeps its last command."""
-
-    tick: int
-    commands: Mapping[int, tuple[Any, ...]] = field(default_factory=dict, hash=False)
-
-    def newest(self) -> dict[int, Any]:
-        """robot -> its newest command (lockstep: the only one)."""
-        return {r: cs[-1] for r, cs in self.commands.items()}
-
-
-@dataclass(frozen=True)
-class DeclareFrozen:
-    """Lockstep: ``robot`` did not answer tick ``tick`` within cmd_timeout; not waited for
-    until it answers again."""
-
-    robot: int
-    tick: int
-
-
-@dataclass(frozen=True)
-class Recovered:
-    """A frozen robot answered the current tick (or the one before) at tick ``tick``."""
-
-    robot: int
-    tick: int
-
-
-@dataclass(frozen=True)
-class MarkDead:
-    """``robot``'s token vanished after tick 0: the world stops it (World.mark_dead)."""
-
-    robot: int
-    tick: int
-
-
-@dataclass(frozen=True)
-class Revive:
-    """A dead robot's agent is back: the world drives it again (World.revive)."""
-
-    robot: int
-    tick: int
-
-
-@dataclass(frozen=True)
-class Refuse:
-    """Tell ``incarnation`` that robot ``robot`` (with ``host``: the batching host whose first
-    robot is ``robot``) is bound to another agent (``refused/<robot>``)."""
-
-    robot: int
-    incarnation: bytes
-    host: bool = False
-
-
-@dataclass(frozen=True)
-class Finish:
-    """The run is over: ``reason`` is what the agents are told ("run ended" after the last
-    tick, "world stopped" on a signal, then ``signal`` is its name). Nothing follows."""
-
-    reason: str
-    signal: str | None = None
-
-
-Decision = Start | SendFrame | Resend | Step | DeclareFrozen | Recovered | MarkDead | Revive | Refuse | Finish
-
-
-@dataclass
-class StepCounters:
-    """The stepping part of world.server's _Counters (same names), plus what only the
-    coordinator sees."""
-
-    stale_commands: int = 0
-    duplicate_commands: int = 0
-    unexpected_commands: int = 0
-    """Well-formed commands from robots that are not (or no longer) driven."""
-    impostor_commands: int = 0
-    """Commands from a second agent claiming a bound robot or host (dropped)."""
-    garbage_commands: int = 0
-    """Commands for a tick not opened yet, from an unknown robot or host, or for a robot its
-    host does not carry: the shell adds them to its garbage["cmd"]."""
-    unknown_tokens: int = 0
-    """Tokens of unknown robots, and hosts claiming robots another host carries: the shell adds
-    its unparsable tokens."""
-    late_commands: int = 0
-    late_ticks_max: int = 0
-    late_ticks_sum: int = 0
-    missed_commands: int = 0
-    overruns: int = 0
-    timeouts: int = 0
-    robot_ticks_due: int = 0
-    """Realtime: commands due (live robots summed over ticks)."""
-    resent_frames: int = 0
-    accepted_commands: int = 0
-    """Commands filed for a Step (lockstep: for the current tick; realtime: pending)."""
-    orphaned_commands: int = 0
-    """Realtime: commands filed and then dropped because their robot died before its Step."""
+from dsa.world import tick_events as te
+from dsa.world.tick_events import *  # noqa: F403 -- the records, re-exported: `from dsa.world.coordinator import Step`
 
 
 class TickCoordinator:
@@ -349,15 +100,15 @@ class TickCoordinator:
 
     ``handle(event)`` returns the decisions to carry out, in order; ``next_deadline()`` is
     when the shell must deliver a :class:`Timer` if no other event comes first (``None``:
-    only events matter). Not thread-safe: one caller feeds it (world.server's loop).
+    only events matter). Not thread-safe: one caller feeds it (the world server's loop).
     """
 
     def __init__(self, n_robots: int, ticks: int, clock: str = "lockstep", physics_hz: float = 60.0,
-                 cmd_timeout: float = 5.0, join_timeout: float = 60.0, resend_after: float = RESEND_AFTER_S,
+                 cmd_timeout: float = 5.0, join_timeout: float = 60.0, resend_after: float = te.RESEND_AFTER_S,
                  t0: float = 0.0) -> None:
         """``n_robots``: robots 0..n-1. ``ticks``: how many ticks to step (round(duration *
         physics_hz)). ``t0``: the wall time the join starts (WorldServer.run's start)."""
-        if clock not in CLOCKS:
+        if clock not in te.CLOCKS:
             raise ValueError(f"unknown clock {clock!r}: choose lockstep or realtime")
         if isinstance(n_robots, bool) or not isinstance(n_robots, int) or n_robots < 0:
             raise ValueError(f"n_robots must be an int >= 0, not {n_robots!r}")
@@ -381,14 +132,14 @@ class TickCoordinator:
         self.t0 = t0
         self.now = t0
         """The latest time seen."""
-        self.state = JOINING
+        self.state = te.JOINING
         self.tick = 0
         """The world's tick: how many Steps have been decided."""
         self.wall_start: float | None = None
         """When tick 0 opened (the Started event)."""
-        self._c = StepCounters()
+        self._c = te.StepCounters()
         self._join_deadline = t0 + join_timeout
-        # membership (world.roster.Roster's sets)
+        # membership
         self._joined: set[int] = set()
         self._dead: set[int] = set()
         self._unresponsive: set[int] = set()
@@ -396,7 +147,7 @@ class TickCoordinator:
         self._host_of: dict[int, int] = {}
         self.started = False
         self.absent_at_start: tuple[int, ...] = ()
-        self._events: dict[str, list[dict[str, Any]]] = {k: [] for k in EVENT_KINDS}
+        self._events: dict[str, list[dict[str, Any]]] = {k: [] for k in te.EVENT_KINDS}
         self._timeouts_by_robot: dict[int, int] = {}
         # binding
         self._owner: dict[int, bytes] = {}
@@ -427,9 +178,9 @@ class TickCoordinator:
     # --- read-only views ----------------------------------------------------------------
 
     @property
-    def counters(self) -> StepCounters:
+    def counters(self) -> te.StepCounters:
         """A copy of the counters."""
-        return StepCounters(**{f.name: getattr(self._c, f.name) for f in fields(StepCounters)})
+        return te.StepCounters(**{f.name: getattr(self._c, f.name) for f in fields(te.StepCounters)})
 
     @property
     def joined(self) -> frozenset[int]:
@@ -479,7 +230,8 @@ class TickCoordinator:
         return sum(len(v) for v in self._pending.values())
 
     def faults_report(self) -> dict[str, Any]:
-        """world.roster.Roster.faults_report, from the coordinator's own records."""
+        """The ``faults`` section of the world's report: dead, frozen, recovered, late-joined,
+        rejoined and absent robots."""
         ev = self._events
         frozen = [{"id": rid, "timeouts": n, "ticks": [e["tick"] for e in ev["frozen"] if e["id"] == rid]}
                   for rid, n in sorted(self._timeouts_by_robot.items())]
@@ -500,9 +252,9 @@ class TickCoordinator:
         joining: the join timeout; running: lockstep, the earlier of the resend and the
         cmd_timeout of the open tick (now if nobody is waited for), realtime, the open tick's
         step time; starting and finished: None."""
-        if self.state == JOINING:
+        if self.state == te.JOINING:
             return self.now if len(self._joined) >= len(self.ids) else self._join_deadline
-        if self.state != RUNNING:
+        if self.state != te.RUNNING:
             return None
         if not self.lockstep:
             return self._deadline
@@ -512,44 +264,44 @@ class TickCoordinator:
 
     # --- the one entry point ------------------------------------------------------------
 
-    def handle(self, event: Event) -> list[Decision]:
+    def handle(self, event: te.Event) -> list[te.Decision]:
         """Feed one event; return the decisions to carry out, in order (rule 1: the deadlines
         due at the event's time first, then the event, then what it made due)."""
-        if not isinstance(event, _EVENTS):
+        if not isinstance(event, te.EVENTS):
             raise TypeError(f"not a coordinator event: {event!r}")
-        if isinstance(event, Stepped):  # a report on the past (also on the last tick): it decides nothing
+        if isinstance(event, te.Stepped):  # a report on the past (also on the last tick): it decides nothing
             self._on_stepped(event)
             return []
-        if self.state == FINISHED:
+        if self.state == te.FINISHED:
             return []
         t = event.t
         if not t >= self.now:  # backwards (or NaN): the latest time seen
             t = self.now
         self.now = t
-        out: list[Decision] = []
+        out: list[te.Decision] = []
         self._stepped = False
-        if isinstance(event, Signal):
+        if isinstance(event, te.Signal):
             self._finish(out, "world stopped", event.name)
             return out
-        self._advance(t, isinstance(event, Timer), out)
-        if self.state != FINISHED:
+        self._advance(t, isinstance(event, te.Timer), out)
+        if self.state != te.FINISHED:
             self._apply(event, t, out)
-        if self.state != FINISHED:
+        if self.state != te.FINISHED:
             self._settle(t, out)
         return out
 
     # --- time ---------------------------------------------------------------------------
 
-    def _advance(self, t: float, timer: bool, out: list[Decision]) -> None:
+    def _advance(self, t: float, timer: bool, out: list[te.Decision]) -> None:
         """Fire the deadline that has passed at t (rule 1; at most one Step, rule 7)."""
 
         def passed(d: float) -> bool:
             return t >= d if timer else t > d
 
-        if self.state == JOINING:
+        if self.state == te.JOINING:
             if passed(self._join_deadline):
                 self._start(out)
-        elif self.state != RUNNING:
+        elif self.state != te.RUNNING:
             return
         elif not self.lockstep:
             if passed(self._deadline):
@@ -560,29 +312,29 @@ class TickCoordinator:
             elif passed(self._resend_at):
                 self._resend(t, out)
 
-    def _settle(self, t: float, out: list[Decision]) -> None:
+    def _settle(self, t: float, out: list[te.Decision]) -> None:
         """What is complete after the event: the join, or the lockstep tick (every robot waited
         for has answered, or left, or nobody was waited for). Stepped after the event is applied,
         so a join that came with it is driven from the next tick, as the server drained its
         queue before each tick."""
-        if self.state == JOINING:
+        if self.state == te.JOINING:
             if len(self._joined) >= len(self.ids):
                 self._start(out)
-        elif self.state == RUNNING and self.lockstep and self._open and not self._waiting and not self._stepped:
+        elif self.state == te.RUNNING and self.lockstep and self._open and not self._waiting and not self._stepped:
             self._step_lockstep(t, out)
 
     # --- events -------------------------------------------------------------------------
 
-    def _apply(self, ev: Event, t: float, out: list[Decision]) -> None:
-        if isinstance(ev, CommandArrived):
+    def _apply(self, ev: te.Event, t: float, out: list[te.Decision]) -> None:
+        if isinstance(ev, te.CommandArrived):
             self._on_command(ev, out)
-        elif isinstance(ev, BatchArrived):
+        elif isinstance(ev, te.BatchArrived):
             self._on_batch(ev, out)
-        elif isinstance(ev, Joined):
+        elif isinstance(ev, te.Joined):
             self._on_join(ev.robot, out)
-        elif isinstance(ev, Left):
+        elif isinstance(ev, te.Left):
             self._on_leave(ev.robot, out)
-        elif isinstance(ev, HostJoined):
+        elif isinstance(ev, te.HostJoined):
             members = frozenset(ev.members) & self._idset
             if ev.host in self._hosts or any(m in self._host_of for m in members):
                 self._c.unknown_tokens += 1  # a second host claiming the same robots
@@ -590,22 +342,22 @@ class TickCoordinator:
                 self._hosts[ev.host] = members
                 for m in members:
                     self._host_of[m] = ev.host
-        elif isinstance(ev, HostLeft):
+        elif isinstance(ev, te.HostLeft):
             members = frozenset(ev.members) & self._idset
             if self._hosts.get(ev.host) == members:
                 del self._hosts[ev.host]
                 for m in members:
                     self._host_of.pop(m, None)
             self._host_owner.pop(ev.host, None)
-        elif isinstance(ev, Started) and self.state == STARTING:
+        elif isinstance(ev, te.Started) and self.state == te.STARTING:
             self.wall_start = t
-            self.state = RUNNING
+            self.state = te.RUNNING
             if self.ticks <= 0:
                 self._finish(out, "run ended")
             else:
                 self._open_tick(0, t, out)
 
-    def _on_command(self, ev: CommandArrived, out: list[Decision]) -> None:
+    def _on_command(self, ev: te.CommandArrived, out: list[te.Decision]) -> None:
         rid = ev.robot
         if rid not in self._idset:
             self._c.garbage_commands += 1
@@ -616,7 +368,7 @@ class TickCoordinator:
             self.agent_garbage[rid] = ev.agent_garbage
         self._file(rid, ev.tick, ev.command, out)
 
-    def _on_batch(self, ev: BatchArrived, out: list[Decision]) -> None:
+    def _on_batch(self, ev: te.BatchArrived, out: list[te.Decision]) -> None:
         members = self._hosts.get(ev.host)
         if members is None:
             self._c.garbage_commands += 1  # the whole sample, as the server counts it
@@ -631,7 +383,7 @@ class TickCoordinator:
             else:
                 self._c.garbage_commands += 1
 
-    def _bound(self, host: bool, slot: int, incarnation: bytes | None, out: list[Decision]) -> bool:
+    def _bound(self, host: bool, slot: int, incarnation: bytes | None, out: list[te.Decision]) -> bool:
         """Whether ``incarnation`` is the one bound to robot (host) ``slot``; the first one to
         command it is bound (rule 6). An impostor is counted, dropped and told once."""
         if incarnation is None:
@@ -642,13 +394,13 @@ class TickCoordinator:
             return True
         self._c.impostor_commands += 1
         key = (host, slot, incarnation)
-        if key not in self._refused and len(self._refused) < REFUSED_MAX:
+        if key not in self._refused and len(self._refused) < te.REFUSED_MAX:
             self._refused.add(key)
-            out.append(Refuse(slot, incarnation, host))
+            out.append(te.Refuse(slot, incarnation, host))
         return False
 
-    def _file(self, rid: int, tick: int, command: Any, out: list[Decision]) -> None:
-        """One command of robot rid's own agent (world.server's _file)."""
+    def _file(self, rid: int, tick: int, command: Any, out: list[te.Decision]) -> None:
+        """One command of robot rid's own agent: filed for a Step, or counted (rule 6)."""
         c = self._c
         if rid not in self._joined or rid in self._dead:
             c.unexpected_commands += 1
@@ -676,13 +428,13 @@ class TickCoordinator:
             if rid in self._unresponsive and tick >= k - 1:
                 self._recover(rid, out)  # caught up: waited for again from the next tick
 
-    def _recover(self, rid: int, out: list[Decision]) -> None:
+    def _recover(self, rid: int, out: list[te.Decision]) -> None:
         self._unresponsive.discard(rid)
         k = self._k
         self._events["recovered"].append({"id": rid, "tick": k, "t_s": k * self._dt, "wall_s": self._wall()})
-        out.append(Recovered(rid, k))
+        out.append(te.Recovered(rid, k))
 
-    def _on_join(self, rid: int, out: list[Decision]) -> None:
+    def _on_join(self, rid: int, out: list[te.Decision]) -> None:
         if rid not in self._idset:
             self._c.unknown_tokens += 1
             return
@@ -694,13 +446,13 @@ class TickCoordinator:
             self._events["rejoined"].append({"id": rid, "tick": self.tick, "t_s": self._t_s()})
             self._owner.pop(rid, None)
             self._applied.pop(rid, None)
-            out.append(Revive(rid, self.tick))
+            out.append(te.Revive(rid, self.tick))
             return
         self._joined.add(rid)
         if self.started:
             self._events["late_joined"].append({"id": rid, "tick": self.tick, "t_s": self._t_s()})
 
-    def _on_leave(self, rid: int, out: list[Decision]) -> None:
+    def _on_leave(self, rid: int, out: list[te.Decision]) -> None:
         if rid not in self._idset:
             self._c.unknown_tokens += 1
             return
@@ -716,9 +468,9 @@ class TickCoordinator:
         self._events["dead"].append({"id": rid, "tick": self.tick, "t_s": self._t_s(), "wall_s": self._wall()})
         self._waiting.discard(rid)
         self._c.orphaned_commands += len(self._pending.pop(rid, ()))
-        out.append(MarkDead(rid, self.tick))
+        out.append(te.MarkDead(rid, self.tick))
 
-    def _on_stepped(self, ev: Stepped) -> None:
+    def _on_stepped(self, ev: te.Stepped) -> None:
         """Realtime overrun: the step of tick k ended after tick k+1's deadline."""
         k = ev.tick
         if self.lockstep or self.wall_start is None or not self._overrun_checked < k < self.tick:
@@ -729,13 +481,13 @@ class TickCoordinator:
 
     # --- ticks --------------------------------------------------------------------------
 
-    def _start(self, out: list[Decision]) -> None:
+    def _start(self, out: list[te.Decision]) -> None:
         self.started = True
         self.absent_at_start = tuple(sorted(self._idset - self._joined))
-        self.state = STARTING
-        out.append(Start(tuple(sorted(self._joined)), self.absent_at_start))
+        self.state = te.STARTING
+        out.append(te.Start(tuple(sorted(self._joined)), self.absent_at_start))
 
-    def _open_tick(self, k: int, t: float, out: list[Decision]) -> None:
+    def _open_tick(self, k: int, t: float, out: list[te.Decision]) -> None:
         """Tick k's frames go to the live robots; lockstep waits for the responsive ones."""
         self._k = k
         live = sorted(self._joined - self._dead)
@@ -758,11 +510,11 @@ class TickCoordinator:
             assert self.wall_start is not None  # ticks open once Started
             self._c.robot_ticks_due += len(live)
             self._deadline = self.wall_start + (k + 1) * self._dt
-        out.append(SendFrame(k, tuple(live), {h: tuple(rs) for h, rs in sorted(batches.items())}))
+        out.append(te.SendFrame(k, tuple(live), {h: tuple(rs) for h, rs in sorted(batches.items())}))
 
-    def _resend(self, t: float, out: list[Decision]) -> None:
+    def _resend(self, t: float, out: list[te.Decision]) -> None:
         """Lockstep: the open tick's frames again, to the robots still waited for (alone if
-        they were sent alone, else their host's batch, as world.server's _resend)."""
+        they were sent alone, else their host's batch)."""
         self._resend_at = t + self.resend_after
         waiting = sorted(self._waiting)
         robots: list[int] = []
@@ -776,9 +528,9 @@ class TickCoordinator:
                 robots.append(rid)
         if robots or hosts:
             self._c.resent_frames += len(robots) + len(hosts)
-            out.append(Resend(self._k, tuple(robots), tuple(sorted(hosts)), tuple(waiting)))
+            out.append(te.Resend(self._k, tuple(robots), tuple(sorted(hosts)), tuple(waiting)))
 
-    def _step_lockstep(self, t: float, out: list[Decision]) -> None:
+    def _step_lockstep(self, t: float, out: list[te.Decision]) -> None:
         k = self._k
         self._open = False
         for rid in sorted(self._waiting):  # frozen (or very slow): proceed with its last command
@@ -786,12 +538,12 @@ class TickCoordinator:
             self._unresponsive.add(rid)
             self._timeouts_by_robot[rid] = self._timeouts_by_robot.get(rid, 0) + 1
             self._events["frozen"].append({"id": rid, "tick": k, "t_s": self._t_s(), "wall_s": self._wall()})
-            out.append(DeclareFrozen(rid, k))
+            out.append(te.DeclareFrozen(rid, k))
         self._waiting = set()
         got, self._got = self._got, {}
         self._stepped_to(k, {rid: (cmd,) for rid, cmd in sorted(got.items())}, t, out)
 
-    def _step_realtime(self, t: float, out: list[Decision]) -> None:
+    def _step_realtime(self, t: float, out: list[te.Decision]) -> None:
         k = self._k
         c = self._c
         commands: dict[int, tuple[Any, ...]] = {}
@@ -812,8 +564,8 @@ class TickCoordinator:
         self._pending.clear()
         self._stepped_to(k, commands, t, out)
 
-    def _stepped_to(self, k: int, commands: dict[int, tuple[Any, ...]], t: float, out: list[Decision]) -> None:
-        out.append(Step(k, commands))
+    def _stepped_to(self, k: int, commands: dict[int, tuple[Any, ...]], t: float, out: list[te.Decision]) -> None:
+        out.append(te.Step(k, commands))
         self._stepped = True
         self.tick = k + 1
         if self.tick >= self.ticks:
@@ -821,10 +573,10 @@ class TickCoordinator:
         else:
             self._open_tick(k + 1, t, out)
 
-    def _finish(self, out: list[Decision], reason: str, signal: str | None = None) -> None:
-        self.state = FINISHED
+    def _finish(self, out: list[te.Decision], reason: str, signal: str | None = None) -> None:
+        self.state = te.FINISHED
         self._open = False
-        out.append(Finish(reason, signal))
+        out.append(te.Finish(reason, signal))
 
     # --- records ------------------------------------------------------------------------
 

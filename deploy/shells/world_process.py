@@ -15,15 +15,15 @@ from typing import Any
 from dsa.protocol.errors import Interrupted
 from dsa.shells.server_settings import ServerSettings
 from dsa.shells.world_server import Progress, WorldServer
-from dsa.world.roster import ranges
+from dsa.world.coordinator import ranges
 
 
 def announce_start(server: WorldServer, note: Callable[[str], None] | None = None) -> None:
     """One stderr line when tick 0 starts: who joined, who is absent (through ``note``, e.g. a
     progress bar's write, so the bar is not garbled)."""
-    n, j = len(server.ids), len(server.roster.joined)
-    absent = f" (absent: {ranges(server.roster.absent_at_start)}; they join when their agents appear)" \
-        if server.roster.absent_at_start else ""
+    n, j = len(server.ids), len(server.coord.joined)
+    absent = f" (absent: {ranges(server.coord.absent_at_start)}; they join when their agents appear)" \
+        if server.coord.absent_at_start else ""
     msg = f"world: starting, {j} of {n} robots joined in {server.wall_join:.1f} s{absent}"
     if note is not None:
         note(msg)

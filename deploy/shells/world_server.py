@@ -1,46 +1,41 @@
-"""The world process: the transport-free World driven over Zenoh.
+"""The world process: the transport-free World driven over Zenoh by the tick coordinator.
 
 Rules:
 1. The World core decides everything physical: sensing, range gating, byte counting,
-   metrics. This shell only moves TickFrames and Commands and decides *when* to step:
-   - lockstep: tick k+1 starts once every live, responsive robot's Command for tick k has
-     arrived. Same seed and settings as ``dsa sim`` -> bit-identical results.
-   - realtime: one tick per 1/physics_hz of wall clock. A Command that misses its tick's
-     deadline applies at the next tick (its tx packets go then); late, missed and overrun
-     ticks are counted and reported.
-2. Nothing a peer sends can crash or hang the world. Every sample is validated; garbage is
-   counted and dropped. A killed agent is noticed through its liveliness token: its robot is
-   marked dead (stops, stays an obstacle) and the run goes on. A frozen agent is waited for
-   ``cmd_timeout`` seconds; then the world proceeds with the robot's last command and stops
-   waiting for it until it answers the current tick again (a live agent that missed frames
-   resynchronises at the next tick it gets). Before that, every RESEND_AFTER_S the tick's
-   frame is sent again to the robots still waited for: a lost frame or a lost command costs
-   two seconds, not the lockstep result. Tick frames are published with congestion
-   control DROP, so a frozen reader cannot block the world.
-3. No Python thread per subscriber: direct callbacks on Zenoh's receive threads only put
-   samples into one queue; the world loop (the caller's thread) does all the work.
-4. Join: the world waits up to ``join_timeout`` for every robot's liveliness token before
-   tick 0. A robot whose agent is not there yet stays still (not in r_error, no frames); when
-   its token appears later it is driven from the next tick on (the firmware starts at that
-   tick's time). A robot that dies rejoins when an agent for it appears again (a restarted
-   agent): it is driven from there, its firmware starting anew.
-5. Tamper-evident frames (protocol/seal.py): every frame, command and control message is
-   sealed with the run's secret and run id; one that does not verify is garbage. A robot is
-   bound to the agent incarnation that commands it first after it joined: commands from a
-   second agent claiming a live id are dropped and that agent is told (``refused/<id>``).
-6. One world per swarm on a router: at start the world looks for another world's token in
+   metrics. When the world steps, and with which commands, world/coordinator.py decides
+   (TickCoordinator: lockstep, bit-identical to ``dsa sim``, or realtime; the join; frozen,
+   dead and restarted robots; impostors: its Rules, and docs/design.md section 9). This shell
+   is its thin driver: it moves TickFrames and Commands and carries out its decisions.
+2. Nothing a peer sends can crash or hang the world. Every sample is validated: one that is
+   not on a command key, does not verify (protocol/seal.py), does not decode or does not match
+   its key and seal is garbage, counted and dropped here; the coordinator sees only commands
+   that decoded. Tick frames are published with congestion control DROP, so a frozen reader
+   cannot block the world.
+3. No Python thread per subscriber and no lock: direct callbacks on Zenoh's receive threads
+   validate, unseal and decode a sample and put one item on one queue (when it arrived, the
+   coordinator event it makes or None, what to count). The world loop, the caller's thread,
+   alone counts, feeds the coordinator and touches the World.
+4. The loop waits on the queue until the coordinator's next deadline (0.5 s at most while the
+   agents join, for ``on_wait``) and feeds a Timer when nothing came; a sample that only counts
+   (garbage) and came after the deadline stands for one, so a flood cannot hold a deadline
+   back. Decisions are carried out in order: Start (require_all, on_start, Started), SendFrame
+   (publish world.frames(), keeping the bytes), Resend (those bytes again), Step (merge the
+   commands, on_tick, World.step, Stepped), MarkDead and Revive (the World), Refuse
+   (``refused/<id>``), Finish (leave the loop).
+5. One world per swarm on a router: at start the world looks for another world's token in
    its namespace and refuses to start if there is one.
 
 Zenoh accounting: the world counts every frame it publishes and every sample it receives,
 with their serialized (msgpack, protocol/framecodec.py) sizes, and reports them beside the naive
 protocol's figure. Zenoh's own framing (a few bytes per message, batched) and TCP/IP headers are
-not included; the seal's 34 bytes per message are.
+not included; the seal's 34 bytes per message are. Samples still queued when the run finishes
+are not counted.
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -56,10 +51,17 @@ from dsa.protocol.wire import ProtocolError
 from dsa.shells import session as zs
 from dsa.shells.server_settings import ServerSettings
 from dsa.shells.world_security import SecurityMonitor
-from dsa.world.roster import Roster, ranges
+from dsa.world import coordinator as co
 
-RESEND_AFTER_S = 2.0
-"""Lockstep: wall seconds without a robot's command before its tick frame is sent again."""
+WAIT_EVERY_S = 0.5
+"""While the agents join: the longest wait on the queue, and the interval of on_wait calls."""
+
+# What a receive thread asks the loop to count (an item's third field): a command sample that
+# decoded; one that did not, or does not match its key or seal; one whose seal did not verify; a
+# sample on a key the world does not take; a liveliness token that names no robot or host.
+CMD, GARBAGE, UNSEALED, OTHER, TOKEN = "cmd", "garbage", "unsealed", "other", "token"
+Item = tuple[float, co.Event | None, str | None, int]
+"""A queue item: (monotonic time it arrived, event for the coordinator or None, what to count, bytes)."""
 
 
 @dataclass
@@ -81,6 +83,8 @@ class Progress:
 
 @dataclass
 class _Counters:
+    """What the shell counts; the stepping counters are the coordinator's (StepCounters)."""
+
     frames_out: int = 0
     frame_bytes_out: int = 0
     commands_in: int = 0
@@ -88,33 +92,18 @@ class _Counters:
     control_bytes_out: int = 0
     config_replies: int = 0
     garbage: dict[str, int] = field(default_factory=lambda: {"cmd": 0, "other": 0})
-    stale_commands: int = 0
-    duplicate_commands: int = 0
-    unexpected_commands: int = 0
-    """Well-formed commands from robots that are not (or no longer) driven."""
+    """Garbage that never reached the coordinator (its own garbage_commands are added in the report)."""
     unknown_tokens: int = 0
-    late_commands: int = 0
-    late_ticks_max: int = 0
-    late_ticks_sum: int = 0
-    missed_commands: int = 0
-    overruns: int = 0
-    timeouts: int = 0
-    robot_ticks_due: int = 0
-    """Realtime: commands due (live robots summed over ticks)."""
+    """Tokens that do not parse or name no robot (the coordinator's are added in the report)."""
     unsealed: int = 0
     """Samples whose seal did not verify (bit flips, forgeries, other runs); also in garbage."""
-    impostor_commands: int = 0
-    """Well-sealed commands from a second agent claiming a live robot (dropped)."""
-    resent_frames: int = 0
-    """Lockstep: tick frames sent again to robots whose command had not come (RESEND_AFTER_S)."""
 
 
 class WorldServer:
     """One world over Zenoh. ``with WorldServer(world, settings, config) as s: s.run()``.
 
-    Threads: commands are decoded and filed on Zenoh's receive threads (under ``_lock``), which
-    wake the world loop once the tick is complete; liveliness changes go through ``_events``
-    to the world loop, the only thread that touches the World.
+    Threads: Zenoh's receive threads only put items on ``_queue``; the world loop in run()
+    (the caller's thread) does all the rest: counts, the coordinator, the World, publishing.
     """
 
     def __init__(self, world: Any, settings: ServerSettings, run_config: dict[str, Any]) -> None:
@@ -135,49 +124,53 @@ class WorldServer:
             cfg_bytes = sealing.Seal(settings.secret).seal(keys.config(settings.swarm), 0, cfg_bytes)
         self._config_bytes = cfg_bytes
         self.ids = list(world.robot_ids)
+        if self.ids != list(range(len(self.ids))):
+            raise ValueError(f"the world's robot ids must be 0..n-1, not {self.ids!r}")
         self._idset = set(self.ids)
-        self._dt = 1.0 / world.params.physics_hz
+        self.n_ticks = round(settings.duration * world.params.physics_hz)
         self.c = _Counters()
+        self.coord = self._coordinator()
+        """The tick coordinator (a new one when run() starts the join)."""
         self.session: zs.Session | None = None
         self._keep: list = []
         self._pubs: dict[int, Any] = {}
-        self._on_tick: Callable[[Any, dict[int, Command]], None] | None = None
-        self._ended = False
-        self._ended_at = 0.0
-        # shared with the receive threads, under _lock:
-        self._lock = threading.Lock()
-        self._wake = threading.Event()
-        self._events: queue.SimpleQueue = queue.SimpleQueue()
-        self.roster = Roster(self.ids)
-        self.agent_garbage: dict[int, int] = {}
-        self._k = -1
-        """The tick whose commands are being collected."""
-        self._open = False
-        """Lockstep: commands for _k are still being collected."""
-        self._waiting: set[int] = set()
-        self._got: dict[int, Command] = {}
-        self._pending: dict[int, list[Command]] = {}
-        """Realtime: commands received and not applied yet, per robot, in arrival order."""
-        self._applied: dict[int, int] = {}
-        """Realtime: tick of the newest command applied, per robot."""
-        self.wall_start = 0.0
-        self.wall_join = 0.0
-        self.wall_run = 0.0
-        self._cmd_prefix = keys.prefix(self.swarm) + "/cmd/"
-        self._hcmd_prefix = keys.prefix(self.swarm) + "/hcmd/"
-        self._host_prefix = keys.prefix(self.swarm) + "/host/"
-        self.host_garbage: dict[int, int] = {}
         self._host_pubs: dict[int, Any] = {}
-        self._alive_prefix = keys.prefix(self.swarm) + "/alive/"
-        self._world_key = keys.world_alive(self.swarm)
-        self._owner: dict[int, bytes] = {}
-        """Robot (or batching host) -> the agent incarnation bound to it (under _lock)."""
-        self._refused: set[tuple[int, bytes]] = set()
+        self._queue: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self._sent: dict[int, bytes] = {}
+        """The open tick's frames as published: alone, per robot; in batches, per host (for Resend)."""
         self._sent_host: dict[int, tuple[Any, bytes]] = {}
+        self._progress_cb: Callable[[Progress], None] | None = None
+        self._on_tick: Callable[[Any, dict[int, Command]], None] | None = None
+        self._on_start: Callable[[WorldServer], None] | None = None
+        self._next_progress = 0.0
+        self._gc: contextlib.ExitStack | None = None
+        self._finish = co.Finish("run ended")
+        self._ended, self._ended_at, self._t0 = False, 0.0, 0.0
+        self.wall_start = self.wall_join = self.wall_run = 0.0
+        """Monotonic time of tick 0; wall seconds the join took; wall seconds from tick 0 to the end."""
+        pre = keys.prefix(self.swarm)
+        self._cmd_prefix, self._hcmd_prefix = pre + "/cmd/", pre + "/hcmd/"
+        self._alive_prefix, self._host_prefix = pre + "/alive/", pre + "/host/"
+        self._world_key = keys.world_alive(self.swarm)
         zss = settings.session_settings()
         self.security = SecurityMonitor(settings.security, zss.listen, settings.mode, settings.acl_log)
-        """What the router refused, and the warnings (world/security.py)."""
+        """What the router refused, and the warnings (deploy/shells/world_security.py)."""
+        self._do: dict[type, Callable[[Any], list[co.Decision] | None]] = {
+            co.Start: self._start, co.SendFrame: self._send, co.Resend: self._resend, co.Step: self._step,
+            co.MarkDead: lambda d: world.mark_dead(d.robot), co.Revive: lambda d: world.revive(d.robot),
+            co.Refuse: self._refuse, co.Finish: self._finished,
+            co.DeclareFrozen: lambda d: None, co.Recovered: lambda d: None,  # recorded by the coordinator
+        }
+
+    def _coordinator(self, t0: float = 0.0) -> co.TickCoordinator:
+        s = self.s
+        return co.TickCoordinator(len(self.ids), self.n_ticks, s.clock, self.world.params.physics_hz,
+                                  s.cmd_timeout, s.join_timeout, t0=t0)
+
+    @property
+    def roster(self) -> co.TickCoordinator:
+        """Who takes part (``joined``, ``live``, ``dead``, ``absent_at_start``): the coordinator."""
+        return self.coord
 
     # --- session -------------------------------------------------------------------------
 
@@ -213,11 +206,6 @@ class WorldServer:
                                 "stop it, or give this run its own --swarm")
         cfg_bytes = self._config_bytes
         cfg_key = keys.config(self.swarm)
-        events, wake = self._events, self._wake
-
-        def on_live(sample: zs.Sample) -> None:
-            events.put((str(sample.key_expr), sample.kind == zs.SampleKind.PUT))
-            wake.set()
 
         def on_query(query: Any) -> None:
             try:
@@ -229,9 +217,9 @@ class WorldServer:
         self._keep.append(s.declare_subscriber(keys.all_keys(self.swarm), zs.direct_callback(self._on_data),
                                                allowed_origin=zs.Locality.REMOTE))
         self._keep.append(s.liveliness().declare_subscriber(
-            keys.alive_all(self.swarm), zs.direct_callback(on_live), history=True))
+            keys.alive_all(self.swarm), zs.direct_callback(self._on_live), history=True))
         self._keep.append(s.liveliness().declare_subscriber(
-            keys.host_alive_all(self.swarm), zs.direct_callback(on_live), history=True))
+            keys.host_alive_all(self.swarm), zs.direct_callback(self._on_live), history=True))
         self._keep.append(s.declare_queryable(cfg_key, zs.direct_callback(on_query)))
         self._tick_keys = {rid: keys.tick(self.swarm, rid) for rid in self.ids}
         for rid in self.ids:
@@ -271,7 +259,13 @@ class WorldServer:
         self.session = None
         self.security.stop()
 
-    # --- receive threads -----------------------------------------------------------------
+    def stop(self, signal: str = "SIGTERM") -> None:
+        """Finish the run at the next turn of the loop, without stepping further (any thread,
+        e.g. a signal handler): the agents are told "world stopped" and run() returns the report."""
+        t = time.monotonic()
+        self._queue.put((t, co.Signal(signal, t), None, 0))
+
+    # --- receive threads: validate, decode, put one item on the queue -----------------------
 
     def _id_from(self, key: str, pre: str) -> int | None:
         tail = key[len(pre):]
@@ -281,201 +275,68 @@ class WorldServer:
         return rid if rid in self._idset else None
 
     def _on_data(self, sample: zs.Sample) -> None:
-        """Zenoh receive thread: validate and file one sample; wake the loop when a tick is complete."""
+        """A sample on the swarm's keys: a robot's command (cmd/<id>) or a host's (hcmd/<a>)."""
+        t = time.monotonic()
         key = str(sample.key_expr)
         data = sample.payload.to_bytes()
-        c = self.c
-        is_cmd = key.startswith(self._cmd_prefix)
-        if not is_cmd and not key.startswith(self._hcmd_prefix):
-            with self._lock:
-                c.garbage["other"] += 1
+        batch = key.startswith(self._hcmd_prefix)
+        if not batch and not key.startswith(self._cmd_prefix):
+            self._queue.put((t, None, OTHER, 0))
             return
-        sender, sealed_tick, payload = sealing.WORLD_SENDER, None, data
+        sealed_tick, sender, payload = None, None, data
         if self._seal is not None:
             try:
                 sealed_tick, sender, payload = self._seal.open(key, data)
             except ProtocolError:
-                with self._lock:
-                    c.commands_in += 1
-                    c.command_bytes_in += len(data)
-                    c.unsealed += 1
-                    c.garbage["cmd"] += 1
+                self._queue.put((t, None, UNSEALED, len(data)))
                 return
-        if is_cmd:
-            rid = self._id_from(key, self._cmd_prefix)
-            try:
-                cmd, agent_garbage = framecodec.decode_command_report(payload)
-            except ProtocolError:
-                cmd = None
-            with self._lock:
-                c.commands_in += 1
-                c.command_bytes_in += len(data)
-                if cmd is None or rid is None or cmd.robot_id != rid or (
-                        sealed_tick is not None and cmd.tick != sealed_tick):
-                    c.garbage["cmd"] += 1
-                    return
-                if not self._bound(rid, rid, sender):
-                    return
-                if agent_garbage > self.agent_garbage.get(rid, 0):
-                    self.agent_garbage[rid] = agent_garbage
-                self._file(rid, cmd)
-        else:
-            h = self._id_from(key, self._hcmd_prefix)
-            try:
-                cmds, agent_garbage = framecodec.decode_command_batch(payload)
-            except ProtocolError:
-                cmds = None
-            with self._lock:
-                c.commands_in += 1
-                c.command_bytes_in += len(data)
-                members = self.roster.hosts.get(h) if h is not None else None
-                if cmds is None or members is None or (
-                        sealed_tick is not None and any(cm.tick != sealed_tick for cm in cmds)):
-                    c.garbage["cmd"] += 1
-                    return
-                assert h is not None  # members came from it
-                if not self._bound(-1 - h, h, sender):
-                    return
-                if agent_garbage > self.host_garbage.get(h, 0):
-                    self.host_garbage[h] = agent_garbage
-                for cmd in cmds:
-                    if cmd.robot_id in members:
-                        self._file(cmd.robot_id, cmd)
-                    else:
-                        c.garbage["cmd"] += 1
+        ev = self._decode(key, batch, payload, sealed_tick, sender, t)
+        self._queue.put((t, ev, GARBAGE if ev is None else CMD, len(data)))
 
-    def _bound(self, slot: int, rid: int, sender: bytes) -> bool:
-        """(under _lock) Whether ``sender`` is the incarnation bound to ``slot`` (a robot id, or
-        -1 - host for a batching host); the first one to command it after it joined is bound.
-        Another one is an impostor: counted, dropped, and told once."""
-        if self._seal is None:
-            return True
-        owner = self._owner.setdefault(slot, sender)
-        if owner == sender:
-            return True
-        self.c.impostor_commands += 1
-        if (slot, sender) not in self._refused and len(self._refused) < 4096 and self.session is not None:
-            self._refused.add((slot, sender))
-            try:
-                key = keys.refused(self.swarm, rid)
-                self.session.put(key, self._seal.seal(key, 0, sender))
-            except Exception:  # noqa: BLE001 -- telling the impostor is a courtesy
-                pass
-        return False
-
-    def _file(self, rid: int, cmd: Command) -> None:
-        """(under _lock) One well-formed command from robot rid's agent."""
-        c = self.c
-        r = self.roster
-        if rid not in r.joined or rid in r.dead:
-            c.unexpected_commands += 1
-            return
-        k = self._k
-        if cmd.tick > k:
-            c.garbage["cmd"] += 1  # a command for a tick that has not been sent
-        elif self.s.clock == "realtime":
-            if cmd.tick <= self._applied.get(rid, -1):
-                c.stale_commands += 1
-            else:
-                self._pending.setdefault(rid, []).append(cmd)
-        elif cmd.tick == k and self._open:
-            if rid in self._got:
-                c.duplicate_commands += 1
-                return
-            self._got[rid] = cmd
-            if rid in r.unresponsive:
-                self._recover(rid)
-            self._waiting.discard(rid)
-            if not self._waiting:
-                self._wake.set()
-        else:
-            c.stale_commands += 1
-            if rid in r.unresponsive and cmd.tick >= k - 1:
-                self._recover(rid)  # caught up: waited for again from the next tick
-
-    def _recover(self, rid: int) -> None:
-        """(under _lock)"""
-        self.roster.recover(rid, self._k, self._k * self._dt, self._now())
-
-    # --- world loop ----------------------------------------------------------------------
-
-    def _drain_events(self) -> None:
-        """Apply liveliness changes (world loop only: it calls World.mark_dead)."""
-        while True:
-            try:
-                key, present = self._events.get_nowait()
-            except queue.Empty:
-                return
-            self._on_live(key, present)
-
-    def _on_host(self, key: str, present: bool) -> None:
+    def _decode(self, key: str, batch: bool, payload: bytes, sealed_tick: int | None, sender: bytes | None,
+                t: float) -> co.CommandArrived | co.BatchArrived | None:
+        """The one decode path of both command keys; None: garbage (it does not decode, a robot's
+        command is not its key's robot, or a command's tick is not its seal's)."""
+        slot = self._id_from(key, self._hcmd_prefix if batch else self._cmd_prefix)
+        if slot is None:
+            return None
         try:
-            h, a, b = keys.parse_host(self.swarm, key)
-        except ProtocolError:
-            self.c.unknown_tokens += 1
-            return
-        members = frozenset(range(a, b + 1)) & self._idset
-        with self._lock:
-            if present:
-                if not self.roster.add_host(h, members):
-                    self.c.unknown_tokens += 1  # a second host claiming the same robots
+            if batch:
+                cmds, agent_garbage = framecodec.decode_command_batch(payload)
             else:
-                self.roster.remove_host(h, members)
-                self._owner.pop(-1 - h, None)
+                cmd, agent_garbage = framecodec.decode_command_report(payload)
+                cmds = (cmd,)
+        except ProtocolError:
+            return None
+        if (not batch and cmd.robot_id != slot) or (sealed_tick is not None and any(cm.tick != sealed_tick for cm in cmds)):
+            return None
+        if batch:
+            return co.BatchArrived(slot, tuple((cm.robot_id, cm.tick, cm) for cm in cmds), sender, t, agent_garbage)
+        return co.CommandArrived(slot, cmd.tick, sender, t, cmd, agent_garbage)
 
-    def _on_live(self, key: str, present: bool) -> None:
+    def _on_live(self, sample: zs.Sample) -> None:
+        """A robot's (alive/<id>) or a batching host's (host/<a>/<a>-<b>) token appeared or went."""
+        t = time.monotonic()
+        key = str(sample.key_expr)
+        present = sample.kind == zs.SampleKind.PUT
+        ev: co.Event | None = None
         if key.startswith(self._host_prefix):
-            self._on_host(key, present)
+            try:
+                h, a, b = keys.parse_host(self.swarm, key)
+            except ProtocolError:
+                h = None
+            if h is not None:
+                members = frozenset(range(a, min(b, len(self.ids) - 1) + 1))
+                ev = co.HostJoined(h, members, t) if present else co.HostLeft(h, members, t)
+        elif key.startswith(self._alive_prefix):
+            rid = self._id_from(key, self._alive_prefix)
+            if rid is not None:
+                ev = co.Joined(rid, t) if present else co.Left(rid, t)
+        else:
             return
-        if not key.startswith(self._alive_prefix):
-            return
-        rid = self._id_from(key, self._alive_prefix)
-        if rid is None:
-            self.c.unknown_tokens += 1
-            return
-        w = self.world
-        with self._lock:
-            if present:
-                was_dead = rid in self.roster.dead
-                if self.roster.join(rid, w.tick, w.t) and was_dead:
-                    self._owner.pop(rid, None)
-                    self._applied.pop(rid, None)
-                    w.revive(rid)  # a restarted agent: the robot is driven again
-                return
-            if not self.roster.leave(rid, w.tick, w.t, self._now()):
-                self._owner.pop(rid, None)
-                return
-            self._owner.pop(rid, None)
-            self._waiting.discard(rid)
-            self._pending.pop(rid, None)
-            if self._open and not self._waiting:
-                self._wake.set()
-        w.mark_dead(rid)
+        self._queue.put((t, ev, TOKEN if ev is None else None, 0))
 
-    def _now(self) -> float:
-        return time.monotonic() - self.wall_start if self.wall_start else 0.0
-
-    def wait_joined(self, on_wait: Callable[[WorldServer], None] | None = None) -> None:
-        """Block until every robot's agent has joined or join_timeout passed."""
-        t0 = time.monotonic()
-        deadline = t0 + self.s.join_timeout
-        while True:
-            self._wake.clear()
-            self._drain_events()
-            if len(self.roster.joined) >= len(self.ids):
-                break
-            left = deadline - time.monotonic()
-            if left <= 0:
-                break
-            self._wake.wait(min(left, 0.5))
-            if on_wait is not None:
-                on_wait(self)
-        self.wall_join = time.monotonic() - t0
-        missing = sorted(self._idset - self.roster.joined)
-        if missing and self.s.require_all:
-            raise SettingsError(f"{len(missing)} of {len(self.ids)} agents did not join within "
-                                f"{self.s.join_timeout:g} s (robots {ranges(missing)}): start them "
-                                "or raise --join-timeout")
+    # --- the world loop ------------------------------------------------------------------
 
     def run(self, progress: Callable[[Progress], None] | None = None,
             on_tick: Callable[[Any, dict[int, Command]], None] | None = None,
@@ -491,54 +352,114 @@ class WorldServer:
         after the last tick, before the agents are told the run is over."""
         if self.session is None:
             self.open()
-        self._on_tick = on_tick
-        self.wait_joined(on_wait)
-        with self._lock:
-            self.roster.start()
-        if on_start is not None:
-            on_start(self)
-        self.wall_start = time.monotonic()
-        w = self.world
-        n_ticks = round(self.s.duration * w.params.physics_hz)
-        with gcpolicy.run_loop():
-            if self.s.clock == "lockstep":
-                self._run_lockstep(n_ticks, progress)
-            else:
-                self._run_realtime(n_ticks, progress)
+        self._progress_cb, self._on_tick, self._on_start = progress, on_tick, on_start
+        self._t0 = time.monotonic()
+        self.coord = coord = self._coordinator(self._t0)
+        with contextlib.ExitStack() as self._gc:  # gcpolicy.run_loop() from Start on
+            self._loop(coord, on_wait)
         self.wall_run = time.monotonic() - self.wall_start
-        if on_finish is not None:
+        if on_finish is not None and self._finish.signal is None:
             on_finish(self)
-        self.end()
+        self.end(self._finish.reason)
         if progress is not None:
-            progress(self._progress(n_ticks))
+            progress(self._progress())
         return self.report()
 
-    def _publish(self, frames: list, to: set[int]) -> None:
-        """Send each frame to its robot: alone on tick/<id>, or with its host's other robots."""
+    def _loop(self, coord: co.TickCoordinator, on_wait: Callable[[WorldServer], None] | None) -> None:
+        """Feed the coordinator what arrives, or a Timer at its deadline; carry out its decisions."""
+        get, mono, timer = self._queue.get, time.monotonic, co.Timer
+        next_wait = self._t0 + WAIT_EVERY_S
+        while coord.state != co.FINISHED:
+            d = coord.next_deadline()
+            joining = coord.state == co.JOINING
+            wait = None if d is None else max(0.0, d - mono())
+            if joining:
+                wait = WAIT_EVERY_S if wait is None else min(wait, WAIT_EVERY_S)
+            timed_out = False
+            try:
+                item = get(timeout=wait)
+            except queue.Empty:
+                timed_out, now = True, mono()
+                item = (now, timer(now), None, 0)
+            if joining and on_wait is not None and (timed_out or mono() >= next_wait):
+                next_wait = mono() + WAIT_EVERY_S
+                on_wait(self)
+            ev = self._take(item, d)
+            if ev is not None:
+                self._carry_out(coord.handle(ev))
+
+    def _take(self, item: Item, deadline: float | None) -> co.Event | None:
+        """Count what a queue item says; its event, or a Timer for a counted sample that came
+        after the deadline, or None."""
+        t, ev, tally, nbytes = item
+        if tally is not None:
+            c = self.c
+            if tally == TOKEN:
+                c.unknown_tokens += 1
+            elif tally == OTHER:
+                c.garbage["other"] += 1
+            else:
+                c.commands_in += 1
+                c.command_bytes_in += nbytes
+                if tally != CMD:
+                    c.garbage["cmd"] += 1
+                    if tally == UNSEALED:
+                        c.unsealed += 1
+        if ev is None and deadline is not None and t > deadline:
+            return co.Timer(t)
+        return ev
+
+    def _carry_out(self, todo: list[co.Decision]) -> None:
+        """The decisions, in order; the coordinator's reply to Started joins the end of the list."""
+        do = self._do
+        i = 0
+        while i < len(todo):
+            more = do[type(todo[i])](todo[i])
+            i += 1
+            if more:
+                todo += more
+
+    def _start(self, dec: co.Start) -> list[co.Decision]:
+        """The join is over: require_all, on_start, then tick 0 (Started)."""
+        self.wall_join = time.monotonic() - self._t0
+        if dec.absent and self.s.require_all:
+            raise SettingsError(f"{len(dec.absent)} of {len(self.ids)} agents did not join within "
+                                f"{self.s.join_timeout:g} s (robots {co.ranges(dec.absent)}): start them "
+                                "or raise --join-timeout")
+        if self._on_start is not None:
+            self._on_start(self)
+        assert self._gc is not None  # Start comes inside run()
+        self._gc.enter_context(gcpolicy.run_loop())
+        self.wall_start = time.monotonic()
+        self._next_progress = self.wall_start + self.s.progress_every
+        return self.coord.handle(co.Started(self.wall_start))
+
+    def _send(self, dec: co.SendFrame) -> None:
+        """Tick ``dec.tick`` opens: each frame to its robot, alone on tick/<id> or in its host's batch."""
         c = self.c
-        pubs = self._pubs
-        enc = framecodec.encode_tick
-        seal = self._seal
+        pubs, tick_keys, enc, seal = self._pubs, self._tick_keys, framecodec.encode_tick, self._seal
+        to = set(dec.robots)
+        host_of = {r: h for h, rs in dec.batches.items() for r in rs}
         sent: dict[int, bytes] = {}
         sent_host: dict[int, tuple[Any, bytes]] = {}
         self._sent, self._sent_host = sent, sent_host
-        n = nbytes = 0
-        with self._lock:
-            host_of = dict(self.roster.host_of) if self.roster.host_of else None
         batches: dict[int, list] = {}
-        for f in frames:
+        n = nbytes = 0
+        for f in self.world.frames():
             rid = f.robot_id
-            if rid in to:
-                if host_of is not None and rid in host_of:
-                    batches.setdefault(host_of[rid], []).append(f)
-                    continue
-                data = enc(f)
-                if seal is not None:
-                    data = seal.seal(self._tick_keys[rid], f.tick, data)
-                pubs[rid].put(data)
-                sent[rid] = data
-                n += 1
-                nbytes += len(data)
+            if rid not in to:
+                continue
+            h = host_of.get(rid)
+            if h is not None:
+                batches.setdefault(h, []).append(f)
+                continue
+            data = enc(f)
+            if seal is not None:
+                data = seal.seal(tick_keys[rid], f.tick, data)
+            pubs[rid].put(data)
+            sent[rid] = data
+            n += 1
+            nbytes += len(data)
         for h, fs in batches.items():
             pub = self._host_pubs.get(h)
             if pub is None:
@@ -552,142 +473,62 @@ class WorldServer:
             sent_host[h] = (pub, data)
             n += 1
             nbytes += len(data)
-        with self._lock:
-            c.frames_out += n
-            c.frame_bytes_out += nbytes
+        c.frames_out += n
+        c.frame_bytes_out += nbytes
 
-    def _resend(self) -> None:
-        """Lockstep: send this tick's frames again to the robots still waited for. An agent that
-        missed the frame steps it now; one that stepped it already answers with its last
-        command again (its command was lost), so the tick completes as if nothing was lost."""
-        with self._lock:
-            waiting = set(self._waiting)
-            host_of = dict(self.roster.host_of)
-        hosts = set()
-        for rid in sorted(waiting):
-            h = host_of.get(rid)
-            if h is not None:
-                hosts.add(h)
-            elif rid in self._sent:
-                self._pubs[rid].put(self._sent[rid])
-                self.c.resent_frames += 1
-        for h in sorted(hosts):
-            if h in self._sent_host:
-                pub, data = self._sent_host[h]
-                pub.put(data)
-                self.c.resent_frames += 1
+    def _resend(self, dec: co.Resend) -> None:
+        """Lockstep: the open tick's frames again, as published, to the robots still waited for.
+        An agent that missed the frame steps it now; one that stepped it already answers with its
+        last command again (its command was lost), so the tick completes as if nothing was lost."""
+        for rid in dec.robots:
+            if (data := self._sent.get(rid)) is not None:
+                self._pubs[rid].put(data)
+        for h in dec.hosts:
+            if (ph := self._sent_host.get(h)) is not None:
+                ph[0].put(ph[1])
 
-    def _progress(self, n_ticks: int) -> Progress:
+    def _step(self, dec: co.Step) -> None:
+        """Step the world. Lockstep: each robot's one command. Realtime: every command received
+        since the robot's last step, in arrival order: the newest's cmd_vel, all their tx,
+        stamped with this tick (a duplicated command is applied twice: its tx go twice)."""
+        k = dec.tick
+        w = self.world
+        if self.coord.lockstep:
+            commands = {rid: cs[0] for rid, cs in dec.commands.items()}
+        else:
+            commands = {}
+            for rid, cs in dec.commands.items():
+                newest = cs[-1]
+                if newest.tick != k or len(cs) > 1:
+                    newest = msgspec.structs.replace(newest, tick=k, tx=tuple(p for cm in cs for p in cm.tx))
+                commands[rid] = newest
+        if self._on_tick is not None:
+            self._on_tick(w, commands)
+        w.step(commands)
+        now = time.monotonic()
+        self.coord.handle(co.Stepped(k, now))
+        if self._progress_cb is not None and now >= self._next_progress:
+            self._next_progress = time.monotonic() + self.s.progress_every
+            self._progress_cb(self._progress())
+
+    def _refuse(self, dec: co.Refuse) -> None:
+        """Tell an impostor agent it is refused (once; a courtesy: a failure is ignored)."""
+        if self.session is None or self._seal is None:
+            return
+        try:
+            key = keys.refused(self.swarm, dec.robot)
+            self.session.put(key, self._seal.seal(key, 0, dec.incarnation))
+        except Exception:  # noqa: BLE001 -- telling the impostor is a courtesy
+            pass
+
+    def _finished(self, dec: co.Finish) -> None:
+        self._finish = dec
+
+    def _progress(self) -> Progress:
         w = self.world
         wall = time.monotonic() - self.wall_start
-        return Progress(w.tick, n_ticks, w.t, w.r_error_last(), wall, w.t / wall if wall > 0 else 0.0,
-                        len(self.roster.live), len(self.roster.dead))
-
-    def _run_lockstep(self, n_ticks: int, progress: Callable[[Progress], None] | None) -> None:
-        w = self.world
-        c = self.c
-        lock, wake = self._lock, self._wake
-        timeout = self.s.cmd_timeout
-        next_progress = time.monotonic() + self.s.progress_every
-        while w.tick < n_ticks:
-            k = w.tick
-            self._drain_events()
-            frames = w.frames()
-            with lock:
-                self._k = k
-                live = self.roster.live
-                self._waiting = live - self.roster.unresponsive
-                self._got = {}
-                self._open = True
-                wake.clear()
-            self._publish(frames, live)
-            now = time.monotonic()
-            deadline = now + timeout
-            resend_at = now + RESEND_AFTER_S
-            while True:
-                with lock:
-                    if not self._waiting:
-                        break
-                    wake.clear()
-                if self._events.qsize():
-                    self._drain_events()
-                    continue
-                now = time.monotonic()
-                left = deadline - now
-                if left <= 0:
-                    break
-                if now >= resend_at:  # a frame or its command was lost (DROP, a flood): send it again
-                    resend_at = now + RESEND_AFTER_S
-                    self._resend()
-                    continue
-                wake.wait(min(left, resend_at - now))
-            with lock:
-                self._open = False
-                got, self._got = self._got, {}
-                timed_out, self._waiting = sorted(self._waiting), set()
-                for rid in timed_out:  # frozen (or very slow): proceed with its last command
-                    c.timeouts += 1
-                    self.roster.freeze(rid, k, w.t, self._now())
-            if self._on_tick is not None:
-                self._on_tick(w, got)
-            w.step(got)
-            if progress is not None and time.monotonic() >= next_progress:
-                next_progress = time.monotonic() + self.s.progress_every
-                progress(self._progress(n_ticks))
-
-    def _run_realtime(self, n_ticks: int, progress: Callable[[Progress], None] | None) -> None:
-        w = self.world
-        c = self.c
-        lock, wake = self._lock, self._wake
-        period = 1.0 / w.params.physics_hz
-        t0 = time.monotonic()
-        next_progress = t0 + self.s.progress_every
-        while w.tick < n_ticks:
-            k = w.tick
-            self._drain_events()
-            frames = w.frames()
-            with lock:
-                self._k = k
-                live = self.roster.live
-                c.robot_ticks_due += len(live)
-            self._publish(frames, live)
-            deadline = t0 + (k + 1) * period
-            while True:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                wake.clear()
-                if self._events.qsize():
-                    self._drain_events()
-                    continue
-                wake.wait(left)
-            commands: dict[int, Command] = {}
-            with lock:
-                for rid in sorted(self.roster.live):
-                    cmds = self._pending.pop(rid, None)
-                    if not cmds:
-                        c.missed_commands += 1  # keeps its last cmd_vel, sends nothing
-                        continue
-                    newest = cmds[-1]
-                    late = k - newest.tick
-                    if late > 0:
-                        c.late_commands += 1
-                        c.late_ticks_sum += late
-                        c.late_ticks_max = max(c.late_ticks_max, late)
-                    self._applied[rid] = newest.tick
-                    if late or len(cmds) > 1:
-                        newest = msgspec.structs.replace(newest, tick=k, tx=tuple(p for cm in cmds for p in cm.tx))
-                    commands[rid] = newest
-                self._pending.clear()
-            if self._on_tick is not None:
-                self._on_tick(w, commands)
-            w.step(commands)
-            now = time.monotonic()
-            if now > deadline + period:
-                c.overruns += 1
-            if progress is not None and now >= next_progress:
-                next_progress = now + self.s.progress_every
-                progress(self._progress(n_ticks))
+        return Progress(w.tick, self.n_ticks, w.t, w.r_error_last(), wall, w.t / wall if wall > 0 else 0.0,
+                        len(self.coord.live), len(self.coord.dead))
 
     # --- report --------------------------------------------------------------------------
 
@@ -695,6 +536,8 @@ class WorldServer:
         """What Zenoh carried and what went wrong, beside the world's own results."""
         w = self.world
         c = self.c
+        coord = self.coord
+        k = coord.counters
         elapsed = w.t
         n = len(self.ids)
         zen_bytes = c.frame_bytes_out + c.command_bytes_in
@@ -712,37 +555,36 @@ class WorldServer:
             "zenoh_bytes_per_s_per_robot": zen_bytes * per,
             "mean_frame_bytes": c.frame_bytes_out / c.frames_out if c.frames_out else None,
             "mean_command_bytes": c.command_bytes_in / c.commands_in if c.commands_in else None,
-            "garbage_dropped_by_world": dict(c.garbage),
-            "garbage_dropped_by_agents": sum(self.agent_garbage.values()) + sum(self.host_garbage.values()),
-            "batching_hosts": len(self.roster.hosts),
-            "stale_commands": c.stale_commands,
-            "duplicate_commands": c.duplicate_commands,
-            "unexpected_commands": c.unexpected_commands,
-            "unknown_liveliness_tokens": c.unknown_tokens,
-            "cmd_timeouts": c.timeouts,
+            "garbage_dropped_by_world": {"cmd": c.garbage["cmd"] + k.garbage_commands, "other": c.garbage["other"]},
+            "garbage_dropped_by_agents": sum(coord.agent_garbage.values()) + sum(coord.host_garbage.values()),
+            "batching_hosts": len(coord.hosts),
+            "stale_commands": k.stale_commands,
+            "duplicate_commands": k.duplicate_commands,
+            "unexpected_commands": k.unexpected_commands,
+            "unknown_liveliness_tokens": c.unknown_tokens + k.unknown_tokens,
+            "cmd_timeouts": k.timeouts,
             "sealed": self._seal is not None,
             "authenticated": self._seal is not None and self._seal.authenticated,
             "unsealed_dropped": c.unsealed,
-            "impostor_commands": c.impostor_commands,
-            "resent_frames": c.resent_frames,
+            "impostor_commands": k.impostor_commands,
+            "resent_frames": k.resent_frames,
             "wall_join_s": self.wall_join,
             "wall_run_s": self.wall_run,
             "rtf": (elapsed / self.wall_run) if self.wall_run > 0 else None,
         }
         if self.s.clock == "realtime":
             out.update({
-                "late_commands": c.late_commands,
-                "late_ticks_max": c.late_ticks_max,
-                "late_ticks_mean": c.late_ticks_sum / c.late_commands if c.late_commands else 0.0,
-                "missed_commands": c.missed_commands,
-                "overrun_ticks": c.overruns,
-                "robot_ticks_due": c.robot_ticks_due,
+                "late_commands": k.late_commands,
+                "late_ticks_max": k.late_ticks_max,
+                "late_ticks_mean": k.late_ticks_sum / k.late_commands if k.late_commands else 0.0,
+                "missed_commands": k.missed_commands,
+                "overrun_ticks": k.overruns,
+                "robot_ticks_due": k.robot_ticks_due,
             })
         return out
 
     def faults_report(self) -> dict[str, Any]:
-        with self._lock:
-            return self.roster.faults_report()
+        return self.coord.faults_report()
 
     def report(self) -> dict[str, Any]:
         """world.results() plus ``zenoh`` (transport figures) and ``faults``."""
