@@ -21,20 +21,25 @@ Rules:
    `dsa run` stay bit-identical with adversaries.
 3. Only GBP responses are forged (the shared frame is the target); silent withholds
    knowledge responses as well. Requests, and the Telemetry the world reads, are honest.
+4. Kinds are plugins (protocol/plugins.py, entry-point group ``dsa.adversaries``; the four
+   above register in dsa-swarm's pyproject.toml like any other). The contract is
+   :class:`Adversary`'s: a subclass whose ``forge`` rewrites packets, pure as the firmware is
+   (rule 2). An exception from ``forge`` is a PluginError naming the kind, robot and tick.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import msgspec
 import numpy as np
 
 from dsa.protocol import wire
-from dsa.protocol.errors import SettingsError
+from dsa.protocol.errors import PluginError, SettingsError
 from dsa.protocol.frames import Command, Packet, TickFrame
+from dsa.protocol.plugins import Registry
 from dsa.protocol.wire import INVALID_FLAG, MessageType
 
 from .firmware import Firmware
@@ -47,7 +52,16 @@ SPOOF_LAMBDA = 1.0e6
 
 
 class Adversary(Firmware):
-    """An honest Firmware whose GBP responses go through `forge` (rule 1)."""
+    """An honest Firmware whose GBP responses go through `forge` (rule 1).
+
+    The adversary contract (a ``dsa.adversaries`` entry point names a subclass): ``kind`` is
+    its name; ``default_arg`` the default of its number (``ID:KIND:ARG``), or None if it
+    takes none; it is built as ``cls(robot_id, seed, params, arg)``. ``forge(pkt, kind, t)``
+    sees every GBP and knowledge response the honest firmware sends and returns the packet
+    to send instead, or None to send nothing. Its randomness comes from ``adv_rng`` only (the
+    honest ``rng`` must draw exactly what it would: rule 1); no I/O, no clock (``t`` is the
+    shared time); it must return within the shells' per-step budget (--plugin-timeout).
+    """
 
     kind: ClassVar[str] = ""
     default_arg: ClassVar[float | None] = None
@@ -67,8 +81,12 @@ class Adversary(Firmware):
         tx: list[Packet] = []
         for pkt in cmd.tx:
             kind = wire.peek_type(pkt.payload)
-            out = self.forge(pkt, kind, frame.t) if kind in (MessageType.GBP_RESPONSE,
-                                                             MessageType.KNOWLEDGE_RESPONSE) else pkt
+            try:
+                out = self.forge(pkt, kind, frame.t) if kind in (MessageType.GBP_RESPONSE,
+                                                                 MessageType.KNOWLEDGE_RESPONSE) else pkt
+            except Exception as exc:  # rule 4: named in one line, the shell stops the run
+                raise PluginError(ADVERSARIES.label(self.kind), f"raised {type(exc).__name__}: {exc}", self.id,
+                                  frame.tick) from exc
             if out is not pkt:
                 self.forged += 1
             if out is not None:
@@ -158,18 +176,25 @@ class Replay(Adversary):
         return Packet(pkt.src, pkt.dst, old[1])
 
 
-ADVERSARIES: dict[str, type[Adversary]] = {c.kind: c for c in (Spoof, Replay, Silent, Noisy)}
-"""Adversary kinds by name (CONTRIBUTING.md section 4.4: registered, listed, an unknown name is an error)."""
+def _check_kind(obj: Any) -> str | None:
+    if isinstance(obj, type) and issubclass(obj, Adversary):
+        return None
+    return "is not an adversary: it must be a subclass of dsa.agent.adversaries.Adversary"
+
+
+ADVERSARIES: Registry[type[Adversary]] = Registry("adversary", _check_kind)
+"""Adversary kinds by name (CONTRIBUTING.md section 4.4: registered, listed, an unknown name is
+an error): the ``dsa.adversaries`` entry points (rule 4)."""
 
 
 def parse_kind(kind: str) -> tuple[str, float | None]:
     """'spoof:0.5' -> ('spoof', 0.5); 'silent' -> ('silent', None). SettingsError if unknown."""
     name, _, arg = str(kind).partition(":")
     if name not in ADVERSARIES:
-        raise SettingsError(f"unknown adversary '{name}': choose from {', '.join(ADVERSARIES)}")
+        raise SettingsError(ADVERSARIES.unknown(name))
     if not arg:
         return name, None
-    if ADVERSARIES[name].default_arg is None:
+    if ADVERSARIES.load(name).default_arg is None:
         raise SettingsError(f"adversary '{name}' takes no argument, not '{arg}'")
     try:
         x = float(arg)
@@ -199,4 +224,12 @@ def make_firmware(robot_id: int, seed: int, params: FirmwareParams | None = None
     if not adversary:
         return Firmware(robot_id, seed, params)
     name, arg = parse_kind(adversary)
-    return ADVERSARIES[name](robot_id, seed, params, arg)
+    cls = ADVERSARIES.load(name)
+    try:
+        return cls(robot_id, seed, params, arg)
+    except PluginError as exc:  # its behaviour's
+        raise exc.at(robot=robot_id) from exc.__cause__
+    except SettingsError:
+        raise
+    except Exception as exc:  # rule 4
+        raise PluginError(ADVERSARIES.label(name), f"raised {type(exc).__name__} when built: {exc}", robot_id) from exc

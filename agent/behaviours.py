@@ -3,18 +3,23 @@
 A behaviour turns this tick's senses into a commanded velocity. It sees only what the
 robot knows (its estimate p_robot in the swarm frame, its neighbours, its carrier table),
 never ground truth; its randomness is the firmware's generator.
+
+Behaviours are plugins (protocol/plugins.py, entry-point group ``dsa.behaviours``): the three
+of the paper register in dsa-swarm's pyproject.toml exactly as another distribution registers
+its own (docs/plugins.md). The contract every one keeps is :class:`BehaviourProtocol`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from typing import Any, ClassVar, Protocol
 
 import msgspec
 import numpy as np
 
 from dsa.protocol import shapes
-from dsa.protocol.errors import SettingsError
+from dsa.protocol.errors import PluginError, SettingsError
+from dsa.protocol.plugins import Registry
 
 from .firmware_params import FirmwareParams
 from .knowledge import KnowledgeTable
@@ -42,6 +47,61 @@ class Senses(msgspec.Struct):
     contact: tuple[float, float] | None = None
     """Unit normal of a contact that began this tick, pointing from the obstacle to the robot
     [world-aligned], or None: the simulator's contact sense (TickFrame.contact)."""
+
+
+class BehaviourProtocol(Protocol):
+    """The behaviour contract: what a behaviour plugin is, may do and must not do.
+
+    A behaviour is built once per robot, when its Firmware is, by the object its entry point
+    names: ``factory(params, rng)``, a class or any callable (:class:`BehaviourFactory`).
+
+    - ``params`` is the robot's FirmwareParams: the speeds (v_fast, v_slow, v_max [m/s]), the
+      random walk's settings, the swarm size, and ``extra``, a mapping for settings of its own.
+    - ``rng`` is the firmware's numpy Generator, seeded from (run seed, robot id). It is the
+      behaviour's only source of randomness, shared with the estimator: what it draws, and
+      when, is part of the run, so the same seed gives the same run in `dsa sim`, `dsa run`
+      and on a robot.
+
+    Every tick the firmware calls ``command(senses)`` once (:class:`Senses`: the robot's own
+    knowledge, never ground truth) and drives the robot at the velocity it returns.
+
+    Must:
+    - return ``(vx, vy)`` [m/s; world-aligned axes, the axes of Senses.neighbours and
+      v_sense]: two finite numbers (Python floats; numpy scalars are turned into floats)
+      whose norm is at most ``params.v_max``, the robot's top speed (the firmware scales a
+      norm above it by float rounding, up to 1e-6, back to v_max). A non-finite or faster
+      velocity is a PluginError naming the behaviour, the robot and the tick, and so is
+      an exception raised by ``command``: the run stops, and what it has is kept.
+    - keep ``state``, a short text (at most 256 characters) for telemetry and views:
+      "walk", "converged", "seek", ...
+    - be deterministic: the result may depend only on the params, the senses so far and the
+      numbers drawn from ``rng``.
+    - compute in float32 where it feeds the firmware: the estimator's numbers are float32
+      (agent/gaussian.py); a behaviour that hands a number back into the firmware's state
+      (the built-ins never do) hands a float32. The velocity itself may be float64.
+    - return well within the shells' per-step budget (``--plugin-timeout``, 1 s by default,
+      for the whole Firmware.step; a step takes tens of microseconds).
+
+    Must not: do I/O (files, sockets, printing, logging), read a clock (time is
+    ``senses.t``, the shared clock), read the environment, start threads or processes, use
+    global random state (the ``random`` module, numpy's legacy global generator), or change
+    the Senses, the knowledge table or anything else of the firmware's. It runs on a robot
+    too (agent/dots_core.py): what it imports must be importable there (agent/ imports only
+    numpy, msgspec and dsa.protocol).
+    """
+
+    state: str
+    """What the behaviour is doing, for telemetry and views."""
+
+    def command(self, s: Senses) -> tuple[float, float]:
+        """This tick's commanded velocity [m/s; world-aligned], finite, norm <= v_max."""
+        ...
+
+
+class BehaviourFactory(Protocol):
+    """What a ``dsa.behaviours`` entry point names: ``factory(params, rng) -> behaviour``."""
+
+    def __call__(self, p: FirmwareParams, rng: np.random.Generator) -> BehaviourProtocol: ...
 
 
 class RandomWalk:
@@ -121,7 +181,9 @@ class RandomWalk:
 
 
 class Behaviour:
-    name = "base"
+    """A base for behaviours (the built-ins and plugins alike): the random walk, and the state."""
+
+    name: ClassVar[str] = "base"
 
     def __init__(self, p: FirmwareParams, rng: np.random.Generator) -> None:
         self.p = p
@@ -214,16 +276,25 @@ class DsaKE(Behaviour):
         return self.p.v_fast * dx / d, self.p.v_fast * dy / d
 
 
-BEHAVIOURS: dict[str, Callable[[FirmwareParams, np.random.Generator], Behaviour]] = {
-    "rw": DsaRW,
-    "sf": DsaSF,
-    "ke": DsaKE,
-}
+def _check_factory(obj: Any) -> str | None:
+    return None if callable(obj) else "is not a behaviour: it must be a class or callable (params, rng) -> behaviour"
 
 
-def make_behaviour(p: FirmwareParams, rng: np.random.Generator) -> Behaviour:
+BEHAVIOURS: Registry[BehaviourFactory] = Registry("behaviour", _check_factory)
+"""Behaviour factories by name: the ``dsa.behaviours`` entry points (rw, sf, ke and every
+installed plugin's). ``name in BEHAVIOURS`` reads names only; ``BEHAVIOURS.load(name)`` imports."""
+
+
+def make_behaviour(p: FirmwareParams, rng: np.random.Generator) -> BehaviourProtocol:
+    """The behaviour p.behaviour names, built for one robot; SettingsError for an unknown name,
+    PluginError for one that does not import or cannot be built."""
+    factory = BEHAVIOURS.load(p.behaviour)
     try:
-        cls = BEHAVIOURS[p.behaviour]
-    except KeyError:
-        raise SettingsError(f"unknown behaviour '{p.behaviour}': choose from {', '.join(BEHAVIOURS)}") from None
-    return cls(p, rng)
+        b = factory(p, rng)
+    except (SettingsError, PluginError):  # its settings are impossible (an unknown shape), or a plugin of its failed
+        raise
+    except Exception as exc:  # a plugin's failure is named in one line
+        raise PluginError(BEHAVIOURS.label(p.behaviour), f"raised {type(exc).__name__} when built: {exc}") from exc
+    if not callable(getattr(b, "command", None)) or not isinstance(getattr(b, "state", None), str):
+        raise PluginError(BEHAVIOURS.label(p.behaviour), "built an object without command(senses) and a str state")
+    return b

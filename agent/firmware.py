@@ -7,6 +7,10 @@ Rules (Crazyflie's kalman_core, aioquic's handle_timer(now)):
 2. Time comes in the frame (shared clock). Timesteps are ts = floor(t / t_node).
 3. Radio is bytes in, bytes out, in the naive wire protocol; malformed packets are counted
    (Telemetry.protocol_errors) and dropped, never raised.
+4. The behaviour is a plugin (agent/behaviours.py, BehaviourProtocol): what it returns is
+   checked where it enters the firmware. An exception from it, or a velocity that is not
+   finite or exceeds v_max (beyond float rounding), is a PluginError naming the behaviour,
+   the robot and the tick; the shells stop the run on it. Slowness is the shells' to measure.
 
 One tick: integrate odometry -> count met robots -> on a timestep boundary create x_ts (and
 outward factors for the robots sensed now) -> answer and apply radio packets -> every
@@ -22,10 +26,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from dsa.protocol import wire
+from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
 
 from . import exchange
-from .behaviours import Senses, make_behaviour
+from .behaviours import BEHAVIOURS, Senses, make_behaviour
 from .draws import BoundedDraws
 from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, ZERO32, sqrt32
@@ -38,6 +43,9 @@ _NOTHING: frozenset[int] = frozenset()
 _EMPTY: tuple = ()
 _TS_EPS = 1e-9
 """floor(t / t_node + eps): t = k / 60 must land on the boundary it means despite rounding."""
+_SPEED_SLACK = 1.0 + 1e-6
+"""A behaviour's velocity may exceed v_max by float rounding (rule 4): up to this factor it is
+scaled back to v_max, as ever; beyond it, it is a PluginError."""
 
 
 class Firmware:
@@ -50,7 +58,10 @@ class Firmware:
         self.graph = make_graph(self.p)  # the paper's LocalGraph unless a defence is set
         self._robust = self.p.defence != "none"
         self.knowledge = KnowledgeTable(self.p.n_carriers)
-        self.behaviour = make_behaviour(self.p, self.rng)
+        try:
+            self.behaviour = make_behaviour(self.p, self.rng)
+        except PluginError as exc:
+            raise exc.at(robot=robot_id) from exc.__cause__
         self.odom_x = F32(0.0)
         self.odom_y = F32(0.0)
         """p_odom: odometry since x_ts was created [m; world-aligned axes], float32 scalars."""
@@ -172,8 +183,19 @@ class Firmware:
             g.judging = converged  # type: ignore[attr-defined]
         senses = Senses(t, p_robot, converged, frame.v_sense, tuple(rels) if robots else _EMPTY,
                         carriers_in_view, self.knowledge, frame.contact)
-        vx, vy = self.behaviour.command(senses)
-        speed = math.hypot(vx, vy)
+        try:
+            vx, vy = self.behaviour.command(senses)
+            if type(vx) is not float or type(vy) is not float:  # a numpy scalar: the wire carries floats
+                vx, vy = float(vx), float(vy)
+            speed = math.hypot(vx, vy)
+        except PluginError as exc:  # another plugin it uses (a shape) failed: that one is named
+            raise exc.at(self.id, frame.tick) from exc.__cause__
+        except Exception as exc:  # rule 4: the plugin is named, the shell stops the run
+            raise self._behaviour_error(f"raised {type(exc).__name__}: {exc}", frame.tick) from exc
+        if not speed <= p.v_max * _SPEED_SLACK:  # NaN fails this too
+            what = "a non-finite" if not math.isfinite(speed) else \
+                f"an over-speed (|v| = {speed:.6g} m/s > v_max {p.v_max:g})"
+            raise self._behaviour_error(f"returned {what} velocity ({vx!r}, {vy!r})", frame.tick)
         if speed > p.v_max:
             vx, vy = vx * p.v_max / speed, vy * p.v_max / speed
 
@@ -185,6 +207,9 @@ class Firmware:
         return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _EMPTY, tel)
 
     # --- helpers --------------------------------------------------------------------------
+
+    def _behaviour_error(self, problem: str, tick: int) -> PluginError:
+        return PluginError(BEHAVIOURS.label(self.p.behaviour), problem, self.id, tick)
 
     def _reset_odometry(self) -> None:
         self.odom_x = self.odom_y = self.path = ZERO32

@@ -14,6 +14,11 @@ Rules (outputs are never lost):
 3. A write that fails after the run does not lose the result: it is still printed, and each
    file that could not be written is named on stderr (exit 1).
 4. An interrupted run (SIGINT, SIGTERM) writes what it has, with ``"partial": true``.
+5. A run never overwrites another's results: an --out folder that holds an earlier run's
+   files (RUN_FILES) is refused before the run starts (one line, exit 2), unless the command
+   was told to replace them (`--overwrite`).
+6. Every metrics.json records how its result was made (deploy/config.py rule 3): the config,
+   the version, the plugins and the code fingerprint.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from dsa.protocol.errors import SettingsError
-from dsa.world.metrics import ROBOT_COLUMNS, TIMESERIES_COLUMNS
+from dsa.world.metrics import ROBOT_COLUMNS, timeseries_columns
 from dsa.world.rowstream import FILE_MODE, CsvStream
 
 SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
@@ -296,6 +301,22 @@ def _check_space(d: Path, need: int, flag: str) -> None:
                             f"{_human(need + SPARE_BYTES)}: free some space or choose another path")
 
 
+RUN_FILES = ("metrics.json", "timeseries.csv", "robots.csv")
+"""The files of a run's --out folder; any of them there means an earlier run's results (rule 5)."""
+
+
+def check_earlier_run(d: str | Path, overwrite: bool, how: str = "pass --overwrite to replace them",
+                      flag: str = "--out") -> None:
+    """Rule 5: SettingsError in one line if ``d`` holds an earlier run's results and not ``overwrite``."""
+    d = Path(d)
+    if overwrite or not d.is_dir():
+        return
+    there = [name for name in RUN_FILES if (d / name).is_file()]
+    if there:
+        raise SettingsError(f"{flag} {d} holds an earlier run's results ({', '.join(there)}): choose another "
+                            f"{flag}, or {how}")
+
+
 def check_output_paths(*, out: str | None = None, rrd: str | Path | None = None,
                        export_graph: str | None = None, n_robots: int = 10, duration_s: float = 0.0,
                        metrics_hz: float = 10.0, log_rate_hz: float = 10.0) -> None:
@@ -329,20 +350,26 @@ class RunOutputs:
     ``outputs = RunOutputs(dir)``; ``outputs.attach(world)`` before tick 0; after the run
     ``errors = outputs.finish(summary)``: one line per file that could not be written."""
 
-    def __init__(self, out_dir: str | Path) -> None:
+    def __init__(self, out_dir: str | Path, settings: Any = None) -> None:
         self.dir = Path(out_dir)
+        self.settings = settings
+        """The run's RunSettings: metrics.json records them (rule 6) if the result does not already."""
         self.world: Any = None
         self._ts: CsvStream | None = None
         self._rows: CsvStream | None = None
 
     def attach(self, world: Any) -> None:
         self.world = world
-        self._ts = CsvStream(self.dir / "timeseries.csv", TIMESERIES_COLUMNS)
+        self._ts = CsvStream(self.dir / "timeseries.csv", timeseries_columns(world.params))  # + metric plugins'
         self._rows = CsvStream(self.dir / "robots.csv", ROBOT_COLUMNS, int_columns=("id", "converged"))
         world.stream(self._ts, self._rows)
 
     def finish(self, result: Mapping[str, Any]) -> list[str]:
         errors: list[str] = []
+        if self.settings is not None:
+            from dsa.config import with_provenance
+
+            result = with_provenance(result, self.settings)
         try:
             atomic_write_text(self.dir / "metrics.json", json.dumps(jsonable(result), indent=2) + "\n")
         except OSError as exc:

@@ -6,11 +6,25 @@ RunSettings travels to the world and agent processes as JSON
 (`to_dict` / `from_dict`), so a sweep, a lockstep run over Zenoh and the in-process runner
 of the same seed are configured identically. Impossible settings fail here, at start, with
 one line that says what to change.
+
+Rule 1: the keyword names (SETTING_NAMES: RunOptions' fields, the radio ones as the flags'
+dests radio_loss, ...) are the one vocabulary of a run's setup: make_settings' and
+dsa.settings' keywords, the keys of a run file (TOML) and of metrics.json's "config", and
+the sweeps' spec keys. A value is checked against its field's type (check_setting) and an
+unknown name is a one-line SettingsError naming the closest known one.
+Rule 2: :func:`options_of` writes RunSettings back as those keywords; when they would not
+rebuild the very same settings (params changed by hand beyond the options), it says so.
+Rule 3: this module is callable: `dsa.settings(**kw)` is keyword_settings (see _CallableModule).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import numbers
+import sys
+import types
+import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,6 +94,7 @@ class RunSettings:
             **({"radio_settings": w.radio.changed()} if not w.radio.perfect else {}),
             **({"adversaries": [f"{i}:{kind}" for i, kind in w.adversaries]} if w.adversaries else {}),
             **({"defence": f.defence} if f.defence != "none" else {}),
+            **({"metrics": list(w.metrics)} if w.metrics else {}),
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -140,6 +155,10 @@ class RunOptions:
     adversary: Sequence[str] = ()
     """ID:KIND[:ARG] items (agent/adversaries.py)."""
     defence: str = "none"
+    radio_model: str = ""
+    """A radio-model plugin by name (RadioParams.model, world/radio.py); "": by the radio settings."""
+    metric: Sequence[str] = ()
+    """Per-tick metric plugins by name (WorldParams.metrics, world/tick_metrics.py)."""
 
 
 _PERFECT_RADIO = RadioParams()
@@ -172,20 +191,100 @@ RADIO_DESTS: dict[str, str] = {radio_dest(flag): name for name, flag, *_ in RADI
 """make_settings' radio keywords -> RadioParams fields."""
 
 
+RUN_DURATION = 180.0
+"""`dsa sim`'s and `dsa run`'s default duration [s], and dsa.settings' (long enough for the default
+seed to converge; make_settings keeps 60 s for tests and sweeps)."""
+
+
 def run_options(**kw: Any) -> RunOptions:
     """RunOptions from keywords named like the flags' dests (radio_loss, ... for the radio
-    settings); an unknown one is a SettingsError."""
-    known = {f.name for f in dataclasses.fields(RunOptions)} - {"radio"}
+    settings), each checked against its type (check_setting); an unknown one is a SettingsError
+    naming the closest known one (rule 1)."""
     plain: dict[str, Any] = {}
     radio: dict[str, Any] = {}
     for k, v in kw.items():
+        v = check_setting(k, v)
         if k in RADIO_DESTS:
             radio[RADIO_DESTS[k]] = v
-        elif k in known:
-            plain[k] = v
         else:
-            raise SettingsError(f"unknown setting '{k}'")
+            plain[k] = v
     return RunOptions(**plain, radio=radio)
+
+
+def flag_of(name: str) -> str:
+    """A setting's command-line flag: t_message -> --t-message, radio_budget -> --radio-budget."""
+    return "--" + name.replace("_", "-")
+
+
+def closest_setting(name: str, names: Sequence[str] | None = None) -> str | None:
+    """The known setting name nearest to ``name`` (a flag spelling, --t-message, finds t_message)."""
+    names = list(SETTING_NAMES if names is None else names)
+    plain = str(name).lstrip("-").replace("-", "_")
+    if plain in names:
+        return plain
+    close = difflib.get_close_matches(plain, names, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def unknown_setting(name: str, where: str = "") -> str:
+    """The one-line message for an unknown setting name (``where``: e.g. " in run.toml")."""
+    near = closest_setting(name)
+    hint = f": did you mean '{near}'?" if near else " (the settings are `dsa sim --help`'s options by their dest names)"
+    return f"unknown setting '{name}'{where}{hint}"
+
+
+def _kinds() -> dict[str, tuple[type, bool]]:
+    """Setting name -> (value type, whether None is allowed), from RunOptions' annotations."""
+    hints = typing.get_type_hints(RunOptions)
+    out: dict[str, tuple[type, bool]] = {}
+    for f in dataclasses.fields(RunOptions):
+        if f.name == "radio":
+            continue
+        hint = hints[f.name]
+        args = typing.get_args(hint)
+        optional = type(None) in args
+        base = next(a for a in args if a is not type(None)) if optional else hint
+        out[f.name] = (list if typing.get_origin(base) is not None else base, optional)
+    out.update(dict.fromkeys(RADIO_DESTS, (float, False)))
+    return out
+
+
+def check_setting(name: str, v: Any) -> Any:
+    """A setting's value checked against its type, the way argparse types the flag: an int is a
+    float where a float is wanted, a whole float an int; a bool is never a number; a repeatable
+    flag's setting (``adversary``, ``metric``) takes one string or a list of them. SettingsError
+    in one line, naming the flag."""
+    if name not in _KINDS:
+        raise SettingsError(unknown_setting(name))
+    kind, optional = _KINDS[name]
+    flag = flag_of(name)
+    if v is None:
+        if optional:
+            return None
+        raise SettingsError(f"{flag} needs a value (None is only for {', '.join(k for k, (_, o) in _KINDS.items() if o)})")
+    if kind is bool:
+        if isinstance(v, bool) or type(v).__name__ == "bool_":  # numpy's bool_ too
+            return bool(v)
+        raise SettingsError(f"{flag} must be true or false, not {v!r}")
+    if kind is int:
+        if not isinstance(v, bool) and isinstance(v, numbers.Integral):
+            return int(v)
+        if not isinstance(v, bool) and isinstance(v, numbers.Real) and float(v).is_integer():
+            return int(float(v))
+        raise SettingsError(f"{flag} must be a whole number, not {v!r}")
+    if kind is float:
+        if not isinstance(v, bool) and isinstance(v, numbers.Real):
+            return float(v)
+        raise SettingsError(f"{flag} must be a number, not {v!r}")
+    if kind is str:
+        if isinstance(v, str):
+            return v
+        raise SettingsError(f"{flag} must be a string, not {v!r}")
+    items = [v] if isinstance(v, str) else v
+    if isinstance(items, (list, tuple)) and all(isinstance(x, str) for x in items):
+        return list(items)
+    what = "ID:KIND[:ARG] strings" if name == "adversary" else "names"
+    raise SettingsError(f"{flag} must be a list of {what}, not {v!r}")
 
 
 def setting_defaults(duration: float = RunOptions.duration) -> dict[str, Any]:
@@ -193,6 +292,11 @@ def setting_defaults(duration: float = RunOptions.duration) -> dict[str, Any]:
     o = RunOptions(duration=duration)
     d = {f.name: getattr(o, f.name) for f in dataclasses.fields(RunOptions) if f.name != "radio"}
     return {**d, **{dest: getattr(_PERFECT_RADIO, name) for dest, name in RADIO_DESTS.items()}}
+
+
+SETTING_NAMES: tuple[str, ...] = tuple(setting_defaults())
+"""Every run setting by its keyword name, in RunOptions' order, the radio ones last (rule 1)."""
+_KINDS = _kinds()
 
 
 def settings_from_options(o: RunOptions) -> RunSettings:
@@ -225,6 +329,10 @@ def settings_from_options(o: RunOptions) -> RunSettings:
     adversaries = [parse_adversary(a) for a in o.adversary]
     if adversaries:
         overrides["adversaries"] = tuple(adversaries)
+    if o.radio_model:
+        overrides["radio"] = dataclasses.replace(radio, model=o.radio_model)
+    if o.metric:
+        overrides["metrics"] = tuple(o.metric)
     world = scen.params(overrides)
     firmware = FirmwareParams(
         n_robots=o.robots, t_message=o.t_message, t_node=o.t_node, n_window=o.n_window,
@@ -242,5 +350,56 @@ def make_settings(scenario: str = "convergence", seed: int = 1, duration: float 
     return settings_from_options(run_options(scenario=scenario, seed=seed, duration=duration, **kw))
 
 
+def keyword_settings(**kw: Any) -> RunSettings:
+    """`dsa.settings(**kw)`: RunSettings from setting keywords (SETTING_NAMES), with the defaults of
+    `dsa sim` (a duration of RUN_DURATION); the same checks and one-line messages as the CLI's."""
+    return settings_from_options(run_options(**{"duration": RUN_DURATION, **kw}))
+
+
 def replace_firmware(s: RunSettings, **kw: Any) -> RunSettings:
     return dataclasses.replace(s, firmware=dataclasses.replace(s.firmware, **kw))
+
+
+def _schedule_text(schedule: Sequence[tuple[str, Sequence[tuple[str, float]]]]) -> str:
+    """A parsed DSA-SF schedule as --shapes writes it (protocol/shapes.py parse_schedule's inverse)."""
+    return ",".join(":".join([name, *(f"{k}={v!r}" for k, v in params)]) for name, params in schedule)
+
+
+def options_of(s: RunSettings) -> tuple[dict[str, Any], bool]:
+    """(every setting of ``s`` by its keyword name, whether those keywords rebuild ``s`` exactly).
+
+    Resolved: the behaviour and the carriers are the ones the run had (the scenario's when
+    the options left them unset), so a scenario's later defaults do not change a rerun. Not
+    exact when ``s`` was changed beyond what the options can say (rule 2: e.g. a parameter
+    replaced by hand); the keywords are then the nearest they can say."""
+    f, w = s.firmware, s.world
+    values: dict[str, Any] = {
+        "scenario": s.scenario, "robots": w.n_robots, "arena": w.arena, "duration": s.duration, "seed": s.seed,
+        "behaviour": f.behaviour, "t_message": f.t_message, "t_node": f.t_node, "n_window": f.n_window,
+        "comms_dwell": f.comms_dwell, "eager": f.eager, "reanchor": f.reanchor, "first_message": f.first_message,
+        "standin": f.sigma_standin, "rw_collision": f.rw_collision, "velocity_sensor": w.velocity_sensor,
+        "physics": physics_name(w), "carriers": w.n_carriers, "v_agg": w.carrier_v_agg,
+        "shapes": _schedule_text(f.shapes), "shape_interval": f.shape_interval,
+        "adversary": [f"{i}:{kind}" for i, kind in w.adversaries], "defence": f.defence,
+        "radio_model": w.radio.model, "metric": list(w.metrics),
+        **{dest: getattr(w.radio, name) for dest, name in RADIO_DESTS.items()},
+    }
+    out = {k: values[k] for k in SETTING_NAMES}
+    try:
+        exact = settings_from_options(run_options(**out)) == s
+    except SettingsError:
+        exact = False
+    return out, exact
+
+
+class _CallableModule(types.ModuleType):
+    """Rule 3. `dsa.settings(**kw)` builds RunSettings (keyword_settings). Why the module itself:
+    importing this submodule sets the package's attribute `settings` to it (Python's import
+    system does, whatever the package's own `settings` was), so `dsa.settings` is this module
+    once anything imported it; calling it must still build settings."""
+
+    def __call__(self, **kw: Any) -> RunSettings:
+        return keyword_settings(**kw)
+
+
+sys.modules[__name__].__class__ = _CallableModule

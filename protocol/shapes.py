@@ -5,16 +5,32 @@ maps ground truth into each robot's frame and asks the same question), so both s
 agree on what 'inside' means. Pure functions; they accept floats or numpy arrays.
 Shapes register under a name with default parameters; an unknown name or parameter is
 a one-line SettingsError.
+
+Shapes are plugins (protocol/plugins.py, entry-point group ``dsa.shapes``); the six below
+register in dsa-swarm's pyproject.toml like any other. The contract (:class:`ShapeFunction`):
+``in_shape(x, y, **params)`` with x, y [m; swarm frame] floats or numpy arrays of one shape,
+returning a bool (or an array of bools, elementwise: the world asks for a whole grid and all
+robots at once, the firmware for one point); every parameter after x and y is a keyword with
+a default (the schedule's ``name:param=value`` sets it); pure (no I/O, no randomness, no
+state), and cheap: the firmware asks once a tick.
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from .errors import SettingsError
+from .errors import PluginError, SettingsError
+from .plugins import HOME, Registry
+
+
+class ShapeFunction(Protocol):
+    """What a ``dsa.shapes`` entry point names (see the module's docstring)."""
+
+    def __call__(self, x: Any, y: Any, **params: float) -> Any: ...
 
 
 def circle(x, y, r_in: float = 1.7, r_out: float = 2.5):
@@ -48,29 +64,45 @@ def vertical_bar(x, y, half_width: float = 0.6, half_length: float = 3.0):
     return (np.abs(x) < half_width) & (np.abs(y) < half_length)
 
 
-SHAPES: dict[str, Callable[..., Any]] = {
-    "circle": circle,
-    "horizontal_bar": horizontal_bar,
-    "vertical_bar": vertical_bar,
-    "wavy": wavy,
-    "cross": cross,
-    "square_ring": square_ring,
-}
+def _check_shape(obj: Any) -> str | None:
+    return None if callable(obj) else "is not a shape: it must be a function in_shape(x, y, **params)"
+
+
+SHAPES: Registry[ShapeFunction] = Registry("shape", _check_shape)
+"""Shapes by name: the ``dsa.shapes`` entry points (the six above and every installed plugin's)."""
 DEFAULT_SCHEDULE: tuple[str, ...] = ("circle", "horizontal_bar", "vertical_bar", "wavy", "cross", "square_ring")
+
+
+def _parameters(fn: Callable[..., Any]) -> tuple[str, ...]:
+    """The names of a shape's parameters: those after x and y."""
+    code = getattr(fn, "__code__", None)
+    if code is not None and not getattr(fn, "__wrapped__", None):
+        return tuple(code.co_varnames[2:code.co_argcount + code.co_kwonlyargcount])
+    try:
+        return tuple(list(inspect.signature(fn).parameters)[2:])
+    except (TypeError, ValueError):
+        return ()
 
 
 def shape_function(name: str, params: Mapping[str, float] | None = None) -> Callable[[Any, Any], Any]:
     """The in_shape function of a named shape with its parameters bound; strict on names."""
-    try:
-        fn = SHAPES[name]
-    except KeyError:
-        raise SettingsError(f"unknown shape '{name}': choose from {', '.join(SHAPES)}") from None
+    fn = SHAPES.load(name)
     params = dict(params or {})
-    allowed = fn.__code__.co_varnames[2:fn.__code__.co_argcount]
+    allowed = _parameters(fn)
     unknown = sorted(set(params) - set(allowed))
     if unknown:
         raise SettingsError(f"shape '{name}' has no parameter {', '.join(unknown)}: use {', '.join(allowed)}")
-    return lambda x, y: fn(x, y, **params)
+    if SHAPES.info(name).distribution == HOME:
+        return lambda x, y: fn(x, y, **params)
+    label = SHAPES.label(name)
+
+    def guarded(x: Any, y: Any) -> Any:  # a plugin's: an exception names it (the callers add robot and tick)
+        try:
+            return fn(x, y, **params)
+        except Exception as exc:
+            raise PluginError(label, f"raised {type(exc).__name__}: {exc}") from exc
+
+    return guarded
 
 
 def parse_schedule(spec: str) -> tuple[tuple[str, tuple[tuple[str, float], ...]], ...]:

@@ -16,8 +16,16 @@ def test_ci_runs_the_readme_command_as_written():
     got = subprocess.run(["bash", "-c", f"{awk} README.md"], capture_output=True, text=True, cwd=ROOT, check=True)
     readme = (Path(ROOT) / "README.md").read_text()
     line = readme.split("Install and pass the tests", 1)[1].split("\n\n", 1)[1].splitlines()[0].strip()
-    assert got.stdout.strip() == line == "pip install -e '.[test]' && pytest"
+    assert got.stdout.strip() == line == "pip install -e '.[test]' -e examples/rendezvous && pytest"
     assert 'bash -c "$CMD"' in (Path(ROOT) / ".ci" / "run").read_text()
+
+
+def test_ci_runs_the_readme_end_to_end_command_too():
+    run = (Path(ROOT) / ".ci" / "run").read_text()
+    awk = run.split('E2E_CMD="$(', 1)[1].split(' README.md)"', 1)[0]
+    got = subprocess.run(["bash", "-c", f"{awk} README.md"], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert got.stdout.strip() == "pytest -m e2e"
+    assert 'bash -c "$E2E_CMD"' in run
 
 
 def test_plain_pytest_collects_without_the_repository_on_sys_path():

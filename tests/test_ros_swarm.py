@@ -12,6 +12,7 @@ on t_conv is generous (30 simulated s) and every other assertion holds whatever 
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -37,11 +38,31 @@ n.destroy_node(); rclpy.shutdown()
 EXPECTED_NODES = ["/dsa_world"] + [f"/robot_{i}/{name}" for i in range(N) for name in ("dsa_firmware", "dsa_tags")]
 
 
+RENDEZVOUS_S = 15.0
+"""The plugin run goes on past t_conv for this long (simulated): time to seek the meeting point."""
+
+
+def _plugin(name: str) -> str:
+    """A behaviour from an installed plugin distribution; required in CI (.ci/run installs it)."""
+    from dsa.agent.behaviours import BEHAVIOURS
+
+    if name not in BEHAVIOURS and not os.environ.get("CI"):
+        pytest.skip(f"behaviour {name!r} is not installed: pip install -e examples/rendezvous")
+    return name
+
+
 @pytest.mark.e2e
 @pytest.mark.timeout(600)
-def test_swarm_of_real_ros2_nodes_converges_against_the_face(ros, procs, tmp_path):
+@pytest.mark.parametrize("behaviour", ["rw", "rendezvous"])
+def test_swarm_of_real_ros2_nodes_converges_against_the_face(ros, procs, tmp_path, behaviour):
+    """Also with a behaviour from a plugin distribution outside the project (examples/rendezvous),
+    picked by name as on a robot (`ros2 launch dsa_dots dsa.launch.py behaviour:=rendezvous`)."""
+    plugin = behaviour != "rw"
+    if plugin:
+        _plugin(behaviour)
+    stop = ["--sim-duration", str(RENDEZVOUS_S)] if plugin else ["--stop-at-conv"]
     face = procs.start(["-m", "dsa", "dots", "world", "--robots", str(N), "--arena", str(ARENA), "--seed", str(SEED),
-                        "--stop-at-conv", "--duration", "480", "--wait-robots", "240", "--json", "-v"],
+                        *stop, "--duration", "480", "--wait-robots", "240", "--json", "-v"],
                        tmp_path, "face")
     assert wait_until(lambda: "robots in a" in face.stderr() or face.p.poll() is not None, 120), face.stderr()
     assert face.p.poll() is None, face.stderr()
@@ -49,7 +70,8 @@ def test_swarm_of_real_ros2_nodes_converges_against_the_face(ros, procs, tmp_pat
     # first, so it sees the face's node too, however soon the face stops
     probe = procs.start(["-c", NODE_LIST % (EXPECTED_NODES,)], tmp_path, "probe")
     robots = [procs.start(["-m", "dsa_dots.robot", "--ros-args", "-r", f"__ns:=/robot_{i}", "-p", f"robots:={N}",
-                           "-p", f"seed:={SEED}", "-p", "use_sim_time:=true", "-p", "odom_timeout:=120.0"],
+                           "-p", f"seed:={SEED}", "-p", "use_sim_time:=true", "-p", "odom_timeout:=120.0",
+                           "-p", f"behaviour:={behaviour}"],
                           tmp_path, f"robot{i}") for i in range(N)]
     assert probe.wait(180) == 0, probe.stderr()
     nodes = json.loads(probe.stdout() or "[]")
@@ -61,7 +83,9 @@ def test_swarm_of_real_ros2_nodes_converges_against_the_face(ros, procs, tmp_pat
     for p in robots:
         p.kill()
     summary = {k: v for k, v in res.items() if k != "series"}
-    assert res["robots_reporting"] == N and res["stop"] == "converged", summary
+    assert res["robots_reporting"] == N and res["stop"] == ("sim_duration" if plugin else "converged"), summary
+    if plugin:  # every robot runs the plugin: past its convergence it seeks the shared frame's origin
+        assert set(res["robot_states"]) <= {"seek", "arrived"}, summary
     assert res["clock"] == "sim" and res["pace"] == "robots", summary
     # the world was held still until all reported, and robot 2 starts out of everyone's range,
     # so the frames disagreed then (about 0.4 m); t_conv is the authors' (below 0.04 m on 60 ticks)

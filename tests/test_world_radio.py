@@ -204,6 +204,7 @@ def test_independent_loss_rate_and_accounting():
     assert radio.lost[0, 1] == c["loss"] and radio.attempts[0, 1] == 4000
     s = radio.stats()
     assert s["channel_loss_fraction"] == pytest.approx(lost) and s["model"] == "model"
+    assert "channel_loss_fraction_by_type" not in s  # a model without bursts reports what it did before
     _identity(radio)
 
 
@@ -237,6 +238,111 @@ def test_gilbert_elliott_has_the_loss_rate_and_burst_length_it_is_set_to():
     assert abs(1 - len(sparse) / m - 0.2) < 0.05
     # P(bad at the next packet | bad) = pi + (1 - pi) lam^6 = 0.82: runs of 5.5 packets
     assert 4 < np.mean(_loss_runs(sparse, m)) < 7.5
+
+
+def _ge_chain(f: float, burst_s: float, hz: float = HZ) -> tuple[float, float]:
+    """(p_gb, lam) of the Gilbert-Elliott chain set to bad fraction f, mean bad time burst_s."""
+    p_bg = 1.0 / (burst_s * hz)
+    p_gb = p_bg * f / (1.0 - f)
+    return p_gb, 1.0 - p_gb - p_bg
+
+
+def _corr_sum(ticks, lam: float) -> float:
+    """sum over i, j of lam^|t_i - t_j|: Var(number of bad samples) / (pi (1 - pi)) of one
+    stationary chain sampled at these ticks (the chain's autocorrelation at lag d is lam^d)."""
+    t = np.asarray(ticks, dtype=float)
+    return float((lam ** np.abs(t[:, None] - t[None, :])).sum())
+
+
+@pytest.mark.parametrize("burst_loss", [1.0, 0.5])
+def test_gilbert_elliott_links_are_bad_their_fraction_of_the_time_from_their_first_use(burst_loss):
+    """Issue #32 item 6: 2016 links, each used for 0.5 s (shorter than a 1-s burst), half from
+    tick 0 and half from tick 600, one packet per link and tick. Each link is bad 20 % of its
+    life and loses burst_fraction * burst_loss of its packets, within 4 standard errors from
+    the chain's autocorrelation. A chain started in the good state fails both by far: bad
+    5 % of the first 30 ticks, the first packets none."""
+    n, life, late = 64, 30, 600
+    f, q = 0.2, burst_loss
+    rp = RadioParams(burst_fraction=f, burst_s=1.0, burst_loss=q)
+    radio = ModelRadio(n, rp, HZ, R_LINK, seed=11)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    start = {pr: (0 if (pr[0] + pr[1]) % 2 else late) for pr in pairs}
+    link = ~np.eye(n, dtype=bool)
+    pos = np.zeros(n, dtype=complex)
+    first_lost = 0
+    for k in range(late + life):
+        radio.begin(k, pos)
+        for a in range(n):
+            tx = tuple(Packet(a, b, REQ) for b in range(a + 1, n) if start[a, b] <= k < start[a, b] + life)
+            if tx:
+                radio.send(a, tx, link, [True] * n)
+        if k in (0, late):
+            first_lost += sum(int(radio.lost[a, b]) for a, b in pairs if start[a, b] == k)
+        radio.advance()
+    m = len(pairs)
+    assert int(radio.attempts.sum()) == m * life
+    lost = np.array([radio.lost[a, b] for a, b in pairs], dtype=float)
+    loss = lost.sum() / (m * life)
+    _, lam = _ge_chain(f, 1.0)
+    # Var(lost on a link) = q^2 Var(bad ticks) + q (1 - q) E(bad ticks)
+    var_link = q * q * f * (1 - f) * _corr_sum(range(life), lam) + q * (1 - q) * f * life
+    se = np.sqrt(m * var_link) / (m * life)
+    assert abs(loss - f * q) < 4 * se, (loss, se)
+    assert se < 0.012  # the test can tell 20 % from the good-state start's 5 %
+    for cohort in (0, late):  # no cohort of links starts good
+        sel = np.array([start[pr] == cohort for pr in pairs])
+        assert abs(lost[sel].sum() / (sel.sum() * life) - f * q) < 4 * se * np.sqrt(2)
+    p1 = f * q  # the first packet of a link: lost with the stationary probability
+    assert abs(first_lost / m - p1) < 4 * np.sqrt(p1 * (1 - p1) / m)
+
+
+def test_a_whole_run_with_bursts_loses_the_bad_fraction_of_requests_and_few_answers():
+    """Issue #32 item 6, the whole run (`dsa sim --radio-burst-fraction 0.2 --radio-burst-s 1
+    --radio-burst-loss 1`, 10 robots, 4 seeds x 120 s). Requests go out on the firmware's
+    schedule, whatever the link's state, and lose the bad-time fraction 0.2; an answer goes
+    back one tick after its request arrived, over a link that was good then, and is lost with
+    p_gb = 1/240 only. So channel_loss_fraction is the mix, about 0.11, not 0.2: the radio
+    delivers its setting, and the exchange's traffic samples it unevenly (docs/decisions.md#d53).
+    Tolerances: 4 standard errors, from the chain's autocorrelation at the requests' ticks."""
+    from dsa.runners.inprocess import run_inprocess
+    from dsa.settings import make_settings
+
+    f, burst_s = 0.2, 1.0
+    p_gb, lam = _ge_chain(f, burst_s)
+    req_ticks: dict[tuple[int, int, int], list[int]] = {}
+    tried = np.zeros(len(TYPE_NAMES), dtype=np.int64)
+    lost = np.zeros(len(TYPE_NAMES), dtype=np.int64)
+    for seed in (1, 2, 3, 4):
+        def on_tick(world, commands, seed=seed) -> None:
+            for cmd in commands.values():
+                for pkt in cmd.tx:
+                    if type_index(pkt.payload) == 0:  # gbp_request
+                        req_ticks.setdefault((seed, min(pkt.src, pkt.dst), max(pkt.src, pkt.dst)), []).append(world.tick)
+
+        s = make_settings(robots=10, duration=120.0, seed=seed, radio_burst_fraction=f, radio_burst_s=burst_s,
+                          radio_burst_loss=1.0)
+        res = run_inprocess(s, on_tick=on_tick)
+        radio = res.world._radio
+        assert isinstance(radio, ModelRadio)
+        tried += radio.type_attempts
+        lost += radio.type_lost
+        stats = res.summary()["radio"]
+        assert stats["channel_loss_fraction"] == sum(radio.type_lost) / sum(radio.type_attempts)
+        by_type = stats["channel_loss_fraction_by_type"]
+        assert by_type["gbp_request"] == radio.type_lost[0] / radio.type_attempts[0]
+        assert by_type["knowledge_request"] is None  # no carriers: never sent
+    n_req, n_ans = int(tried[0]), int(tried[1])
+    assert tried.sum() == tried[:2].sum() and n_req > 10000 and n_ans > 0.7 * n_req
+    se_req = np.sqrt(f * (1 - f) * sum(_corr_sum(t, lam) for t in req_ticks.values())) / n_req
+    assert se_req < 0.02
+    assert abs(lost[0] / n_req - f) < 4 * se_req, (lost[0] / n_req, se_req)
+    mu = p_gb * n_ans  # answers: rare, nearly independent losses
+    assert abs(lost[1] - mu) < 4 * np.sqrt(mu) + 1, (int(lost[1]), mu)
+    total = lost.sum() / tried.sum()
+    predicted = (f * n_req + p_gb * n_ans) / (n_req + n_ans)
+    tol = 4 * se_req * n_req / (n_req + n_ans) + 4 * np.sqrt(mu) / (n_req + n_ans)
+    assert abs(total - predicted) < tol, (total, predicted, tol)
+    assert total < f - 2 * tol  # the per-packet loss is not the bad-time fraction
 
 
 def test_edge_loss_rises_towards_the_range_limit():

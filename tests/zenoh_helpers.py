@@ -111,8 +111,9 @@ def sim_json(*args: str) -> dict:
 
 
 def comparable(result: dict) -> dict:
-    """The fields that must be bit-identical between dsa sim and lockstep dsa run."""
-    return {k: v for k, v in result.items() if k not in WALL_CLOCK | TRANSPORT}
+    """The fields that must be bit-identical between dsa sim and lockstep dsa run (provenance
+    says which code and plugins made a result, not what the result is)."""
+    return {k: v for k, v in result.items() if k not in WALL_CLOCK | TRANSPORT | {"provenance"}}
 
 
 def read_csv(path: Path) -> list[list[str]]:

@@ -6,7 +6,12 @@ same nine `dsa sim` scenarios in this tree and in a reference revision (exported
 `git archive`, run with this interpreter) and compares, byte for byte, each run's
 `--export-graph` file (every robot's final factor graph: beliefs, messages, ops), its
 timeseries.csv and robots.csv, and its summary and metrics.json with the wall-clock keys
-(wall_s, rtf, cpu_s, rtf_cpu) taken out. Exit 0 when all nine agree, 1 otherwise.
+(wall_s, rtf, cpu_s, rtf_cpu) and the provenance keys (config, config_exact, provenance:
+the run's settings by name, the version, the plugins and the source fingerprint,
+deploy/config.py rule 3) taken out: those describe a run, they do not decide its result, and
+the provenance differs between any two revisions by construction. Exit 0 when all nine agree,
+1 otherwise. The sweep cache's canary (deploy/experiments/canary.py) is a few-seconds sample
+of these nine; this is the exhaustive check.
 
     python tools/same_results.py                  # against main
     python tools/same_results.py --ref 597ffa5    # against a commit
@@ -51,6 +56,9 @@ and dwell exchanges, carriers moving and static, a swarm of 30; and two swarms l
 spatial-index path (world/neighbours.py) rather than the dense one."""
 
 WALL_CLOCK = ("wall_s", "rtf", "cpu_s", "rtf_cpu")
+PROVENANCE = ("config", "config_exact", "provenance")
+"""Keys that describe a run rather than decide it (deploy/config.PROVENANCE_KEYS), left out like WALL_CLOCK."""
+DESCRIPTIVE = WALL_CLOCK + PROVENANCE
 FILES = ("graph.json", "timeseries.csv", "robots.csv")
 
 
@@ -65,17 +73,27 @@ def _run(tree: Path, name: str, out: Path) -> None:
     p = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, check=False)
     if p.returncode:
         raise SystemExit(f"{name} failed in {tree} (exit {p.returncode}): {p.stderr.strip().splitlines()[-1:]}")
-    summary = json.loads(p.stdout)
-    for k in WALL_CLOCK:
-        summary.pop(k, None)
-    (out / "summary.json").write_text(json.dumps(summary, sort_keys=True, indent=1))
-    metrics = json.loads((out / "run" / "metrics.json").read_text())
-    for k in WALL_CLOCK:
-        metrics.pop(k, None)
-    (out / "metrics.json").write_text(json.dumps(metrics, sort_keys=True, indent=1))
+    (out / "summary.json").write_text(_decisive(p.stdout))
+    (out / "metrics.json").write_text(_decisive((out / "run" / "metrics.json").read_text()))
     for f in ("timeseries.csv", "robots.csv"):
         shutil.move(out / "run" / f, out / f)
     shutil.rmtree(out / "run")
+
+
+def _decisive(text: str) -> str:
+    """A result object's JSON without the keys of DESCRIPTIVE, canonical (sorted keys)."""
+    obj = json.loads(text)
+    for k in DESCRIPTIVE:
+        obj.pop(k, None)
+    return json.dumps(obj, sort_keys=True, indent=1)
+
+
+def _same(a: Path, b: Path) -> bool:
+    """Byte for byte; a summary or metrics.json as _decisive has it (a reference cached before the
+    provenance keys were dropped compares the same)."""
+    if a.suffix == ".json" and a.name != "graph.json":
+        return _decisive(a.read_text()) == _decisive(b.read_text())
+    return a.read_bytes() == b.read_bytes()
 
 
 def _layout(tree: Path) -> tuple[Path, str]:
@@ -144,8 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         for name in SCENARIOS:
             print(f"this tree: {name}", file=sys.stderr)
             _run(ROOT, name, this / name)
-            diff = [f for f in ("summary.json", "metrics.json", *FILES)
-                    if (this / name / f).read_bytes() != (ref / name / f).read_bytes()]
+            diff = [f for f in ("summary.json", "metrics.json", *FILES) if not _same(this / name / f, ref / name / f)]
             bad += bool(diff)
             print(f"{name:26s} {'identical' if not diff else 'DIFFERS: ' + ', '.join(diff)}")
         if a.keep:

@@ -66,6 +66,11 @@ check) in world/convergence.py, the shape scores in world/shape_metrics.py, the 
 CSV writing in world/metrics_rows.py; this module accumulates them over a run (Metrics) and
 re-exports the names callers import from here.
 
+Per-tick metric plugins (WorldParams.metrics; world/tick_metrics.py has their contract) are
+sampled with the time series: their columns follow the built-in ones (timeseries_columns) and
+their final values and means are the summary's ``tick_metrics``. Without any, the columns and
+the summary are exactly the built-in ones.
+
 Rule: cheap per tick. One numpy pass per tick for r_error; everything else at metrics_hz.
 """
 
@@ -95,6 +100,7 @@ from dsa.world.shape_metrics import (
     ShapeScore,
     shape_formation_of,
 )
+from dsa.world.tick_metrics import TickMetrics
 from dsa.world.world_params import WorldParams
 
 _sum = np.add.reduce
@@ -115,8 +121,14 @@ __all__ = [
     "shape_formation_of",
     "t_conv_of",
     "t_settle_of",
+    "timeseries_columns",
     "write_csv",
 ]
+
+
+def timeseries_columns(p: WorldParams) -> tuple[str, ...]:
+    """The columns of a run's time series: TIMESERIES_COLUMNS, then its metric plugins' ones."""
+    return TIMESERIES_COLUMNS + TickMetrics(p).columns if p.metrics else TIMESERIES_COLUMNS
 
 
 class Metrics:
@@ -176,6 +188,10 @@ class Metrics:
             self.honest = Convergence(self.threshold, p.conv_ticks, self._settle_ticks, self.hz)
         self.named_first: dict[int, dict[int, float]] = {}
         """robot -> peer -> time it first named the peer [s] (Telemetry.suspicion >= 1)."""
+        self.tick_metrics = TickMetrics(p) if p.metrics else None
+        """The run's per-tick metric plugins (world/tick_metrics.py), or None."""
+        self.columns = TIMESERIES_COLUMNS + self.tick_metrics.columns if self.tick_metrics else TIMESERIES_COLUMNS
+        """The time series' columns (timeseries_columns)."""
 
     def joined(self, rid: int) -> None:
         """Robot rid's first command: it takes part from this tick on."""
@@ -323,6 +339,8 @@ class Metrics:
             shape_cols = (math.nan,) * 4
         ts_row = [t, r, conv_frac, sum(by_type), *by_type, flops * per, damp * per, s_err, cov,
                   float(n_alive), *shape_cols]
+        if self.tick_metrics is not None:
+            ts_row += self.tick_metrics.sample(tick, t, gt, alive, self.p_robot, carriers)
         if self._keep_ts:
             self._ts.append(ts_row)
         if self._ts_sink is not None:
@@ -393,8 +411,8 @@ class Metrics:
     def timeseries(self) -> dict[str, np.ndarray]:
         if not self._keep_ts:
             raise RuntimeError("the timeseries was streamed to its sink, not kept")
-        a = np.array(self._ts, dtype=np.float64).reshape(-1, len(TIMESERIES_COLUMNS))
-        return {name: a[:, j].copy() for j, name in enumerate(TIMESERIES_COLUMNS)}
+        a = np.array(self._ts, dtype=np.float64).reshape(-1, len(self.columns))
+        return {name: a[:, j].copy() for j, name in enumerate(self.columns)}
 
     def robot_rows(self) -> dict[str, np.ndarray]:
         if self._rows_sink is not None:
@@ -454,6 +472,7 @@ class Metrics:
             "s_coverage_mean": float(np.mean(c_warm)) if c_warm else None,
             "t_all_converged_s": self.t_all_converged,
             **self._adversary_summary(gt, alive),
+            **({"tick_metrics": self.tick_metrics.summary()} if self.tick_metrics is not None else {}),
             **({"shape_formation": shape_formation_of(
                 self.timeseries(), p.shapes, p.shape_interval, p.shape_form_level, self.t_all_converged,
                 elapsed)} if self.shape is not None else {}),

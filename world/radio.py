@@ -24,15 +24,23 @@ Rules (the perfect radio, `Radio`; `ModelRadio` keeps 2-5 and changes 1 as its r
    for the features in use, in send order; the perfect radio draws none.
 7. A Gilbert-Elliott link is a pair of robots (both directions share the channel). Its
    two-state Markov chain steps every tick but is evaluated lazily, when a packet uses the
-   link: P(bad after k ticks) = pi + (s - pi) (1 - p_gb - p_bg)^k, exactly, one draw.
+   link: P(bad after k ticks) = pi + (s - pi) (1 - p_gb - p_bg)^k, exactly, one draw. A
+   link's first use draws its state from the stationary distribution (P(bad) = pi), so every
+   link is bad pi of its time however short its life. Per packet, pi is the loss only of
+   packets sent at times independent of the link's state: an answer goes back a tick after
+   its request got through, and finds the link bad with p_gb only, so a run's
+   channel_loss_fraction is below pi (docs/decisions.md#d53); stats() gives it per type.
 """
 
 from __future__ import annotations
 
+from typing import Any, Protocol
+
 import numpy as np
 
-from dsa.protocol.errors import SettingsError
+from dsa.protocol.errors import PluginError, SettingsError
 from dsa.protocol.frames import Packet
+from dsa.protocol.plugins import Registry
 from dsa.protocol.wire import HEADER_SIZE, MessageType, ProtocolError, peek_type
 from dsa.world.neighbours import Links
 from dsa.world.world_params import RadioParams, WorldParams
@@ -192,11 +200,59 @@ class Radio:
         }
 
 
-def make_radio(p: WorldParams, seed: int) -> Radio:
-    """The paper's perfect radio for the default settings, else the ModelRadio."""
-    if p.radio.perfect:
-        return Radio(p.n_robots)
+class RadioFactory(Protocol):
+    """The radio-model contract: what a ``dsa.radio_models`` entry point names.
+
+    ``factory(params, seed)`` builds the radio of one run from the WorldParams (its settings
+    in ``params.radio``, a RadioParams; ``params.n_robots``, ``params.physics_hz``,
+    ``params.r_link``) and the run seed. The radio it returns is a :class:`Radio` (subclass
+    Radio or ModelRadio and keep rules 1-5: the world calls begin, send, advance, take and
+    kill, and reads the counters), with ``model`` set to its name. Its randomness comes
+    only from a Generator it makes from ``seed`` (ModelRadio's stream: SeedSequence(seed,
+    spawn_key=(RADIO_STREAM,))); no I/O, no clock: the world's tick is its time. It is
+    chosen with ``--radio-model NAME`` (RadioParams.model); the other --radio-* settings
+    are its to read or to refuse with a SettingsError.
+    """
+
+    def __call__(self, p: WorldParams, seed: int) -> Radio: ...
+
+
+def perfect_radio(p: WorldParams, seed: int) -> Radio:
+    """'perfect': the paper's radio (rules 1-5); it takes none of the lossy settings."""
+    if p.radio.changed().keys() - {"model"}:
+        raise SettingsError(f"the perfect radio takes no radio settings, not {', '.join(sorted(p.radio.changed()))}: "
+                            "leave out --radio-model perfect or the --radio-* settings")
+    return Radio(p.n_robots)
+
+
+def model_radio(p: WorldParams, seed: int) -> Radio:
+    """'model': loss, bursts, range edge, delay, duplication and a send budget (rule 6)."""
     return ModelRadio(p.n_robots, p.radio, p.physics_hz, p.r_link, seed)
+
+
+def _check_factory(obj: Any) -> str | None:
+    return None if callable(obj) else "is not a radio model: it must be a callable (params, seed) -> Radio"
+
+
+RADIO_MODELS: Registry[RadioFactory] = Registry("radio_model", _check_factory)
+"""Radio models by name: the ``dsa.radio_models`` entry points (perfect, model and every
+installed plugin's)."""
+
+
+def make_radio(p: WorldParams, seed: int) -> Radio:
+    """The radio p.radio.model names; without one, the paper's perfect radio for the default
+    settings, else the ModelRadio."""
+    name = p.radio.model or ("perfect" if p.radio.perfect else "model")
+    factory = RADIO_MODELS.load(name)
+    try:
+        radio = factory(p, seed)
+    except (SettingsError, PluginError):  # settings it refuses (one line), or a plugin of its failed
+        raise
+    except Exception as exc:  # a plugin's failure is named in one line
+        raise PluginError(RADIO_MODELS.label(name), f"raised {type(exc).__name__} when built: {exc}") from exc
+    if not isinstance(radio, Radio):
+        raise PluginError(RADIO_MODELS.label(name), f"built a {type(radio).__name__}, not a dsa.world.radio.Radio")
+    return radio
 
 
 class ModelRadio(Radio):
@@ -214,6 +270,9 @@ class ModelRadio(Radio):
         """due tick -> per-destination packets; the current tick's inbox is self._inbox."""
         self.attempts = np.zeros((n, n), dtype=np.int64)
         self.lost = np.zeros((n, n), dtype=np.int64)
+        self.type_attempts = [0] * _N_TYPES
+        self.type_lost = [0] * _N_TYPES
+        """Packets per type (TYPE_NAMES) that passed the range gate, and those the channel lost."""
         # Gilbert-Elliott, per unordered pair (index [min, max]); state -1 = not used yet
         self._ge = rp.burst_fraction > 0
         if self._ge:
@@ -319,9 +378,11 @@ class ModelRadio(Radio):
                 self._drop(src, k, size, _DEAD if isinstance(dst, int) and 0 <= dst < n and not alive[dst] else _RANGE)
                 continue
             self.attempts[src, dst] += 1
+            self.type_attempts[k] += 1
             cause = self._channel_lost(src, dst)
             if cause >= 0:
                 self.lost[src, dst] += 1
+                self.type_lost[k] += 1
                 self._drop(src, k, size, cause)
                 continue
             out = Packet(src, dst, payload)
@@ -329,6 +390,17 @@ class ModelRadio(Radio):
             if rp.duplicate > 0 and self.rng.random() < rp.duplicate:
                 self.duplicated_packets += 1
                 self._queue(out, k, self._delay())
+
+    def stats(self) -> dict:
+        """Radio.stats(), and with Gilbert-Elliott bursts channel_loss_fraction_by_type: the
+        channel's loss per message type (None for a type never sent), which bursts split
+        unevenly between requests and answers (rule 7). Only then: the results of the other
+        models stay as they were, key for key."""
+        out = super().stats()
+        if self._ge:
+            out["channel_loss_fraction_by_type"] = {name: (lost / tried if tried else None) for name, tried, lost
+                                                    in zip(TYPE_NAMES, self.type_attempts, self.type_lost)}
+        return out
 
     def advance(self) -> None:
         for box in self._inbox:  # whatever was not taken was delivered to a frame nobody built

@@ -2,6 +2,25 @@
 
 Rule: an unknown name is a one-line SettingsError listing the known ones. A scenario only
 sets world defaults; explicit settings passed to `Scenario.params` win.
+
+Scenarios are plugins (protocol/plugins.py, entry-point group ``dsa.scenarios``): the three
+below register in dsa-swarm's pyproject.toml like any other. The contract is the
+:class:`Scenario` record an entry point names (its ``name`` is the entry point's):
+
+- the arena: ``defaults["arena"]`` [m, side of the square] for Scenario.params; `dsa sim`
+  and `dsa run` always give --arena and --robots, which win;
+- placement: robots start at random non-overlapping positions drawn from the world's own
+  seeded generator (world/arena.py), ruled by ``placement_gap`` and ``packing_fraction``;
+  a scenario sets those, not positions, so that every seed is a different start;
+- objects: the carriers (``n_carriers``, ``carrier_size``, ``carrier_v_agg``,
+  ``carrier_move_distance``), and any other WorldParams setting: the radio (``radio``: a
+  mapping of RadioParams settings, ``{"model": NAME}`` for a radio-model plugin), per-tick
+  metrics (``metrics``), a shape schedule (``shapes``);
+- ``behaviour``: the behaviour it is meant for when the run names none (any registered one).
+
+``defaults`` holds WorldParams field names only (an unknown one is a SettingsError when the
+scenario is used); the explicit settings of a run win over them. A scenario is data: it
+does no I/O and draws no random number.
 """
 
 from __future__ import annotations
@@ -13,6 +32,7 @@ from typing import Any
 
 from dsa.protocol import paper
 from dsa.protocol.errors import SettingsError
+from dsa.protocol.plugins import Registry
 from dsa.world.world_params import WorldParams
 
 
@@ -30,25 +50,28 @@ class Scenario:
         return WorldParams.from_dict({**self.defaults, **(overrides or {})})
 
 
-SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
-    s.name: s
-    for s in (
-        Scenario("convergence", "robots only, random walk: converge on a shared reference frame",
-                 behaviour="rw", defaults=MappingProxyType({"n_carriers": 0})),
-        Scenario("logistics", f"{paper.DEFAULT_CARRIERS} carriers to keep track of (DSA-KE)",
-                 behaviour="ke", defaults=MappingProxyType({"n_carriers": paper.DEFAULT_CARRIERS})),
-        Scenario("shapes", "the convergence world; robots form shapes in their shared frame (DSA-SF)",
-                 behaviour="sf", defaults=MappingProxyType({"n_carriers": 0})),
-    )
-})
+CONVERGENCE = Scenario("convergence", "robots only, random walk: converge on a shared reference frame",
+                       behaviour="rw", defaults=MappingProxyType({"n_carriers": 0}))
+LOGISTICS = Scenario("logistics", f"{paper.DEFAULT_CARRIERS} carriers to keep track of (DSA-KE)",
+                     behaviour="ke", defaults=MappingProxyType({"n_carriers": paper.DEFAULT_CARRIERS}))
+SHAPE_FORMATION = Scenario("shapes", "the convergence world; robots form shapes in their shared frame (DSA-SF)",
+                           behaviour="sf", defaults=MappingProxyType({"n_carriers": 0}))
+
+
+def _check_scenario(obj: Any) -> str | None:
+    return None if isinstance(obj, Scenario) else "is not a scenario: it must be a dsa.world.scenario.Scenario"
+
+
+SCENARIOS: Registry[Scenario] = Registry("scenario", _check_scenario)
+"""Scenarios by name: the ``dsa.scenarios`` entry points (the three above and every installed
+plugin's). ``name in SCENARIOS`` reads names only; ``SCENARIOS[name]`` imports."""
 
 
 def scenario_names() -> list[str]:
-    return list(SCENARIOS)
+    return SCENARIOS.names()
 
 
 def get_scenario(name: str) -> Scenario:
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise SettingsError(f"unknown scenario '{name}': choose from {', '.join(SCENARIOS)}") from None
+    if name not in SCENARIOS:
+        raise SettingsError(SCENARIOS.unknown(name))
+    return SCENARIOS.load(name)

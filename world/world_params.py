@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from dsa.protocol import paper
+from dsa.protocol import plugins as _plugins
 from dsa.protocol import shapes as _shapes
 from dsa.protocol.errors import SettingsError
 
@@ -49,7 +50,10 @@ class RadioParams:
     """Independent loss: probability that a packet in range is lost, per packet."""
     burst_fraction: float = 0.0
     """Gilbert-Elliott bursty loss: long-run fraction of the time a link (a pair of robots,
-    both directions) spends in its bad state. 0 = no bursts."""
+    both directions) spends in its bad state, from the link's first use on. 0 = no bursts.
+    A packet sent at a time independent of the link's state is lost with burst_fraction *
+    burst_loss; an answer to a request that got through far less often, so a run's
+    per-packet loss is lower (world/radio.py rule 7)."""
     burst_s: float = 0.5
     """Gilbert-Elliott: mean duration of a bad state [s] (geometric in ticks)."""
     burst_loss: float = 1.0
@@ -74,8 +78,15 @@ class RadioParams:
     a packet larger than the tokens left is not sent (dropped and counted)."""
     budget_burst_s: float = 1.0
     """Depth of the send budget's bucket, in seconds of budget (it starts full)."""
+    model: str = ""
+    """A radio model by name (protocol/plugins.py, group dsa.radio_models; world/radio.py
+    make_radio), given these settings; "": the perfect radio for the defaults, else 'model'."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.model, str):
+            raise SettingsError(f"radio setting model must be a radio model's name, not {self.model!r}")
+        if self.model:
+            _plugins.registry("radio_model").check_name(self.model)
         for name in ("loss", "burst_fraction", "burst_loss", "edge_loss", "reorder", "duplicate"):
             _check_radio_float(self, name, hi=1.0)
         for name in ("edge_width", "burst_s", "budget_burst_s", "reorder_s"):
@@ -220,6 +231,9 @@ class WorldParams:
     """t_settle: start of the first stretch of this length that stays below the threshold [s]."""
     beta: float = paper.BETA
     """Proxy convergence constant, for the beta check (the firmware applies it)."""
+    metrics: tuple[str, ...] = ()
+    """Per-tick metric plugins by name (protocol/plugins.py, group dsa.metrics; world/metrics.py
+    TickMetric), sampled with the time series: their columns follow the built-in ones."""
 
     # --- radio and adversaries (the ether; defaults: the paper's perfect radio) ----------
     radio: RadioParams = RadioParams()
@@ -250,6 +264,11 @@ class WorldParams:
         if self.shape_form_level >= 1.0:
             raise SettingsError(f"world setting shape_form_level={self.shape_form_level:g} must be below 1")
         object.__setattr__(self, "shapes", _check_schedule(self.shapes))
+        if not isinstance(self.metrics, (list, tuple)) or not all(isinstance(m, str) for m in self.metrics):
+            raise SettingsError(f"world setting metrics must be metric names, not {self.metrics!r}")
+        object.__setattr__(self, "metrics", tuple(_plugins.registry("metric").check_name(m) for m in self.metrics))
+        if len(set(self.metrics)) != len(self.metrics):
+            raise SettingsError(f"world setting metrics names a metric twice: {', '.join(self.metrics)}")
         if self.velocity_sensor not in VELOCITY_SENSORS:
             raise SettingsError(f"world setting velocity_sensor={self.velocity_sensor!r}: "
                                 f"use {' or '.join(VELOCITY_SENSORS)}")

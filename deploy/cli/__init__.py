@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from dsa.cli.helpformat import HelpFormatter
-from dsa.protocol.errors import SettingsError, exit_code_of
+from dsa.protocol.errors import PluginError, SettingsError, exit_code_of
 
 # name -> module; the order is the order of `dsa --help`.
 COMMANDS: dict[str, str] = {
@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "experiment": "dsa.cli.experiment",
     "dots": "dsa.cli.dots",
     "certs": "dsa.cli.certs",
+    "plugins": "dsa.cli.plugins",
 }
 
 
@@ -84,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     except SettingsError as exc:
         print(f"dsa {args.command}: {exc}", file=sys.stderr)
         return 2
+    except PluginError as exc:  # a plugin that failed before the run (a run's own: deploy/cli/finish.py)
+        print(f"dsa {args.command}: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt as exc:
         print(f"dsa {args.command}: interrupted", file=sys.stderr)
         return exit_code_of(exc)

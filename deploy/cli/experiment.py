@@ -7,6 +7,10 @@ beside the paper's claim, in OUT/NAME/results.md. OUT is ./dsa-results unless --
 otherwise; --update-docs writes the project's own docs/results/ and docs/results.md instead
 (maintainers regenerating the reference figures). stdout: our headline and the verdict (or
 one JSON object with --json); progress on stderr.
+
+`dsa experiment FILE.toml` runs a sweep of your own the same way (deploy/experiments/user_sweep.py,
+docs/api.md): its name, base settings, grid, seeds and figures come from the file, its
+outputs go to OUT/NAME/sweep.csv, sweep.png, sweep-summary.csv and OUT/NAME/results.md.
 """
 
 from __future__ import annotations
@@ -17,8 +21,12 @@ import os
 import shlex
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-HELP = "reproduce a figure of the paper (sweep, CSV, PNG, results row) in ./dsa-results/NAME/"
+if TYPE_CHECKING:
+    from dsa.experiments.experiment import Experiment
+
+HELP = "reproduce a figure of the paper, or run a sweep file of your own (CSV, PNG, results row) in ./dsa-results/NAME/"
 DESCRIPTION = __doc__.split("\n\n")[0] + " `dsa experiment --list` names them."
 
 DEFAULT_OUT = "dsa-results"
@@ -27,10 +35,11 @@ never the project's tracked docs (those take --update-docs)."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("name", nargs="?", help="experiment name (see --list), or 'all'")
+    p.add_argument("name", nargs="?", help="experiment name (see --list), 'all', or a sweep file FILE.toml (docs/api.md)")
     p.add_argument("--list", action="store_true", help="list the experiments and their presets")
-    p.add_argument("--preset", default="quick",
-                   help="quick (minutes on 2 cores), full (the paper's grid, 50 seeds), smoke (seconds; tests)")
+    p.add_argument("--preset", default=None,
+                   help="quick (the default: minutes on 2 cores), full (the paper's grid, 50 seeds), smoke (seconds; "
+                   "tests); a sweep file has one grid of its own")
     p.add_argument("--seeds", type=int, default=None, help="seeds per grid point (default: the preset's; paper: 50)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=V[,V...]",
                    help="override a grid parameter of the preset, e.g. --set t_message=0.05,0.1 (see --list)")
@@ -103,8 +112,28 @@ def output_paths(args: argparse.Namespace, name: str) -> tuple[Path, Path | None
     return out_dir, md
 
 
-def _command(args: argparse.Namespace, name: str) -> str:
-    parts = ["dsa", "experiment", name, "--preset", args.preset]
+SWEEP_FILE_SUFFIX = ".toml"
+"""A name ending so is a sweep file (user_sweep.py), not a registered experiment."""
+
+
+def _resolve(args: argparse.Namespace, name: str) -> tuple[Experiment, str]:
+    """(the experiment, its preset): a registered one, or a sweep file's (its one preset)."""
+    from dsa.experiments.registry import get_experiment
+    from dsa.protocol.errors import SettingsError
+
+    if not name.endswith(SWEEP_FILE_SUFFIX):
+        return get_experiment(name), args.preset or "quick"
+    from dsa.experiments.user_sweep import PRESET, user_experiment
+
+    if args.preset not in (None, PRESET):
+        raise SettingsError(f"a sweep file has one grid of its own: drop --preset {args.preset}")
+    if args.update_docs:
+        raise SettingsError("--update-docs writes the paper's reference figures: a sweep file's go to --out")
+    return user_experiment(name), PRESET
+
+
+def _command(args: argparse.Namespace, name: str, preset: str) -> str:
+    parts = ["dsa", "experiment", name, *(["--preset", preset] if not name.endswith(SWEEP_FILE_SUFFIX) else [])]
     if args.seeds is not None:
         parts += ["--seeds", str(args.seeds)]
     for s in args.set:
@@ -114,23 +143,23 @@ def _command(args: argparse.Namespace, name: str) -> str:
 
 def run_experiment(args: argparse.Namespace, name: str) -> dict:
     from dsa.experiments.experiment import parse_set
-    from dsa.experiments.registry import get_experiment
     from dsa.experiments.results_md import results_row, upsert_results_md
     from dsa.experiments.rows import write_rows_csv
-    from dsa.experiments.sweep import load_cached, run_sweep
+    from dsa.experiments.sweep import load_cached, run_sweep, spec_key
 
-    e = get_experiment(name)
-    grid = e.grid(args.preset)
-    grid = e.grid(args.preset, parse_set(args.set, grid))
+    e, preset = _resolve(args, name)
+    grid = e.grid(preset)
+    grid = e.grid(preset, parse_set(args.set, grid))
     if args.seeds is not None:
         if args.seeds < 1:
             from dsa.protocol.errors import SettingsError
             raise SettingsError(f"--seeds must be at least 1, not {args.seeds}")
         grid["seeds"] = args.seeds
     specs = e.specs(grid)
-    out_dir, md = output_paths(args, name)
-    print(f"dsa experiment {name} ({args.preset}): {len(specs)} runs, cache {args.cache}, results in {out_dir}",
-          file=sys.stderr)
+    out_dir, md = output_paths(args, e.name)
+    cached = sum(1 for s in specs if (Path(args.cache) / f"{spec_key(s)}.json").is_file())
+    print(f"dsa experiment {name} ({preset}): {len(specs)} runs ({cached} cached), cache {args.cache}, "
+          f"results in {out_dir}", file=sys.stderr)
     if args.cached_only:
         records = [r for r in (load_cached(Path(args.cache), s) for s in specs) if r is not None]
     else:
@@ -138,22 +167,22 @@ def run_experiment(args: argparse.Namespace, name: str) -> dict:
                             retry_failed=args.retry_failed, dask_address=args.dask_address)
     if not records:
         from dsa.protocol.errors import SettingsError
-        raise SettingsError(f"no finished runs of {name} ({args.preset}) in {args.cache}")
+        raise SettingsError(f"no finished runs of {name} ({preset}) in {args.cache}")
     rows = e.rows(records)
-    csv_path = out_dir / f"{args.preset}.csv"
-    png_path = out_dir / f"{args.preset}.png"
+    csv_path = out_dir / f"{preset}.csv"
+    png_path = out_dir / f"{preset}.png"
     write_rows_csv(csv_path, rows)
     e.plot(rows, grid, png_path, records)
-    files = [csv_path, png_path, *e.extra_outputs(records, grid, out_dir, args.preset)]
+    files = [csv_path, png_path, *e.extra_outputs(records, grid, out_dir, preset)]
     ours, verdict = e.summarise(rows, grid)
-    command = _command(args, name)
+    command = _command(args, name, preset)
     if md is not None:
         rel = [os.path.relpath(f, md.parent) for f in files]
-        upsert_results_md(md, results_row(e, args.preset, grid, ours, verdict, command, rel,
+        upsert_results_md(md, results_row(e, preset, grid, ours, verdict, command, rel,
                                           runs=(len(records), len(specs))))
     failed = sum(1 for r in records if "error" in r)
-    return {"experiment": name, "preset": args.preset, "grid": grid, "runs": len(records), "of": len(specs),
-            "failed": failed,
+    return {"experiment": e.name, "preset": preset, "grid": grid, "runs": len(records), "of": len(specs),
+            "cached": cached, "failed": failed,
             "ours": ours, "verdict": verdict, "command": command, "files": [str(f) for f in files],
             "results_md": None if md is None else str(md)}
 

@@ -22,6 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_server_arguments(p, zenoh_prefix=True)
     g = p.add_argument_group("output")
     g.add_argument("--out", metavar="DIR", help="write metrics.json, timeseries.csv, robots.csv here")
+    g.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier run's results in --out (without it, such a folder is refused)")
     g.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
@@ -63,4 +65,6 @@ def run(args: argparse.Namespace) -> int:
                 outputs.abort()
             raise
         result = RunResult(settings, world, None, report["zenoh"]["wall_run_s"], summary_extra(report))
-        return finish_run("dsa world", result.summary(), outputs, args.json)
+        from dsa.config import with_provenance
+
+        return finish_run("dsa world", with_provenance(result.summary(), settings), outputs, args.json)

@@ -3,7 +3,11 @@ with one radio setting changed per grid point (beyond_paper.py's rules), and the
 they share: t_conv (censored medians), final r_error, bandwidth and flops per level.
 
 A grid names its axes by the keys it has (loss, burst_s, latency, budget); the experiments
-differ only in their presets (radio_loss.py, radio_latency.py, radio_budget.py).
+differ only in their presets (radio_loss.py, radio_latency.py, radio_budget.py). A grid with
+bursts and `burst_matched` 1 also runs, for each burst length, independent loss at the
+per-packet loss those bursts realise (`burst_packet_loss`): the fair comparison, since bursts
+that keep a link bad 20 % of the time lose far fewer than 20 % of the exchange's packets
+(docs/decisions.md#d53).
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ from dsa.experiments.beyond_paper import BASE, CENSORED, censored_median_ci, cen
 from dsa.experiments.experiment import STATUS_OK, Experiment, Grid, Row, seed_range
 from dsa.experiments.plotting import new_figure, save_figure
 from dsa.experiments.rows import base_row, fmt, num
+from dsa.experiments.stats import mean_ci, median_ci
+from dsa.protocol import paper
 from dsa.world.radio import TYPE_NAMES
 
 RADIO_BASE = {"robots": 10, "arena": 5.0, "duration": 600.0}
@@ -26,6 +32,20 @@ RADIO_BASE = {"robots": 10, "arena": 5.0, "duration": 600.0}
 
 _EXCHANGE_TYPES = tuple(name for name in TYPE_NAMES if name != "malformed")
 """The message types of the exchange; a malformed packet has no type to lose."""
+
+
+def burst_packet_loss(fraction: float, burst_s: float, hz: float = paper.PHYSICS_HZ) -> float:
+    """The per-packet channel loss the GBP exchange realises under Gilbert-Elliott bursts that
+    lose every packet sent while bad (burst_loss 1), rounded to 4 decimals (it is a spec value).
+
+    A request goes out on the firmware's schedule, whatever the link's state: lost with
+    `fraction`, the bad-time fraction. An answer goes back one tick after its request got
+    through, over a link good a tick earlier: lost with p_gb = fraction / ((1 - fraction) *
+    burst_s * hz). Per request sent, 1 - fraction answers are sent, so the loss per packet is
+    (fraction + (1 - fraction) p_gb) / (2 - fraction): 0.130 at 0.1-s bursts, 0.111 at 5 s, for
+    a bad-time fraction of 0.2 (measured: docs/decisions.md#d53)."""
+    p_gb = fraction / ((1.0 - fraction) * burst_s * hz)
+    return round((fraction + (1.0 - fraction) * p_gb) / (2.0 - fraction), 4)
 
 
 def _radio_spec(grid: Grid, seed: int, radio: Mapping[str, float]) -> dict:
@@ -37,11 +57,14 @@ def _radio_spec(grid: Grid, seed: int, radio: Mapping[str, float]) -> dict:
 
 def _axes(grid: Grid) -> list[tuple[str, str, float, dict]]:
     """(axis, label, x, radio settings) for every grid point, level 0 first on each axis."""
-    burst = f"burst length [s] (Gilbert-Elliott, {100 * grid.get('burst_rate', 0.0):g} % loss)"
+    burst = f"burst length [s] (Gilbert-Elliott, bad {100 * grid.get('burst_rate', 0.0):g} % of the time)"
     return [
         *(("loss", "independent loss [%]", 100 * float(p), {"radio_loss": p}) for p in grid.get("loss", [])),
         *(("burst", burst, float(b), {"radio_burst_fraction": grid["burst_rate"], "radio_burst_s": b})
           for b in grid.get("burst_s", [])),
+        *(("matched", "independent loss at the bursts' realised loss, by burst length [s]", float(b),
+           {"radio_loss": burst_packet_loss(float(grid["burst_rate"]), float(b))})
+          for b in (grid.get("burst_s", []) if grid.get("burst_matched") else [])),
         *(("latency", "extra one-way latency [ms]", 1000 * float(lat), {"radio_latency": lat})
           for lat in grid.get("latency", [])),
         *(("budget", "send budget [B/s per robot] (0 = unlimited)", float(b), {"radio_budget": b})
@@ -77,11 +100,13 @@ def _level_stats(rows: Sequence[Row], grid: Grid) -> list[dict]:
     for axis, label, x, radio in _axes(grid):
         sel = [r for r in rows if _matches(r, radio) and r["status"] in (STATUS_OK, "not converged")]
         by_seed = {int(r["seed"]): censored_t_conv(r) for r in sel}
+        realised = {int(r["seed"]): v for r in sel if (v := num(r.get("channel_loss_fraction"))) is not None}
         med, lo, hi = censored_median_ci(list(by_seed.values()))
         def vals(key: str, sel=sel) -> list[float]:
             return [v for v in (num(r.get(key)) for r in sel) if v is not None]
 
         out.append({"axis": axis, "label": label, "x": x, "radio": radio, "n": len(sel), "by_seed": by_seed,
+                    "realised": realised,
                     "conv": sum(1 for v in by_seed.values() if v != CENSORED),
                     "t_med": med, "t_lo": lo, "t_hi": hi,
                     "r_err": float(np.median(vals("r_error_final_m"))) if vals("r_error_final_m") else math.nan,
@@ -89,6 +114,26 @@ def _level_stats(rows: Sequence[Row], grid: Grid) -> list[dict]:
                     "sent": float(np.mean(vals("sent_B_per_s_per_robot"))) if sel else math.nan,
                     "flops": float(np.mean(vals("flops_per_s_per_robot"))) if sel else math.nan})
     return out
+
+
+def _against_matched(burst: Mapping[str, Any], indep: Mapping[str, Any]) -> str:
+    """A burst level against independent loss at its realised loss, seed by seed: both realised
+    losses (means over seeds, bootstrap intervals) and the paired t_conv difference, bursty
+    minus independent (its median over the seeds where both converged, bootstrap interval)."""
+    real_b, real_i = mean_ci(list(burst["realised"].values())), mean_ci(list(indep["realised"].values()))
+    seeds = sorted(set(burst["by_seed"]) & set(indep["by_seed"]))
+    pairs = [(burst["by_seed"][k], indep["by_seed"][k]) for k in seeds]
+    diff = median_ci([b - i for b, i in pairs if b != CENSORED and i != CENSORED])
+    later, earlier, p = sign_test([i for _, i in pairs], [b for b, _ in pairs])
+
+    def pct(iv) -> str:
+        return f"{fmt(100 * iv.estimate)} % [{fmt(100 * iv.low)}, {fmt(100 * iv.high)}]"
+
+    return (f"realised loss {pct(real_b)}, against independent loss {100 * indep['radio']['radio_loss']:.2f} % "
+            f"(realised {pct(real_i)}): {fmt_t(indep['t_med'])} s [{fmt_t(indep['t_lo'])}, {fmt_t(indep['t_hi'])}] "
+            f"({indep['conv']}/{indep['n']} conv.), paired difference bursty - independent median "
+            f"{fmt(diff.estimate, '{:+.1f}')} s [{fmt(diff.low, '{:+.1f}')}, {fmt(diff.high, '{:+.1f}')}] "
+            f"({diff.n[0]} seeds), bursty later in {later}/{later + earlier} seeds, p={p:.2g}")
 
 
 class RadioSweep(Experiment):
@@ -117,6 +162,7 @@ class RadioSweep(Experiment):
                 sent = r.get("packets_sent") or 0
                 row["dropped_fraction"] = (r.get("packets_dropped") or 0) / sent if sent else None
                 radio = r.get("radio") or {}
+                row["channel_loss_fraction"] = radio.get("channel_loss_fraction")
                 for cause, n in (radio.get("dropped_packets_by_cause") or {}).items():
                     row[f"dropped_{cause}"] = n
                 row.update(_lost_by_type(r))
@@ -129,7 +175,7 @@ class RadioSweep(Experiment):
 
     def plot(self, rows: Sequence[Row], grid: Grid, path: Path, records: Sequence[dict] = ()) -> None:
         stats_ = _level_stats(rows, grid)
-        axes_names = list(dict.fromkeys(s["axis"] for s in stats_))
+        axes_names = list(dict.fromkeys(s["axis"] for s in stats_ if s["axis"] != "matched"))
         fig, axes = new_figure(ncols=4, nrows=len(axes_names), w=3.6, h=3.0)
         cap = float(grid["duration"])
         for i, name in enumerate(axes_names):
@@ -143,6 +189,12 @@ class RadioSweep(Experiment):
             hi = np.array([min(s["t_hi"], cap) for s in pts])
             ax.plot(x, med, "o-", color="C1", ms=4, label="median (95 % CI)")
             ax.fill_between(x, lo, hi, color="C1", alpha=0.2, lw=0)
+            matched = [s for s in stats_ if s["axis"] == "matched" and s["n"]] if name == "burst" else []
+            if matched:
+                ax.plot([s["x"] for s in matched], [min(s["t_med"], cap) for s in matched], "s--", color="C0", ms=3,
+                        label="independent loss at the same realised loss")
+                ax.fill_between([s["x"] for s in matched], [min(s["t_lo"], cap) for s in matched],
+                                [min(s["t_hi"], cap) for s in matched], color="C0", alpha=0.12, lw=0)
             ax.axhline(cap, color="gray", ls=":", lw=1)
             for s, xm in zip(pts, x):
                 ax.annotate(f"{s['conv']}/{s['n']}", (xm, min(s["t_med"], cap)), fontsize=6, xytext=(2, 4),
@@ -175,7 +227,8 @@ class RadioSweep(Experiment):
         stats_ = _level_stats(rows, grid)
         parts, tests = [], []
         cap = float(grid["duration"])
-        for name in dict.fromkeys(s["axis"] for s in stats_):
+        matched = {s["x"]: s for s in stats_ if s["axis"] == "matched" and s["n"]}
+        for name in dict.fromkeys(s["axis"] for s in stats_ if s["axis"] != "matched"):
             pts = [s for s in stats_ if s["axis"] == name and s["n"]]
             if not pts:
                 continue
@@ -188,6 +241,8 @@ class RadioSweep(Experiment):
                     seeds = sorted(set(ref["by_seed"]) & set(s["by_seed"]))
                     later, earlier, p = sign_test([ref["by_seed"][k] for k in seeds], [s["by_seed"][k] for k in seeds])
                     cell += f" later in {later}/{later + earlier} seeds, p={p:.2g}"
+                if name == "burst" and s["x"] in matched:
+                    cell += "; " + _against_matched(s, matched[s["x"]])
                 cells.append(cell)
             stop = next((s for s in pts if s["t_med"] == CENSORED), None)
             unit = pts[0]["label"]

@@ -3,8 +3,13 @@
 Rules:
 1. A run is a *spec*: a JSON-able dict of `make_settings` keyword arguments (scenario, seed,
    duration, robots, arena, t_message, ...) plus, optionally, the run keys of RUN_KEYS (early
-   stop, what to keep of the time series; see `run_one`). Its cache key is the SHA-1 of the
-   canonical JSON of the spec plus CACHE_VERSION, so a changed spec is a different run.
+   stop, what to keep of the time series; see `run_one`). Its cache key (`spec_key`) is the
+   SHA-1 of the canonical JSON of the spec, CACHE_VERSION, the behaviour's revision and the
+   canary digest (deploy/experiments/canary.py: the bytes of a few very short runs through
+   every result-deciding path, and the plugins' versions). So a changed spec is a different
+   run, and so is the same spec run by code that computes anything differently; code that
+   computes the same bits (a comment, a refactor) keeps the cache. The key never depends on
+   source text. The digest is computed once per process, in the sweep's parent.
 2. A finished run is written at once, atomically (temporary file in the same directory,
    fsync, rename), to `<cache>/<key>.json`: an interrupted sweep never loses a finished
    result, never leaves a partial file under a key, and a rerun skips every spec already in
@@ -34,13 +39,18 @@ from typing import Any
 
 from tqdm import tqdm
 
+from dsa.experiments.canary import canary_digest
 from dsa.protocol.errors import SettingsError
 from dsa.world.scenario import get_scenario
 
-CACHE_VERSION = 3
-"""Bump when a change of the code makes every old cached result wrong.
+CACHE_VERSION = 4
+"""Bump when a change makes every old cached result wrong and the canary does not see it: a
+change of run_one's own logic (this module's: the canary runs as `dsa sim` does), or a change
+of results only outside the canary's coverage (canary.py rule 4).
 3: the faithful defaults of docs/convergence.md (first outward message at creation, no
-stand-in, the velocity that moved the robot, reflection on contact)."""
+stand-in, the velocity that moved the robot, reflection on contact).
+4: the key holds the canary digest (no result changed: the v3 archive was re-keyed,
+tools/pack_cache.py --rekey)."""
 BEHAVIOUR_REVISIONS: dict[str, int] = {"ke": 2}
 """Bump a behaviour's revision when a change of its code makes only the cached runs of that
 behaviour wrong; runs of the other behaviours stay valid (a behaviour absent here is at 1).
@@ -71,13 +81,60 @@ def _behaviour_of(spec: Spec) -> str:
         return ""
 
 
-def spec_key(spec: Spec) -> str:
-    head: dict[str, Any] = {"v": CACHE_VERSION}
-    rev = BEHAVIOUR_REVISIONS.get(_behaviour_of(spec), 1)
+def spec_key(spec: Spec, *, digest: str | None = None) -> str:
+    """The cache key of a spec (rule 1) with today's key function.
+
+    ``digest``: the canary digest, if the caller has it (default: canary_digest(), computed
+    once per process). The key does not depend on the source text: a comment or a refactor
+    that moves no result keeps every cached run."""
+    return key_of(spec, canary_digest() if digest is None else digest)
+
+
+def key_of(spec: Spec, digest: str | None, version: int = CACHE_VERSION,
+           revisions: Mapping[str, int] | None = None) -> str:
+    """The key of a spec under a given key function: ``digest`` the canary digest (None: none,
+    as keys were up to CACHE_VERSION 3), ``version`` the CACHE_VERSION, ``revisions`` the
+    BEHAVIOUR_REVISIONS (default: today's). tools/pack_cache.py --rekey reads an archive's
+    names with the function that wrote them and writes them with today's."""
+    head: dict[str, Any] = {"v": version}
+    if digest is not None:
+        head["canary"] = digest
+    rev = (BEHAVIOUR_REVISIONS if revisions is None else revisions).get(_behaviour_of(spec), 1)
     if rev > 1:  # revision 1 adds nothing, so runs cached before revisions existed stay valid
         head["behaviour_rev"] = rev
+    used = spec_plugins(spec)
+    if used:  # a third-party plugin the spec names: its distribution and version (the canary never runs it)
+        head["plugins"] = used
     canon = json.dumps({**head, **spec}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha1(canon.encode()).hexdigest()[:16]
+
+
+PLUGIN_KEYS: tuple[tuple[str, str], ...] = (("behaviour", "behaviour"), ("scenario", "scenario"),
+                                            ("radio_model", "radio_model"), ("metric", "metric"),
+                                            ("adversary", "adversary"), ("shape", "shapes"))
+"""(plugin kind, spec key) of every setting that names a plugin."""
+
+
+def spec_plugins(spec: Spec) -> list[list[str]]:
+    """[kind, name, distribution, version] of every plugin from another distribution than
+    dsa-swarm that the spec names: a run's result depends on their code, which only their
+    version identifies. Built-ins add nothing (the canary runs them), so a spec that uses only
+    built-ins keys as it did before plugins existed, whatever else is installed."""
+    from dsa.protocol import plugins
+
+    out = []
+    for kind, key in PLUGIN_KEYS:
+        value = spec.get(key)
+        names = [value] if isinstance(value, str) else list(value or ())
+        reg = plugins.registry(kind)
+        for item in names:
+            name = str(item).split(":")[1] if kind == "adversary" and ":" in str(item) else str(item)
+            name = name.split(":")[0] if kind == "shape" else name
+            if name in reg:
+                info = reg.info(name)
+                if info.distribution != plugins.HOME:
+                    out.append([kind, name, info.distribution, info.version])
+    return sorted(out)
 
 
 class _Stop(Exception):
@@ -191,8 +248,9 @@ def _write_atomic(path: Path, record: dict) -> None:
         raise
 
 
-def load_cached(cache: Path, spec: Spec) -> dict | None:
-    p = Path(cache) / f"{spec_key(spec)}.json"
+def load_cached(cache: Path, spec: Spec, *, digest: str | None = None) -> dict | None:
+    """The cached record of a spec, or None."""
+    p = Path(cache) / f"{spec_key(spec, digest=digest)}.json"
     if not p.exists():
         return None
     try:
@@ -225,10 +283,15 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
     specs = [dict(s) for s in specs]
     cache = Path(cache)
     cache.mkdir(parents=True, exist_ok=True)
+    digest = canary_digest()  # here, in the parent, once per process, before any worker starts
+
+    def key(spec: Spec) -> str:
+        return spec_key(spec, digest=digest)
+
     records: list[dict | None] = []
     todo: list[int] = []
     for i, s in enumerate(specs):
-        rec = load_cached(cache, s)
+        rec = load_cached(cache, s, digest=digest)
         if rec is not None and ("result" in rec or not retry_failed):
             records.append(rec)
         else:
@@ -245,7 +308,7 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
 
     def finish(i: int, rec: dict) -> None:
         nonlocal failed, done
-        _write_atomic(cache / f"{spec_key(specs[i])}.json", rec)
+        _write_atomic(cache / f"{key(specs[i])}.json", rec)
         records[i] = rec
         failed += "error" in rec
         done += 1
@@ -269,7 +332,7 @@ def run_sweep(specs: Iterable[Spec], cache: str | Path, workers: int | None = No
             from dsa.experiments.dask_executor import run_on_dask
 
             run_on_dask(fn, specs, todo, finish, workers=workers, address=dask_address, safe=_safe,
-                        task_key=spec_key)
+                        task_key=key)
         else:
             from dsa.protocol.errors import SettingsError
 

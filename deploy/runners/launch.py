@@ -16,6 +16,12 @@ Rules:
 3. The result is the same object `dsa sim` prints (deploy/runners/inprocess.py's RunResult.summary),
    plus the Zenoh figures and the faults, so the lockstep result can be compared with the
    in-process one field by field.
+5. Plugins (docs/plugins.md): the run config names every plugin the run uses with its
+   distribution and version (run_config), and the step budget; an agent that lacks one exits
+   at once with one line (exit 2), which the join reports as a SettingsError. An agent whose
+   plugin fails during the run (a PluginError: raised, bad velocity, too slow) prints its
+   line and exits 1; the launcher notices it when that robot's command goes missing and
+   stops the run with that PluginError (the caller writes the partial result, exit 1).
 """
 
 from __future__ import annotations
@@ -36,13 +42,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dsa.protocol import plugins
 from dsa.protocol import seal as sealing
-from dsa.protocol.errors import SettingsError
+from dsa.protocol.errors import PluginError, SettingsError
+from dsa.protocol.shapes import DEFAULT_SCHEDULE
 from dsa.report import jsonable
 from dsa.runners.inprocess import RunResult
 from dsa.settings import RunSettings
 from dsa.shells import session as zs
 from dsa.shells.server_settings import ServerSettings
+from dsa.shells.step_watch import DEFAULT_PLUGIN_TIMEOUT
 from dsa.shells.world_process import announce_start
 from dsa.shells.world_server import WorldServer
 from dsa.world.core import World
@@ -63,6 +72,8 @@ class LaunchOptions:
     python: str = sys.executable
     tls_dir: str | None = None
     """Agents connect with mutual TLS, each robot with its certificate from this directory."""
+    plugin_timeout: float = DEFAULT_PLUGIN_TIMEOUT
+    """The agents' per-step budget [s] (--plugin-timeout; 0: none), in the run config (rule 5)."""
 
 
 def chunk_ids(ids: Sequence[int], per_process: int) -> list[list[int]]:
@@ -166,13 +177,25 @@ class AgentFleet:
         return {rid: p.pid for ids, p in zip(self.groups, self.procs) for rid in ids}
 
     def check(self, *_: Any) -> None:
-        """Raise if an agent process has already exited with an error (while joining)."""
+        """Raise if an agent process has already exited with an error (while joining): the
+        PluginError of a plugin that failed there (rule 5), else a SettingsError."""
         for ids, p, log in zip(self.groups, self.procs, self.logs):
             rc = p.poll()
             if rc not in (None, 0):
                 tail = _tail(log)
+                failed = PluginError.from_line(_tail(log, 4000)) if rc == 1 else None
+                if failed is not None:
+                    raise failed
                 raise SettingsError(f"agent process for robots {_ids_arg(ids)} exited with {rc}"
                                     + (f": {tail}" if tail else ""))
+
+    def check_plugins(self) -> None:
+        """Raise the PluginError of an agent process that exited on one (rule 5), the earliest
+        (tick, robot) of those that did; nothing else."""
+        failed = [e for p, log in zip(self.procs, self.logs) if p.poll() == 1
+                  and (e := PluginError.from_line(_tail(log, 4000))) is not None]
+        if failed:
+            raise min(failed, key=lambda e: (e.tick if e.tick is not None else -1, e.robot or 0))
 
     def reap(self) -> None:
         """Collect the agent processes that have ended (killed or crashed during a run), so
@@ -253,11 +276,31 @@ def check_listen(endpoints: Sequence[str]) -> None:
                 raise SettingsError(f"--zenoh-listen {ep}: the address is {why}: choose a free port") from None
 
 
-def run_config(settings: RunSettings) -> dict[str, Any]:
-    """What the world serves to joining agents: the seed, the firmware settings and which
-    robots run an adversary firmware (agent/adversaries.py)."""
+def run_config(settings: RunSettings, plugin_timeout: float = DEFAULT_PLUGIN_TIMEOUT) -> dict[str, Any]:
+    """What the world serves to joining agents: the seed, the firmware settings, which
+    robots run an adversary firmware (agent/adversaries.py), the plugins the run uses and the
+    agents' step budget (rule 5)."""
     return {"seed": settings.seed, "firmware": jsonable(settings.to_dict()["firmware"]),
-            "scenario": settings.scenario, "adversaries": [list(a) for a in settings.world.adversaries]}
+            "scenario": settings.scenario, "adversaries": [list(a) for a in settings.world.adversaries],
+            "plugins": run_plugins(settings), "plugin_timeout": float(plugin_timeout)}
+
+
+def run_plugins(settings: RunSettings) -> list[dict[str, Any]]:
+    """Every plugin a run uses, with its distribution and version (protocol/plugins.py describe):
+    the robots' (behaviour, shapes, adversary kinds with their robots) and the world's
+    (scenario, radio model, per-tick metrics)."""
+    f, w = settings.firmware, settings.world
+    shape_names = {n for n, _ in f.shapes} | {n for n, _ in w.shapes} | \
+        (set(DEFAULT_SCHEDULE) if f.behaviour == "sf" and not f.shapes else set())
+    kinds: dict[str, list[int]] = {}
+    for rid, kind in w.adversaries:
+        kinds.setdefault(kind.partition(":")[0], []).append(rid)
+    radio = w.radio.model or ("perfect" if w.radio.perfect else "model")
+    return [plugins.describe("behaviour", f.behaviour),
+            *(plugins.describe("shape", n) for n in sorted(shape_names)),
+            *(plugins.describe("adversary", k, robots=ids) for k, ids in sorted(kinds.items())),
+            plugins.describe("scenario", settings.scenario), plugins.describe("radio_model", radio),
+            *(plugins.describe("metric", m) for m in w.metrics)]
 
 
 def default_join_timeout(n_agents_processes: int) -> float:
@@ -266,6 +309,10 @@ def default_join_timeout(n_agents_processes: int) -> float:
 
 
 NOTE_EVERY_S = 5.0
+WATCH_EVERY_S = 0.05
+"""Wall seconds between looks at the agents while a robot's command is missing (rule 5)."""
+EXIT_WAIT_S = 2.0
+"""Lockstep: wall seconds to wait for the agent of a robot that just went missing to exit."""
 """Wall seconds between the "N of M robots joined" notes while the agents join."""
 
 
@@ -348,12 +395,41 @@ class _Launch:
             if on_fleet is not None:
                 on_fleet(self.fleet)
             self.next_note = time.monotonic() + NOTE_EVERY_S
-            with WorldServer(self.world, self.plan.server, run_config(self.settings)) as srv:
-                report = srv.run(progress=self.on_progress, on_tick=on_tick, on_wait=self.on_wait,
+            with WorldServer(self.world, self.plan.server, run_config(self.settings, self.plan.opts.plugin_timeout)) as srv:
+                report = srv.run(progress=self.on_progress, on_tick=self.watching(on_tick), on_wait=self.on_wait,
                                  on_start=self.on_start, on_finish=self.on_finish)
             # closing the session told the agents to exit; the fleet reaps them
         self.children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        self.fleet.check_plugins()  # one that failed too near the end to be seen during the run (rule 5)
         return report
+
+    def watching(self, on_tick: Callable[[Any, dict], None] | None) -> Callable[[Any, dict], None]:
+        """The caller's on_tick, after a look at the fleet whenever a robot's command is missing
+        (at most every WATCH_EVERY_S): an agent that exited on a PluginError stops the run with
+        it (rule 5). In lockstep, the tick a robot first goes missing waits up to EXIT_WAIT_S
+        for its agent process to exit, so the run stops at the tick that failed, not later (the
+        agent prints its line and exits just after its robot leaves). A tick with every command
+        costs one len()."""
+        n = len(self.world.robot_ids)
+        lockstep = self.plan.server.clock == "lockstep"
+        state: dict[str, Any] = {"next": 0.0, "prev": {}}
+        host = {rid: p for ids, p in zip(self.fleet.groups, self.fleet.procs) for rid in ids}
+
+        def on_tick_watched(world: Any, commands: dict) -> None:
+            if len(commands) < n:
+                prev = state["prev"]
+                if lockstep and len(commands) < len(prev):
+                    for p in {host[rid] for rid in prev if rid not in commands and rid in host}:
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            p.wait(timeout=EXIT_WAIT_S)
+                    state["next"] = 0.0
+                if time.monotonic() >= state["next"]:
+                    state["next"] = time.monotonic() + WATCH_EVERY_S
+                    self.fleet.check_plugins()
+            state["prev"] = commands
+            if on_tick is not None:
+                on_tick(world, commands)
+        return on_tick_watched
 
     def on_wait(self, srv: WorldServer) -> None:
         """While the agents join: fail at once if one died, and say how many joined every few

@@ -48,10 +48,11 @@ from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.protocol import acl, framecodec, gcpolicy, keys
 from dsa.protocol import seal as sealing
-from dsa.protocol.errors import SettingsError
+from dsa.protocol.errors import PluginError, SettingsError
 from dsa.protocol.frames import Command
 from dsa.protocol.wire import ProtocolError
 from dsa.shells import session as zs
+from dsa.shells import step_watch
 
 DISPATCH = ("inline", "loop")
 
@@ -199,6 +200,7 @@ class AgentNode:
         if ids and self.id not in ids:
             raise ValueError(f"robot {self.id} is not in swarm {self.swarm!r} (ids {min(ids)}..{max(ids)})")
         adversary = {int(i): str(kind) for i, kind in cfg.get("adversaries", ())}.get(self.id)
+        self._watch = step_watch.agent_watch(self, cfg)  # the run's plugins installed here, and the step budget
         self.firmware = make_firmware(self.id, int(cfg["seed"]), params, adversary)
         s = self.session
         cb = zs.direct_callback(self._on_sample)
@@ -284,7 +286,7 @@ class AgentNode:
         self.last_tick = frame.tick
         try:
             assert self.firmware is not None, "open() first"
-            cmd = self.firmware.step(frame)
+            cmd = step_watch.timed_step(self._watch, self.firmware, frame)
         except Exception as exc:  # noqa: BLE001 -- a firmware bug: stop this robot, report, exit non-zero
             self._fail(frame, exc)
             return None
@@ -293,7 +295,8 @@ class AgentNode:
 
     def _fail(self, frame, exc: BaseException) -> None:
         self.error = exc
-        self._end_threadsafe(f"firmware error at tick {frame.tick}: {type(exc).__name__}: {exc}")
+        self._end_threadsafe(str(exc) if isinstance(exc, PluginError) else f"firmware error at tick {frame.tick}: "
+                             f"{type(exc).__name__}: {exc}")
 
     def _unseal(self, key: str, data: bytes) -> tuple[int | None, bytes | None]:
         """(sealed tick, payload); (None, None) if the seal does not verify (counted)."""
@@ -511,7 +514,7 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
                     _log(f"robots {host.first}-{host.last} joined swarm {opts.swarm!r} (batched)")
             with gcpolicy.run_loop():  # start-up objects frozen, rarer young collections (protocol/gcpolicy.py)
                 await done.wait()
-    except Refused as exc:
+    except (Refused, SettingsError) as exc:  # another agent runs it; this run's plugins are not installed here
         _log(str(exc))
         code = 2
     except Exception as exc:  # noqa: BLE001 -- one line to stderr, non-zero exit

@@ -9,11 +9,18 @@ frame), ``dsa/telemetry`` and the radio packets (dsa_msgs/Packet on
 ``/dsa/<swarm>/radio/robot_<dst>``) as raw CDR. So it runs under whatever rmw the robot uses
 (rmw_zenoh, or DDS with zenoh-bridge-ros2dds) and is in ``ros2 node list``.
 
+The behaviour is a plugin picked by name (parameter and launch argument ``behaviour``: rw, sf,
+ke or any installed distribution's, `dsa plugins`; docs/plugins.md): it is loaded at start, so
+an unknown name is exit 2 and one that does not import exit 1, each with one line. A plugin
+that fails while running (raises, a non-finite or over-speed velocity, or a control tick
+longer than ``plugin_timeout`` seconds) is one error line naming it, a zero cmd_vel, exit 1.
+
 Start-up, in order: the robot id (parameter ``robot_id``, else the namespace's digits; a
 mismatch is an error), the epoch (parameter ``epoch``, else the arena's latched
 ``/dsa/<swarm>/epoch`` within ``epoch_timeout``, else UTC midnight with a warning), then odom
 and compass within ``odom_timeout`` or exit 1 with one line. Exit codes: 0 (done, or
-SIGINT/SIGTERM: a zero cmd_vel is published first), 1 (an input never came), 2 (bad setting).
+SIGINT/SIGTERM: a zero cmd_vel is published first), 1 (an input never came, or a plugin
+failed), 2 (bad setting).
 """
 
 from __future__ import annotations
@@ -21,9 +28,11 @@ from __future__ import annotations
 import sys
 import time
 
+from dsa.agent.behaviours import BEHAVIOURS
 from dsa.agent.dots_core import DotsCore, DotsOptions, choose_epoch, no_input_message
 from dsa.protocol import dots_radio as dk
 from dsa.protocol import ros2
+from dsa.protocol.errors import PluginError
 
 from .node_params import msg_classes, parse_settings, resolve_robot_id
 
@@ -31,8 +40,9 @@ PARAMETERS = {
     "robot_id": -1,            # -1: from the namespace (/robot_<id>)
     "robots": 10,              # swarm size (proxy convergence counts more than half of it)
     "seed": 1,
-    "behaviour": "rw",
+    "behaviour": "rw",         # a behaviour plugin by name: rw, sf, ke or an installed one's (`dsa plugins`)
     "firmware": "",            # further FirmwareParams, "name=value,name=value"
+    "plugin_timeout": 1.0,     # [s] a control tick longer than this stops the node (the plugin named); 0: never
     "swarm": "default",
     "rate": 60.0,              # control rate [Hz]
     "twist_frame": "body",
@@ -59,15 +69,20 @@ class FirmwareNode:
         self.p = p
         ns = node.get_namespace()
         rid = resolve_robot_id(ns, int(p["robot_id"]))
+        further = parse_settings(str(p["firmware"]))
+        if "behaviour" in further:
+            raise ValueError(f"firmware:={p['firmware']!r} names a behaviour: give it as behaviour:=NAME instead")
         self.opts = DotsOptions(
             robot_id=rid, robots=int(p["robots"]), seed=int(p["seed"]), behaviour=str(p["behaviour"]),
-            firmware=parse_settings(str(p["firmware"])), namespace=ns, swarm=str(p["swarm"]), rate=float(p["rate"]),
+            firmware=further, namespace=ns, swarm=str(p["swarm"]), rate=float(p["rate"]),
             twist_frame=str(p["twist_frame"]), compass_offset=float(p["compass_offset"]),
             telemetry_hz=float(p["telemetry_hz"]), odom_timeout=float(p["odom_timeout"]),
             odom_stale=float(p["odom_stale"]), obs_max_age=float(p["obs_max_age"]),
             radio_window=float(p["radio_window"]), epoch=float(p["epoch"]) or None,
             duration=float(p["duration"]) or None)
         self.opts.firmware_params()  # unknown settings: ValueError now, not later
+        BEHAVIOURS.load(self.opts.behaviour)  # the plugin: an unknown name is a ValueError, a failed import a PluginError
+        self.plugin_timeout = float(p["plugin_timeout"])
         dk.ros_radio_topic(self.opts.swarm, rid)
         self.id = rid
         self.core: DotsCore | None = None
@@ -198,7 +213,16 @@ class FirmwareNode:
         if o.duration is not None and mono - self.t_inputs >= o.duration:
             self.done = 0
             return
-        out = c.tick(self.now_ns())
+        try:
+            out = c.tick(self.now_ns())
+            took = time.monotonic() - mono
+            if self.plugin_timeout > 0 and took > self.plugin_timeout and out.frame is not None:
+                raise PluginError(BEHAVIOURS.label(o.behaviour), f"took {took:.3g} s, longer than the "
+                                  f"{self.plugin_timeout:g} s step budget (plugin_timeout)", self.id, out.frame.tick)
+        except PluginError as exc:  # the robot stops (stop_robot), the node exits 1 with this one line
+            self.log.error(str(exc))
+            self.done = 1
+            return
         if out.frame is None:
             return
         self.cmd_pub.publish(ros2.encode_twist(*out.cmd_vel))

@@ -16,11 +16,14 @@ if TYPE_CHECKING:
 def run_nodes(argv: list[str] | None, makers: dict[str, Callable]) -> int:
     """Create each node (name -> maker(node)), spin them until one is done or a signal; exit code.
 
-    A maker that raises ValueError (a bad parameter) is a one-line error and exit 2.
+    A maker that raises ValueError (a bad parameter, an unknown behaviour) is a one-line error
+    and exit 2; one that raises a PluginError (a plugin that does not import) is one too, exit 1.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+
+    from dsa.protocol.errors import PluginError
 
     args = list(sys.argv if argv is None else argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -34,10 +37,10 @@ def run_nodes(argv: list[str] | None, makers: dict[str, Callable]) -> int:
             node = rclpy.create_node(name)
             try:
                 obj = maker(node)
-            except ValueError as exc:
+            except (ValueError, PluginError) as exc:
                 node.get_logger().error(str(exc))
                 node.destroy_node()
-                return 2
+                return 1 if isinstance(exc, PluginError) else 2
             made.append((node, obj))
             executor.add_node(node)
         while not stop.is_set():
