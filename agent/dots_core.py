@@ -24,7 +24,8 @@ Rules:
 3. Radio: the naive wire bytes unchanged, straight to the other robot. A robot only addresses
    robots it has seen (observations) or heard from (radio) within ``radio_window`` (1 s);
    other packets are counted and dropped. The ROS 2 node carries packets as dsa_msgs/Packet
-   on ``/dsa/<swarm>/radio/robot_<dst>``, this shell on ``dsa/<swarm>/radio/<dst>/<src>``.
+   on ``/dsa/<swarm>/radio/robot_<dst>``, the direct-Zenoh shell on
+   ``dsa/<swarm>/radio/<dst>/<src>``.
 4. Time: t = synchronised system clock - shared epoch; dt = t - t of the previous frame.
 5. Garbage on any input (bad CDR, bad attachment, non-finite numbers, bad radio key) is
    counted per topic and dropped, never raised. No odom within ``odom_timeout`` at start is a

@@ -56,3 +56,18 @@ def test_the_wheel_runs_from_a_plain_install(wheel, tmp_path):
                        capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env, check=False)
     assert h.returncode == 0, h.stderr[-2000:]
     assert "usage: dsa" in h.stdout
+
+
+def test_the_robot_shell_needs_none_of_the_emulators_dependencies():
+    """A robot's slim install has numpy, msgspec, rosbags and zenoh, not pymunk, rerun, scipy,
+    tqdm or matplotlib: `python -m dsa dots robot --help` (what the systemd unit's smoke test
+    runs) must not import them, nor must the firmware."""
+    code = ("import sys, runpy\n"
+            "for m in ('pymunk', 'rerun', 'scipy', 'tqdm', 'matplotlib'):\n"
+            "    sys.modules[m] = None  # importing it now raises ImportError\n"
+            "import dsa.agent.firmware, dsa.agent.dots_core, dsa.shells.dots_zenoh\n"
+            "sys.argv = ['dsa', 'dots', 'robot', '--help']\n"
+            "runpy.run_module('dsa', run_name='__main__')\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "--robot-id" in p.stdout

@@ -18,7 +18,6 @@ from dsa.cli.argtypes import name_value
 from dsa.protocol import dots_radio as dk
 from dsa.protocol import keys, ros2
 from dsa.protocol.wire import ProtocolError
-from dsa.shells.ros_face import run_face
 from dsa.world.dots_face import OBSERVATIONS, PACES, TRANSPORTS, TWIST_FRAMES, FaceOptions
 
 
@@ -96,6 +95,8 @@ def run_from_args(a: argparse.Namespace) -> int:
     except (ValueError, KeyError, IndexError, ProtocolError) as exc:
         print(f"ros-face: {exc}", file=sys.stderr)
         return 2
+    from dsa.shells.ros_face import run_face  # rclpy or zenoh, numpy, pymunk: only when the face runs
+
     return run_face(o, a.json)
 
 

@@ -1,39 +1,17 @@
-"""The DOTS port's core and its direct-Zenoh shell: the unchanged Firmware on a real robot.
+"""The DOTS port's direct-Zenoh shell: the unchanged Firmware on a robot without ROS 2.
 
     ros2 launch dsa_dots dsa.launch.py robot_name:=robot_3     the ROS 2 node (deploy/ros2/dsa_dots)
-    python -m dsa dots robot --robot-id 3 --robots 5 ...           this shell: ROS 2 topics over Zenoh
-    dsa dots robot --robot-id 3 ...                            (the same, from the dsa CLI)
+    dsa dots robot --robot-id 3 --robots 5 ...                 this shell: ROS 2 topics over Zenoh
+    python -m dsa dots robot --robot-id 3 ...                  (the same, as the systemd unit starts it)
 
-:class:`DotsCore` is everything but the transport, and both the ROS 2 node and this shell
-drive it with the same CDR bytes (protocol/ros2.py), so there is one firmware and one set of
-message code. :class:`DotsShell` binds it to a Zenoh session for robots or laptops without
-ROS 2: it speaks rmw_zenoh's keys and attachments (either layout, Humble's GID and missing
-type hashes) or zenoh-bridge-ros2dds's plain keys (``--peer``, protocol/ros2.py).
-
-Rules:
-1. The firmware is the same pure core the emulator drives (agent/firmware.py): the core
-   builds a TickFrame from the latest topics at a fixed control rate and publishes the
-   Command's cmd_vel as a geometry_msgs/Twist. It adds nothing to the robot's behaviour.
-2. Inputs, per robot namespace (``/robot_<id>`` by default):
-     odom               nav_msgs/Odometry: only ``twist.linear`` (body frame, the ROS
-                        convention); the pose, and its yaw, are never used: on DOTS they come
-                        from the wheel encoders, start at 0 and drift.
-     sensor/compass     std_msgs/Float32: the heading [rad], 0 = the arena's +x axis,
-                        counter-clockwise. v_sense = twist rotated by it (``twist_frame="body"``)
-                        or the twist as is (``"world"``).
-     dsa/observations   dsa_msgs/Observations: sightings, world-aligned (the tag node makes them
-                        from ``camN_tags``, protocol/tags.py).
-   Output: ``cmd_vel`` (Twist, body frame: the firmware's world-aligned command rotated by
-   -heading) and ``dsa/telemetry`` (dsa_msgs/Telemetry, diagnostic only).
-3. Radio: the naive wire bytes unchanged, straight to the other robot. A robot only addresses
-   robots it has seen (observations) or heard from (radio) within ``radio_window`` (1 s);
-   other packets are counted and dropped. The ROS 2 node carries packets as dsa_msgs/Packet
-   on ``/dsa/<swarm>/radio/robot_<dst>``, this shell on ``dsa/<swarm>/radio/<dst>/<src>``.
-4. Time: t = synchronised system clock - shared epoch; dt = t - t of the previous frame.
-5. Garbage on any input (bad CDR, bad attachment, non-finite numbers, bad radio key) is
-   counted per topic and dropped, never raised. No odom within ``odom_timeout`` at start is a
-   one-line error (exit 1); odom or compass that goes stale later stops the robot (zero
-   cmd_vel, zero v_sense) with one warning until it comes back.
+The core, agent/dots_core.py's :class:`DotsCore`, is everything but the transport, and both
+the ROS 2 node and this shell drive it with the same CDR bytes (protocol/ros2.py), so there is
+one firmware and one set of message code; its module docstring states the rules (inputs,
+outputs, radio, time, garbage). :class:`DotsShell` binds it to a Zenoh client session for
+robots or laptops without ROS 2: it speaks rmw_zenoh's keys and attachments (either layout,
+Humble's GID and missing type hashes) or zenoh-bridge-ros2dds's plain keys (``--peer``,
+protocol/ros2.py), carries radio packets on ``dsa/<swarm>/radio/<dst>/<src>``, owns the
+clock (t = synchronised system clock - shared epoch) and the control loop's thread.
 """
 
 from __future__ import annotations
