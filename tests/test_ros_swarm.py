@@ -84,8 +84,10 @@ def test_swarm_of_real_ros2_nodes_converges_against_the_face(ros, procs, tmp_pat
         p.kill()
     summary = {k: v for k, v in res.items() if k != "series"}
     assert res["robots_reporting"] == N and res["stop"] == ("sim_duration" if plugin else "converged"), summary
-    if plugin:  # every robot runs the plugin: past its convergence it seeks the shared frame's origin
-        assert set(res["robot_states"]) <= {"seek", "arrived"}, summary
+    if plugin:  # every robot runs the plugin: it walks exactly while it has not converged, then seeks the
+        # shared frame's origin (checked on each robot's last telemetry, state and flag of the same tick)
+        for state, converged in zip(res["robot_states"], res["robot_converged"]):
+            assert state in ({"seek", "arrived"} if converged else {"walk"}), summary
     assert res["clock"] == "sim" and res["pace"] == "robots", summary
     # the world was held still until all reported, and robot 2 starts out of everyone's range,
     # so the frames disagreed then (about 0.4 m); t_conv is the authors' (below 0.04 m on 60 ticks)

@@ -435,6 +435,7 @@ class RosFace:
                 "robots_reporting": sum(t is not None for t in self.tel),
                 "robots_converged_flag": sum(bool(t and t.converged) for t in self.tel),
                 "robot_states": [t.state if t is not None else None for t in self.tel],
+                "robot_converged": [bool(t.converged) if t is not None else None for t in self.tel],
                 "radio_bytes_per_s_per_robot": float(radio.sum() * per),
                 "radio_message_bytes_per_s_per_robot": float(msg_bytes * per),
                 "radio_by_type": {name: float(radio[:, k].sum() * per) for k, name in enumerate(TYPE_NAMES)},
