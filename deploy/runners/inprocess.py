@@ -125,14 +125,13 @@ def _watched_steps(watch: StepWatch, fws: dict[int, Firmware], world: World, bud
         for f in world.frames():
             watch.stepping = f
             commands[f.robot_id] = fws[f.robot_id].step(f)
-        watch.stepping = None
     except _StepTimeout:
         assert f is not None  # raised inside a step
-        watch.stepping = None
         raise late_error(fws[f.robot_id], f, budget) from None
     except PluginError as exc:
-        watch.stepping = None
         raise exc.at(f.robot_id if f is not None else None, world.tick) from exc.__cause__
+    finally:
+        watch.stepping = None
     if watch.late is not None:  # found late off the main thread, or just as it returned
         f = watch.late
         raise late_error(fws[f.robot_id], f, budget)
