@@ -213,7 +213,9 @@ class DsaRW(Behaviour):
 
 class DsaSF(Behaviour):
     """Shape formation (Algorithm 1): outside the shape walk at v_fast; inside, v_slow towards
-    the neighbours' mean direction (with a little heading noise), or walk at v_slow alone.
+    the neighbours' mean direction (with a little heading noise), or, with no neighbour in
+    view, on at v_slow (sf_alone: a random walk, or the current heading kept). sf_aggregate
+    picks the neighbours aggregated towards (all in view, or only those in the shape).
     Only after `converged`: before that p_robot means nothing shared."""
 
     name = "sf"
@@ -222,22 +224,39 @@ class DsaSF(Behaviour):
         super().__init__(p, rng)
         self.schedule = shapes.schedule_or_default(p.shapes)
         self.fns = [shapes.shape_function(n, dict(kv)) for n, kv in self.schedule]
+        self._keep = p.sf_alone == "keep"
+        self._in_shape_only = p.sf_aggregate == "in_shape"
+        self._heading: tuple[float, float] | None = None
+        """The unit heading last commanded in the shape (sf_alone 'keep'); None outside it."""
 
     def command(self, s: Senses) -> tuple[float, float]:
         if not s.converged:
             self.state = "walk"
+            self._heading = None
             return self._walk(s, self.p.v_fast)
         fn = self.fns[shapes.shape_at(self.schedule, self.p.shape_interval, s.t)]
-        if not bool(fn(s.p_robot[0], s.p_robot[1])):
+        px, py = s.p_robot
+        if not bool(fn(px, py)):
             self.state = "converged"
+            self._heading = None
             return self._walk(s, self.p.v_fast)
         self.state = "in_shape"
-        if s.neighbours:
-            mx = sum(n[0] for n in s.neighbours) / len(s.neighbours)
-            my = sum(n[1] for n in s.neighbours) / len(s.neighbours)
+        nbs = s.neighbours
+        if nbs and self._in_shape_only:
+            nbs = tuple(n for n in nbs if bool(fn(px + n[0], py + n[1])))
+        if nbs:
+            mx = sum(n[0] for n in nbs) / len(nbs)
+            my = sum(n[1] for n in nbs) / len(nbs)
             heading = math.atan2(my, mx) + float(self.rng.normal(0.0, self.p.shape_heading_noise))
-            return self.p.v_slow * math.cos(heading), self.p.v_slow * math.sin(heading)
-        return self._walk(s, self.p.v_slow)
+            ux, uy = math.cos(heading), math.sin(heading)
+        elif self._keep:
+            if self._heading is None:  # just entered the shape: the heading it came in on
+                self._heading = self.walk._unit
+            ux, uy = self._heading
+        else:
+            return self._walk(s, self.p.v_slow)
+        self._heading = (ux, uy)
+        return self.p.v_slow * ux, self.p.v_slow * uy
 
 
 class DsaKE(Behaviour):

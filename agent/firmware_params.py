@@ -17,6 +17,8 @@ from dsa.protocol.errors import SettingsError
 
 FIRST_MESSAGES = ("creation", "fired")
 RW_COLLISIONS = ("contact", "reflect", "push")
+SF_ALONE = ("walk", "keep")
+SF_AGGREGATE = ("all", "in_shape")
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,15 @@ class FirmwareParams:
     """DSA-SF: seconds each shape is held before switching to the next [s]."""
     shape_heading_noise: float = 0.3
     """DSA-SF in-shape aggregation: heading noise [rad, sd] ('a little heading noise')."""
+    sf_alone: str = "walk"
+    """DSA-SF, in the shape with no neighbour in view: 'walk' random-walks at v_slow (Algorithm
+    1 read literally); 'keep' keeps the current heading at v_slow (the authors' code)."""
+    sf_aggregate: str = "in_shape"
+    """DSA-SF, in the shape: head for the mean of the neighbours in view that are themselves in
+    the shape by the robot's own estimate (p_robot plus their offset), 'in_shape' (default; a
+    rule the authors' code has, commented out: the reading that forms the shapes), or of
+    'all' in view (Algorithm 1 read literally); with none such, as alone
+    (docs/decisions.md#d99)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
     """Reserved for behaviour experiments; empty by default."""
 
@@ -146,6 +157,8 @@ class FirmwareParams:
             (self.first_message in FIRST_MESSAGES, f"first_message must be one of {', '.join(FIRST_MESSAGES)}"),
             (self.sigma_standin is None or self.sigma_standin > 0, "sigma_standin must be > 0 (or None: none)"),
             (self.rw_collision in RW_COLLISIONS, f"rw_collision must be one of {', '.join(RW_COLLISIONS)}"),
+            (self.sf_alone in SF_ALONE, f"sf_alone must be one of {', '.join(SF_ALONE)}"),
+            (self.sf_aggregate in SF_AGGREGATE, f"sf_aggregate must be one of {', '.join(SF_AGGREGATE)}"),
             (self.n_carriers >= 0, "n_carriers must be >= 0"),
             (self.ke_verify_range > 0, "ke_verify_range must be > 0"),
             (self.defence in ("none", "robust"), "defence must be 'none' or 'robust'"),

@@ -9,8 +9,10 @@ Per seed, two runs of the same swarm, arena and seed:
   `dsa_dots.robot` process per robot (firmware node + tag node, rclpy), as tests/test_ros_swarm.py
   runs them, for the same simulated span from the moment every robot reports.
 
-Prints one row per seed, the medians [range] and the paired Wilcoxon signed-rank p per figure
-(scipy.stats.wilcoxon); --json prints one object. Runs are cached per seed in --cache (a JSON
+Prints one row per seed, the medians [range], and per figure the paired difference ROS 2 - sim
+(median over seeds, bootstrap 95 % interval), its equivalence test within 10 % of `dsa sim`'s
+median (TOST, deploy/experiments/stats.py rule 6, docs/decisions.md#d97) and the paired
+Wilcoxon signed-rank p (scipy.stats.wilcoxon); --json prints one object. Runs are cached per seed in --cache (a JSON
 file written atomically), so an interrupted sweep resumes. Needs `pip install '.[ros]'` and
 dsa_msgs built (deploy/ros2/build_dsa_msgs.sh PREFIX). A few minutes of wall time per seed on
 a loaded 2-core machine (the face runs below real time, paced by the robots): run it under nice.
@@ -142,6 +144,22 @@ def save(path: Path | None, cache: dict) -> None:
     os.replace(tmp, path)
 
 
+def equivalence_of(sim: dict[int, float | None], ros: dict[int, float | None], censored: bool = False) -> dict:
+    """The paired difference ros - sim by seed (median, bootstrap 95 % interval) and its TOST
+    within 10 % of sim's median. censored (t_conv): None is a run that never converged (later
+    than any, stats.py rule 6); otherwise None is a missing value and its seed does not pair."""
+    from dsa.experiments.stats import equivalence
+
+    def val(v: float | None) -> float | None:
+        return float("inf") if v is None and censored else v
+
+    words = ("later", "earlier") if censored else ("higher", "lower")
+    e = equivalence({k: val(v) for k, v in sim.items()}, {k: val(v) for k, v in ros.items()}, words=words)
+    return {"median": e.effect95.estimate, "ci95": [e.effect95.low, e.effect95.high],
+            "ci90": [e.effect.low, e.effect.high], "margin": e.margin, "pairs": e.effect95.n[0],
+            "verdict": e.kind, "text": e.verdict}
+
+
 def summary(rows: dict[int, dict], span: float) -> dict:
     from scipy.stats import wilcoxon
 
@@ -149,6 +167,7 @@ def summary(rows: dict[int, dict], span: float) -> dict:
     seeds = sorted(rows)
     for key, _ in (*FIGURES, ("message_bps", "")):
         pairs = [(rows[s]["sim"][key], rows[s]["ros"][key]) for s in seeds]
+        raw = dict(zip(seeds, pairs))
         if key == "t_conv_s":  # not converged within the run: censored at its span (a lower bound)
             pairs = [(span if x is None else x, span if y is None else y) for x, y in pairs]
         sim = [x for x, _ in pairs if x is not None]
@@ -160,6 +179,9 @@ def summary(rows: dict[int, dict], span: float) -> dict:
             d = [y - x for x, y in both]
             fig["paired_median_difference"] = median(d)
             fig["wilcoxon_p"] = float(wilcoxon([x for x, _ in both], [y for _, y in both]).pvalue)
+        # the equivalence test counts a run that never converged as later than any (not at the span)
+        fig["equivalence"] = equivalence_of({s: x for s, (x, _) in raw.items()}, {s: y for s, (_, y) in raw.items()},
+                                            censored=key == "t_conv_s")
         out[key] = fig
     out["message_over_wire"] = median(rows[s]["ros"]["message_bps"] / rows[s]["ros"]["wire_bps"] for s in seeds)
     out["rtf"] = [min(rows[s]["ros"]["rtf"] for s in seeds), max(rows[s]["ros"]["rtf"] for s in seeds)]
@@ -168,6 +190,19 @@ def summary(rows: dict[int, dict], span: float) -> dict:
     out["converged"] = {"sim": sum(rows[s]["sim"]["t_conv_s"] is not None for s in seeds),
                         "ros": sum(rows[s]["ros"]["t_conv_s"] is not None for s in seeds), "of": len(seeds)}
     return out
+
+
+def format_equivalence(e: dict, fmt: str) -> str:
+    """E.g. ``-0.28 [-2.1, +1.4]: undecided at ±0.31 (-1.9, +1.2)``; +inf where never converged."""
+    def f(x: float) -> str:
+        if x != x:
+            return "-"
+        return ("+inf" if x > 0 else "-inf") if abs(x) == float("inf") else ("+" if x >= 0 else "") + fmt.format(x)
+
+    ci = f" [{f(e['ci95'][0])}, {f(e['ci95'][1])}]" if e["ci95"][0] == e["ci95"][0] else " (too few pairs)"
+    tost = f" ({f(e['ci90'][0])}, {f(e['ci90'][1])})" if e["verdict"] in ("equivalent", "undecided") and \
+        e["ci90"][0] == e["ci90"][0] else ""
+    return f"{f(e['median'])}{ci}: {e['text']}{tost}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -201,8 +236,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"settings": {"robots": a.robots, "arena_m": a.arena, "sim_duration_s": a.sim_duration,
                                        "seeds": sorted(rows)}, "summary": s, "runs": rows}))
         return 0
-    print("| figure (median [range]) | dsa sim | real ROS 2 swarm against the face | paired difference, Wilcoxon |")
-    print("|---|---|---|---|")
+    print("| figure (median [range]) | dsa sim | real ROS 2 swarm against the face | paired difference, Wilcoxon "
+          "| paired difference [95 % CI]: equivalence within 10 % of dsa sim's median (90 % CI) |")
+    print("|---|---|---|---|---|")
     for key, label in FIGURES:
         f = s[key]
         fmt = "{:.0f}" if key == "wire_bps" else "{:.3g}"
@@ -212,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
             diff = "+" + diff
         cell = {who: f"{fmt.format(f[who + '_median'])} [{fmt.format(f[who + '_range'][0])}, "
                      f"{fmt.format(f[who + '_range'][1])}]" for who in ("sim", "ros")}
-        print(f"| {label} | {cell['sim']} | {cell['ros']} | {diff} |")
+        print(f"| {label} | {cell['sim']} | {cell['ros']} | {diff} | {format_equivalence(f['equivalence'], fmt)} |")
     m = s["message_bps"]
     print(f"| radio as ROS 2 messages per s per robot | - | {m['ros_median']:.4g} (x {s['message_over_wire']:.3f}) | "
           f"12 bytes a packet |")

@@ -122,7 +122,8 @@ def summary_table(result: Mapping[str, Any]) -> str:
                      f"t = {res.get('simulated_s', 0.0):.1f} s")
     for key, label, fmt in SUMMARY_ROWS:
         if key == "shape_formation" and res.get(key):
-            lines.append(f"  {label:30s} time to form [s] (in-shape fraction: random -> steady, final)")
+            lines.append(f"  {label:30s} enrichment (in-shape fraction / the shape's area share; 1 = random) "
+                         "at +0 +20 +40 s")
             lines.extend(_shape_line(o) for o in res[key])
         elif key in res and (res[key] is not None or key.startswith("t_")):
             lines.append(f"  {label:30s} {_fmt(fmt, res[key])}")
@@ -159,15 +160,17 @@ def _radio_lines(res: Mapping[str, Any]) -> list[str]:
 
 
 def _shape_line(o: Mapping[str, Any]) -> str:
-    """One shape occurrence of the summary table."""
+    """One shape occurrence of the summary table: its enrichment (world/shape_metrics.py)."""
     head = f"{o['name']} @ {o['t_start_s']:g} s"
-    if o.get("t_from_s") is None:
-        tail = "not formed: the swarm had not converged"
-    else:
-        formed = "never" if o.get("t_form_s") is None else f"{o['t_form_s']:.1f}"
-        fr = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
-        tail = (f"{formed:>6s}  ({fr(o.get('fraction_random'))} -> {fr(o.get('fraction_steady'))}, "
-                f"final {fr(o.get('fraction_final'))}{'' if o.get('complete') else ', cut short'})")
+    if o.get("share") is None:
+        return f"    {head:28s} no sample"
+    ex = lambda v: "-" if v is None else f"x{v:.1f}"  # noqa: E731
+    at = o.get("enrichment_at") or {}
+    level = o.get("enrichment_level", 3.0)
+    reached = ("not reached" if o.get("t_enriched_s") is None else f"from +{o['t_enriched_s']:.0f} s")
+    tail = (f"{' '.join(ex(at.get(k)) for k in ('0', '20', '40')):18s} end {ex(o.get('enrichment_final')):6s} "
+            f"x{level:g} {reached}{'' if o.get('converged_start') else ' (swarm not all converged)'}"
+            f"{'' if o.get('complete') else ', cut short'}")
     return f"    {head:28s} {tail}"
 
 

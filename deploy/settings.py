@@ -91,6 +91,7 @@ class RunSettings:
             "carriers": w.n_carriers,
             "carrier_v_agg_m_s": w.carrier_v_agg,
             **({"shapes": [name for name, _ in w.shapes], "shape_interval_s": w.shape_interval} if w.shapes else {}),
+            **({"sf_alone": f.sf_alone, "sf_aggregate": f.sf_aggregate} if f.behaviour == "sf" else {}),
             **({"radio_settings": w.radio.changed()} if not w.radio.perfect else {}),
             **({"adversaries": [f"{i}:{kind}" for i, kind in w.adversaries]} if w.adversaries else {}),
             **({"defence": f.defence} if f.defence != "none" else {}),
@@ -141,6 +142,8 @@ class RunOptions:
     standin: float | None = None
     """Sigma [m] of a new outward factor's stand-in message; None: none (the paper's)."""
     rw_collision: str = FirmwareParams.rw_collision
+    sf_alone: str = FirmwareParams.sf_alone
+    sf_aggregate: str = FirmwareParams.sf_aggregate
     velocity_sensor: str = "moved"
     physics: str = "paper"
     """A PHYSICS preset."""
@@ -338,7 +341,7 @@ def settings_from_options(o: RunOptions) -> RunSettings:
         n_robots=o.robots, t_message=o.t_message, t_node=o.t_node, n_window=o.n_window,
         comms_dwell=o.comms_dwell, eager=o.eager, reanchor=o.reanchor, behaviour=behaviour,
         rw_collision=o.rw_collision, first_message=o.first_message, sigma_standin=o.standin,
-        n_carriers=world.n_carriers, shapes=schedule,
+        sf_alone=o.sf_alone, sf_aggregate=o.sf_aggregate, n_carriers=world.n_carriers, shapes=schedule,
         shape_interval=o.shape_interval, defence=o.defence,
     )
     return RunSettings(o.scenario, o.seed, float(o.duration), world, firmware)
@@ -377,8 +380,9 @@ def options_of(s: RunSettings) -> tuple[dict[str, Any], bool]:
         "scenario": s.scenario, "robots": w.n_robots, "arena": w.arena, "duration": s.duration, "seed": s.seed,
         "behaviour": f.behaviour, "t_message": f.t_message, "t_node": f.t_node, "n_window": f.n_window,
         "comms_dwell": f.comms_dwell, "eager": f.eager, "reanchor": f.reanchor, "first_message": f.first_message,
-        "standin": f.sigma_standin, "rw_collision": f.rw_collision, "velocity_sensor": w.velocity_sensor,
-        "physics": physics_name(w), "carriers": w.n_carriers, "v_agg": w.carrier_v_agg,
+        "standin": f.sigma_standin, "rw_collision": f.rw_collision, "sf_alone": f.sf_alone,
+        "sf_aggregate": f.sf_aggregate, "velocity_sensor": w.velocity_sensor, "physics": physics_name(w),
+        "carriers": w.n_carriers, "v_agg": w.carrier_v_agg,
         "shapes": _schedule_text(f.shapes), "shape_interval": f.shape_interval,
         "adversary": [f"{i}:{kind}" for i, kind in w.adversaries], "defence": f.defence,
         "radio_model": w.radio.model, "metric": list(w.metrics),

@@ -327,3 +327,37 @@ def test_radio_adversary_and_suspicion_are_shown(tmp_path: Path) -> None:
     assert susp[-1][2] >= 1.0  # the spoofer is named by someone
     named = r["suspicion"]["named_final"]
     assert any(2 in v for v in named.values())
+
+
+def test_shape_outline_traces_the_shapes_boundary() -> None:
+    from dsa.protocol import shapes
+    from dsa.shells.recorder_draw import SHAPE_GRID_M, shape_outline
+
+    segs = shape_outline(shapes.shape_function("horizontal_bar", {}), 3.75)
+    mid = segs.mean(axis=1)
+    # every edge lies on the bar's boundary |y| = 0.6 (|x| <= 3) or |x| = 3 (|y| <= 0.6), to a cell
+    on_long = (np.abs(np.abs(mid[:, 1]) - 0.6) <= SHAPE_GRID_M) & (np.abs(mid[:, 0]) <= 3.0 + SHAPE_GRID_M)
+    on_short = (np.abs(np.abs(mid[:, 0]) - 3.0) <= SHAPE_GRID_M) & (np.abs(mid[:, 1]) <= 0.6 + SHAPE_GRID_M)
+    assert (on_long | on_short).all()
+    length = np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1).sum()
+    assert length == pytest.approx(2 * (6.0 + 1.2), rel=0.03)  # the perimeter: a staircase of axis edges
+
+
+def test_shape_outline_follows_the_schedule_in_the_swarm_frame(tmp_path: Path) -> None:
+    s = make_settings(scenario="shapes", duration=4.0, robots=8, arena=3.0, seed=2, shapes="circle,horizontal_bar",
+                      shape_interval=2.0)
+    rec = new_recording()
+    rec.set_sinks(rr.FileSink(str(tmp_path / "s.rrd")))
+    recorder = Recorder(rec, s.world, t_node=s.firmware.t_node)
+    run_inprocess(s, on_tick=lambda w, c: recorder.log_tick(w, c))
+    recorder.close()
+    rows, static, _ = read_rrd(tmp_path / "s.rrd")
+    drawn = rows["/world/shape"]
+    assert "/world/shape" in static and drawn
+    from dsa.protocol import shapes
+    from dsa.shells.recorder_draw import shape_outline
+
+    circle, bar = (len(shape_outline(shapes.shape_function(n, {}), 3.0)) for n in ("circle", "horizontal_bar"))
+    # a new outline when the shape changes at 2 s (tick 120), and the bar's after it
+    sizes = {t < 120: len(c["LineStrips2D:strips"]) for t, c in drawn}
+    assert sizes == {True: circle, False: bar}

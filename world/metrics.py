@@ -49,7 +49,12 @@ Definitions:
   later of its scheduled start and t_all_converged) until in_shape_fraction first reaches
   random + shape_form_level * (steady - random), steady being the mean over the last quarter
   of the occurrence; None when the steady level is not clearly above random (3 binomial
-  standard deviations: sqrt(f (1 - f) / n)). See shape_formation_of.
+  standard deviations: sqrt(f (1 - f) / n)). Beside it, each occurrence's enrichment: the
+  in-shape fraction over the shape's area share (the mean shape_random_fraction; 1 = a
+  uniform scatter, nothing formed), at +0, +20 and +40 s and at its end, and t_enriched_s,
+  the time from its scheduled start until the enrichment reaches shape_enrichment_level (3)
+  and holds it for 5 s; converged_start marks the occurrences that began with every robot
+  converged. See shape_formation_of and enrichment_of.
 
 Final figures: r_error_m, the counters and the last rows of timeseries.csv / robots.csv are
 those of the last recorded tick (``final_tick`` in the summary). With ``ticks`` (the run's
@@ -475,7 +480,7 @@ class Metrics:
             **({"tick_metrics": self.tick_metrics.summary()} if self.tick_metrics is not None else {}),
             **({"shape_formation": shape_formation_of(
                 self.timeseries(), p.shapes, p.shape_interval, p.shape_form_level, self.t_all_converged,
-                elapsed)} if self.shape is not None else {}),
+                elapsed, p.shape_enrichment_level)} if self.shape is not None else {}),
         }
 
 

@@ -219,6 +219,9 @@ class WorldParams:
     shape_form_level: float = 0.8
     """A shape is 'formed' when the in-shape fraction first climbs this share of the way from
     the random-placement level to the shape's steady level (docs/decisions.md#d25)."""
+    shape_enrichment_level: float = 3.0
+    """A shape has formed when its enrichment (in-shape fraction / the shape's area share)
+    reaches this and holds it for 5 s (world/shape_metrics.py; docs/decisions.md#d98)."""
 
     # --- metrics --------------------------------------------------------------------
     metrics_hz: float = 10.0
@@ -261,6 +264,7 @@ class WorldParams:
         _check_float(self, "packing_fraction", positive=True)
         _check_float(self, "shape_interval", positive=True)
         _check_float(self, "shape_form_level", positive=True)
+        _check_float(self, "shape_enrichment_level", positive=True)
         if self.shape_form_level >= 1.0:
             raise SettingsError(f"world setting shape_form_level={self.shape_form_level:g} must be below 1")
         object.__setattr__(self, "shapes", _check_schedule(self.shapes))

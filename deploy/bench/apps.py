@@ -37,9 +37,9 @@ from dsa.protocol.errors import SettingsError
 
 PRESETS: dict[str, dict[str, Any]] = {
     # shape seeds, shapes, shape duration [s], logistics seeds, logistics duration [s]
-    "quick": {"shape_seeds": 2, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 900.0,
+    "quick": {"shape_seeds": 2, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 1500.0,
               "logistics_seeds": 6, "logistics_duration": 600.0},
-    "full": {"shape_seeds": 3, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 1500.0,
+    "full": {"shape_seeds": 10, "shapes": ",".join(shape_lib.DEFAULT_SCHEDULE), "shape_duration": 1500.0,
              "logistics_seeds": 20, "logistics_duration": 600.0},
 }
 
@@ -75,22 +75,22 @@ def logistics_specs(c: dict, args: Flags, speeds: list[float]) -> list[dict]:
 
 
 def summarise_shapes(results: list[dict]) -> dict:
-    """Per shape name: time to form over the scored occurrences of every run."""
+    """Per shape name: its enrichment over the occurrences that began with every robot converged
+    and ran their full interval (world/shape_metrics.py), and how many reached the level."""
     by: dict[str, dict] = {}
     for r in results:
         for o in r.get("shape_formation") or []:
-            d = by.setdefault(o["name"], {"t_form": [], "steady": [], "random": [], "scored": 0, "formed": 0})
-            # scored: the whole swarm was converged when the shape came in, and it ran its full interval
-            if not o["complete"] or o["t_from_s"] is None or o["t_from_s"] > o["t_start_s"]:
+            d = by.setdefault(o["name"], {"t_level": [], "e40": [], "end": [], "scored": 0, "formed": 0})
+            if not o["complete"] or not o.get("converged_start") or o.get("share") is None:
                 continue
             d["scored"] += 1
-            d["steady"].append(o["fraction_steady"])
-            d["random"].append(o["fraction_random"])
-            if o["t_form_s"] is not None:
+            d["e40"].append((o.get("enrichment_at") or {}).get("40"))
+            d["end"].append(o.get("enrichment_final"))
+            if o.get("t_enriched_s") is not None:
                 d["formed"] += 1
-                d["t_form"].append(o["t_form_s"])
-    out = {name: {"t_form_s": _stats(d["t_form"]), "fraction_steady": _stats(d["steady"]),
-                  "fraction_random": _stats(d["random"]), "scored": d["scored"], "formed": d["formed"]}
+                d["t_level"].append(o["t_enriched_s"])
+    out = {name: {"t_enriched_s": _stats(d["t_level"]), "enrichment_40s": _stats(d["e40"]),
+                  "enrichment_final": _stats(d["end"]), "scored": d["scored"], "formed": d["formed"]}
            for name, d in by.items()}
     out["_runs"] = {"runs": len(results), "t_all_converged_s": _stats([r.get("t_all_converged_s") for r in results]),
                     "t_conv_s": _stats([r.get("t_conv_s") for r in results]),
@@ -171,10 +171,10 @@ def _print(out: dict, args: Flags) -> None:
         print(f"  swarm all converged at   {_fmt(meta['t_all_converged_s'], ' s', 1)}")
         print(f"  t_conv                   {_fmt(meta['t_conv_s'], ' s', 1)}")
         print(f"  real-time factor         {_fmt(meta['rtf'], 'x', 1)}")
-        print(f"  {'shape':16s} {'formed/scored':>13s}  {'time to form [s]':32s} {'in-shape: random':24s} steady")
+        print(f"  {'shape':16s} {'formed/scored':>13s}  {'time to x3 [s]':32s} {'enrichment +40 s':24s} at the end")
         for name, d in sh.items():
-            print(f"  {name:16s} {d['formed']:>6d}/{d['scored']:<6d}  {_fmt(d['t_form_s'], '', 1):32s} "
-                  f"{_fmt(d['fraction_random'], '', 2):24s} {_fmt(d['fraction_steady'], '', 2)}")
+            print(f"  {name:16s} {d['formed']:>6d}/{d['scored']:<6d}  {_fmt(d['t_enriched_s'], '', 1):32s} "
+                  f"{_fmt(d['enrichment_40s'], '', 2):24s} {_fmt(d['enrichment_final'], '', 2)}")
         sh["_runs"] = meta
     if "logistics" in out:
         print(f"\nlogistics: 10 robots, 5 m arena, {st['carriers']} carriers, {st['logistics_seeds']} seeds, "

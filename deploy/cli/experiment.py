@@ -149,7 +149,7 @@ def run_experiment(args: argparse.Namespace, name: str) -> dict:
 
     e, preset = _resolve(args, name)
     grid = e.grid(preset)
-    grid = e.grid(preset, parse_set(args.set, grid))
+    grid = e.grid(preset, parse_set(args.set, {**e.optional, **grid}))
     if args.seeds is not None:
         if args.seeds < 1:
             from dsa.protocol.errors import SettingsError

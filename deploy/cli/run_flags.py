@@ -13,7 +13,7 @@ from typing import Any
 
 from dsa.agent.adversaries import ADVERSARIES
 from dsa.agent.behaviours import BEHAVIOURS
-from dsa.agent.firmware_params import FIRST_MESSAGES, RW_COLLISIONS, FirmwareParams
+from dsa.agent.firmware_params import FIRST_MESSAGES, RW_COLLISIONS, SF_AGGREGATE, SF_ALONE, FirmwareParams
 from dsa.protocol import shapes
 from dsa.settings import (
     PHYSICS,
@@ -69,6 +69,12 @@ def add_run_arguments(p: argparse.ArgumentParser, *, duration: float) -> None:
                    help="DSA-RW on a collision: 'contact' reflects the heading about the contact normal "
                    "when a contact begins, 'reflect' when the own velocity sensor shows the robot blocked, "
                    f"'push' keeps pushing (default {FirmwareParams.rw_collision}; docs/decisions.md)")
+    g.add_argument("--sf-alone", choices=SF_ALONE, default=d.sf_alone,
+                   help="DSA-SF in the shape with no neighbour in view: 'walk' on at v_slow, or 'keep' the "
+                   f"heading (default {FirmwareParams.sf_alone}; docs/decisions.md#d99)")
+    g.add_argument("--sf-aggregate", choices=SF_AGGREGATE, default=d.sf_aggregate,
+                   help="DSA-SF in the shape: head for the mean of 'all' neighbours in view, or only of those "
+                   f"'in_shape' themselves (default {FirmwareParams.sf_aggregate}; docs/decisions.md#d99)")
     g = p.add_argument_group("world")
     g.add_argument("--velocity-sensor", choices=VELOCITY_SENSORS, default=d.velocity_sensor,
                    help="v_sense: the velocity that moved the robot over the last tick (default) or "

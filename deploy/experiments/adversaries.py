@@ -19,6 +19,7 @@ from dsa.experiments.beyond_paper import BASE, CENSORED, censored_median_ci, cen
 from dsa.experiments.experiment import STATUS_OK, Experiment, Grid, Row, seed_range
 from dsa.experiments.plotting import new_figure, save_figure
 from dsa.experiments.rows import base_row, num
+from dsa.experiments.stats import equivalence
 
 
 def _adv_spec(grid: Grid, seed: int, kind: str | None, count: int, defence: str) -> dict:
@@ -80,6 +81,11 @@ def adversary_table(rows: Sequence[Row], grid: Grid) -> list[dict]:
                 if len(common) >= 5:
                     e["drag_p"] = float(stats.wilcoxon([a[s] for s in common], [b[s] for s in common]).pvalue)
             out.append(e)
+    silent = {e["count"]: e for e in out if e["kind"] == "silent"}
+    for e in out:  # "drags as a silent robot does": paired by seed, within 10 % of the silent robot's median drag
+        if e["kind"] != "silent" and e["count"] in silent:
+            for d in grid["defence"]:
+                e[d]["vs_silent"] = equivalence(silent[e["count"]][d]["seeds"], e[d]["seeds"], unit=" m")
     return out
 
 
@@ -107,6 +113,9 @@ def defence_cost(rows: Sequence[Row], grid: Grid) -> dict:
         if len(both) >= 5:
             out["t_wilcoxon_p"] = float(stats.wilcoxon([x for x, _ in both], [y for _, y in both]).pvalue)
             out["t_diff_median"] = float(np.median([y - x for x, y in both]))
+        # "unchanged": the defended run's t_conv within 10 % of the undefended median (docs/decisions.md#d97)
+        out["t_equivalence"] = equivalence(dict(zip(seeds, ta)), dict(zip(seeds, tb)), words=("later", "earlier"),
+                                           unit=" s")
         fa = [a[s]["flops_per_s_per_robot"] for s in seeds]
         fb = [b[s]["flops_per_s_per_robot"] for s in seeds]
         if fa:
@@ -225,10 +234,12 @@ class Adversaries(Experiment):
                 s = e[d]
                 det = [v for v in s["detected"] if v is not None]
                 found = f", detected by {100 * np.mean(det):.0f} %" if det and d != "none" else ""
+                vs = (f", drag against silent x{e['count']} paired {s['vs_silent'].format('{:.2f}', ' m')}"
+                      if "vs_silent" in s else "")
                 cells.append(f"{d}: drag {_med_iqr(s['drag'])} m, honest r_error {_med_iqr(s['r_err'], '{:.3f}')} m, "
-                             f"{s['conv']}/{s['n']} conv." + found)
+                             f"{s['conv']}/{s['n']} conv." + found + vs)
             p = e.get("drag_p")
-            wilcoxon = f" (drag, Wilcoxon p={p:.2g})" if p is not None else ""
+            wilcoxon = (f" (drag {' against '.join(grid['defence'])}, Wilcoxon p={p:.2g})" if p is not None else "")
             parts.append(f"{e['kind']} x{e['count']}: " + "; ".join(cells) + wilcoxon)
         text = "Median [IQR] over seeds. " + ". ".join(parts)
         if len(cost) >= 2 and all(d in cost for d in grid["defence"]):
@@ -241,6 +252,16 @@ class Adversaries(Experiment):
             text += ". Nobody lying, " + "; ".join(c)
             if "t_wilcoxon_p" in cost:
                 text += f"; paired t_conv difference {cost['t_diff_median']:+.1f} s (Wilcoxon p={cost['t_wilcoxon_p']:.2g})"
+            if "t_equivalence" in cost:
+                text += f"; {grid['defence'][1]} - {grid['defence'][0]} by seed {cost['t_equivalence'].format('{:.1f}', ' s')}"
             if "flops_ratio" in cost:
                 text += f"; flops x{cost['flops_ratio'][0]:.2f}"
-        return text + ".", "**beyond the paper**: the paper's GBP trusts every answer; see the adversary table"
+        verdict = "**beyond the paper**: the paper's GBP trusts every answer; see the adversary table"
+        extra = []
+        for e in table:
+            if e["kind"] == "spoof" and e["count"] == 1 and "vs_silent" in e.get(grid["defence"][-1], {}):
+                extra.append(f"with the {grid['defence'][-1]} defence one spoofer's drag against one silent robot's: "
+                             f"{e[grid['defence'][-1]]['vs_silent'].verdict}")
+        if "t_equivalence" in cost:
+            extra.append(f"nobody lying, the defence's t_conv: {cost['t_equivalence'].verdict}")
+        return text + ".", verdict + ("; " + "; ".join(extra) if extra else "")

@@ -64,6 +64,10 @@ class Experiment(ABC):
     claim: ClassVar[str]
     """The paper's claim, as docs/results.md quotes it."""
     presets: ClassVar[Mapping[str, Grid]]
+    optional: ClassVar[Mapping[str, Any]] = {}
+    """Grid parameters the presets leave out, with the value their absence means: `--set` may
+    give them (e.g. shapes' sf_aggregate=all), and a spec carries them only when given, so
+    the presets' cache keys stay as they are."""
 
     def grid(self, preset: str, overrides: Mapping[str, Any] | None = None) -> Grid:
         """A copy of the preset's grid with the overrides (parse_set's) applied, typed like the preset."""
@@ -71,9 +75,11 @@ class Experiment(ABC):
             raise SettingsError(f"experiment '{self.name}' has no preset '{preset}': choose from {', '.join(self.presets)}")
         g = dict(self.presets[preset])
         for k, v in (overrides or {}).items():
-            if k not in g:
-                raise SettingsError(f"experiment '{self.name}' has no grid parameter '{k}': use {', '.join(sorted(g))}")
-            g[k] = type(g[k])(v) if not isinstance(g[k], (list, tuple)) else list(listify(v))
+            if k not in g and k not in self.optional:
+                raise SettingsError(f"experiment '{self.name}' has no grid parameter '{k}': use "
+                                    f"{', '.join(sorted({*g, *self.optional}))}")
+            like: Any = g.get(k, self.optional.get(k))
+            g[k] = type(like)(v) if not isinstance(like, (list, tuple)) else list(listify(v))
         return g
 
     @abstractmethod

@@ -23,7 +23,7 @@ from dsa.experiments.beyond_paper import BASE, CENSORED, censored_median_ci, cen
 from dsa.experiments.experiment import STATUS_OK, Experiment, Grid, Row, seed_range
 from dsa.experiments.plotting import new_figure, save_figure
 from dsa.experiments.rows import base_row, fmt, num
-from dsa.experiments.stats import mean_ci, median_ci
+from dsa.experiments.stats import Equivalence, equivalence, mean_ci
 from dsa.protocol import paper
 from dsa.world.radio import TYPE_NAMES
 
@@ -116,14 +116,21 @@ def _level_stats(rows: Sequence[Row], grid: Grid) -> list[dict]:
     return out
 
 
+def against(ref: Mapping[str, Any], level: Mapping[str, Any]) -> Equivalence:
+    """A level's t_conv against the reference's, paired by seed: the median paired difference
+    (level - reference) and the equivalence test within 10 % of the reference's median t_conv,
+    a run that did not converge counting as later than any (stats.py rule 6, docs/decisions.md#d97)."""
+    return equivalence(ref["by_seed"], level["by_seed"], words=("later", "earlier"), unit=" s")
+
+
 def _against_matched(burst: Mapping[str, Any], indep: Mapping[str, Any]) -> str:
     """A burst level against independent loss at its realised loss, seed by seed: both realised
     losses (means over seeds, bootstrap intervals) and the paired t_conv difference, bursty
-    minus independent (its median over the seeds where both converged, bootstrap interval)."""
+    minus independent, with its equivalence test (against()) and the sign test."""
     real_b, real_i = mean_ci(list(burst["realised"].values())), mean_ci(list(indep["realised"].values()))
     seeds = sorted(set(burst["by_seed"]) & set(indep["by_seed"]))
     pairs = [(burst["by_seed"][k], indep["by_seed"][k]) for k in seeds]
-    diff = median_ci([b - i for b, i in pairs if b != CENSORED and i != CENSORED])
+    diff = against(indep, burst)
     later, earlier, p = sign_test([i for _, i in pairs], [b for b, _ in pairs])
 
     def pct(iv) -> str:
@@ -131,9 +138,8 @@ def _against_matched(burst: Mapping[str, Any], indep: Mapping[str, Any]) -> str:
 
     return (f"realised loss {pct(real_b)}, against independent loss {100 * indep['radio']['radio_loss']:.2f} % "
             f"(realised {pct(real_i)}): {fmt_t(indep['t_med'])} s [{fmt_t(indep['t_lo'])}, {fmt_t(indep['t_hi'])}] "
-            f"({indep['conv']}/{indep['n']} conv.), paired difference bursty - independent median "
-            f"{fmt(diff.estimate, '{:+.1f}')} s [{fmt(diff.low, '{:+.1f}')}, {fmt(diff.high, '{:+.1f}')}] "
-            f"({diff.n[0]} seeds), bursty later in {later}/{later + earlier} seeds, p={p:.2g}")
+            f"({indep['conv']}/{indep['n']} conv.), paired difference bursty - independent "
+            f"{diff.format('{:.1f}', ' s')}, bursty later in {later}/{later + earlier} seeds, p={p:.2g}")
 
 
 class RadioSweep(Experiment):
@@ -234,13 +240,16 @@ class RadioSweep(Experiment):
                 continue
             ref = pts[0]
             cells = []
+            verdicts: dict[str, list[str]] = {}
             for s in pts:
                 cell = (f"{s['x']:g}: {fmt_t(s['t_med'])} s [{fmt_t(s['t_lo'])}, {fmt_t(s['t_hi'])}] "
                         f"({s['conv']}/{s['n']} conv.)")
                 if s is not ref:
                     seeds = sorted(set(ref["by_seed"]) & set(s["by_seed"]))
                     later, earlier, p = sign_test([ref["by_seed"][k] for k in seeds], [s["by_seed"][k] for k in seeds])
-                    cell += f" later in {later}/{later + earlier} seeds, p={p:.2g}"
+                    eq = against(ref, s)
+                    cell += f" later in {later}/{later + earlier} seeds, p={p:.2g}, paired difference {eq.format('{:.1f}', ' s')}"
+                    verdicts.setdefault(eq.verdict if eq.kind != "undecided" else "undecided", []).append(f"{s['x']:g}")
                 if name == "burst" and s["x"] in matched:
                     cell += "; " + _against_matched(s, matched[s["x"]])
                 cells.append(cell)
@@ -252,6 +261,8 @@ class RadioSweep(Experiment):
                          + f"; delivered bandwidth {fmt(ref['bw'], '{:.0f}')} -> {fmt(pts[-1]['bw'], '{:.0f}')} "
                          "B/s/robot, "
                          f"flops {fmt(ref['flops'], '{:.0f}')} -> {fmt(pts[-1]['flops'], '{:.0f}')} /s/robot")
-            tests.append((True, f"{name}: median stops converging at {stop['x']:g}" if stop
-                          else f"{name}: the median converges at every level"))
+            paired = "; ".join(f"{v} at {', '.join(xs)}" for v, xs in verdicts.items())
+            tests.append((True, (f"{name}: median stops converging at {stop['x']:g}" if stop
+                                 else f"{name}: the median converges at every level")
+                          + (f" (against {ref['x']:g}, paired by seed: {paired})" if paired else "")))
         return " ".join(parts), "**beyond the paper** (its radio is perfect): " + "; ".join(t[1] for t in tests)

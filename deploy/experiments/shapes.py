@@ -1,17 +1,20 @@
-"""Fig. shape: shape-formation snapshots (`dsa experiment shapes`): 150 robots in a 7.5 m arena
-switching DSA-SF shapes.
+"""Fig. shape: shape formation (`dsa experiment shapes`): 150 robots in a 7.5 m arena switching
+DSA-SF shapes every 60 s.
 
-A shape interval is scored once the swarm has converged (SHAPE_READY); its formation time is
-when the in-shape fraction of the robots' true positions, in the swarm's own frame, has
-climbed 80 % of the way to its final level. The PNG shows the last occurrence of each shape
-at five moments; the snapshots' CSV holds the positions behind it.
+What is judged is enrichment, not a fraction: the in-shape fraction of the robots' true
+positions in the swarm's frame divided by the shape's area share of the arena, the fraction a
+uniform scatter gives (1 = nothing formed; world/shape_metrics.py, docs/decisions.md#d98).
+A shape is scored in every seed at its first occurrence that begins with every robot
+converged (only converged robots switch from DSA-RW to DSA-SF); it has formed when its
+enrichment reaches 3 and holds it for 5 s within the 60 s. The PNG shows each shape at +0,
++20 and +40 s with its outline (seed 1), and the enrichment over time of every seed; the
+snapshots' CSV holds the positions behind it.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -21,15 +24,26 @@ import numpy as np
 from dsa.experiments import stats
 from dsa.experiments.experiment import STATUS_OK, Experiment, Grid, Row, seed_range, verdict
 from dsa.experiments.plotting import new_figure, save_figure
-from dsa.experiments.rows import base_row, fmt, mean_sd, num
+from dsa.experiments.rows import base_row, fmt, num
 from dsa.protocol import paper
 from dsa.protocol import shapes as shape_lib
 
-SHAPE_READY = 0.9
-"""A shape interval is scored when it starts after t_conv and with this share of the robots
-claiming convergence (only those switch from DSA-RW to DSA-SF)."""
+ENRICHMENT_LEVEL = 3.0
+"""The enrichment a shape must reach (and hold 5 s) within its interval to count as formed."""
+FORMED_SHARE = 0.8
+"""Every shape must form in at least this share of the seeds (8 of 10)."""
 SHAPE_FORM_TEST_S = 1.5 * paper.CLAIM_SHAPE_FORM_S
-"""'About 40 s' (paper), tested as: the mean formation time is under 1.5 times that."""
+"""'About 40 s' (paper), tested as: the median time to the level is under 1.5 times that."""
+SNAPSHOTS_S = (0.0, 20.0, 40.0)
+"""Moments of a shape shown in the figure and the snapshots' CSV [s after its start]."""
+
+
+TIMESERIES = ("t", "r_error", "converged_fraction", "n_alive", "shape_index", "in_shape_fraction",
+              "shape_random_fraction")
+"""The time-series columns a shapes run keeps (1 s apart): the enrichment curves are drawn from them."""
+READINGS: Mapping[str, str] = {"sf_aggregate": "in_shape", "sf_alone": "walk", "physics": "paper"}
+"""Settings a grid may fix to compare readings (`--set sf_aggregate=all`; docs/decisions.md#d99),
+with the defaults their absence means; a spec names them only when the grid does."""
 
 
 def shape_specs(grid: Grid) -> list[dict]:
@@ -37,7 +51,8 @@ def shape_specs(grid: Grid) -> list[dict]:
     return [{"scenario": "shapes", "seed": s, "duration": float(grid["duration"]), "robots": int(grid["robots"]),
              "arena": float(grid["arena"]), "shapes": ",".join(grid["shapes"]),
              "shape_interval": float(grid["shape_interval"]), "rows_every_s": float(grid["rows_every_s"]),
-             "timeseries": {"every_s": 1.0, "columns": ["t", "r_error", "converged_fraction"]}}
+             "timeseries": {"every_s": 1.0, "columns": list(TIMESERIES)},
+             **{k: grid[k] for k in READINGS if k in grid}}
             for s in seed_range(grid)]
 
 
@@ -65,76 +80,64 @@ def _schedule(grid: Grid):
     return [(name, dict(kv)) for name, kv in shape_lib.parse_schedule(",".join(grid["shapes"]))]
 
 
-def _shape_intervals(result: Mapping[str, Any], grid: Grid, converged_only: bool = True):
-    """Per whole shape interval (after t_conv unless not converged_only): (k, name, start, [(dt, f)]).
-
-    f is the in-shape fraction of the robots' true positions in the swarm frame."""
-    sched = _schedule(grid)
-    T = float(grid["shape_interval"])
-    frames = _swarm_frame(result["robot_rows"])
-    t_conv = result.get("t_conv_s")
-    ts = result.get("timeseries") or {}
-    cf = dict(zip(ts.get("t", []), ts.get("converged_fraction", [])))
-    out = []
-    k = 0
-    while (k + 1) * T <= float(result["simulated_s"]) + 1e-6:
-        start = k * T
-        name, params = sched[k % len(sched)]
-        ready = (t_conv is not None and t_conv <= start
-                 and (cf.get(round(start, 3), cf.get(float(round(start)), 1.0)) or 0.0) >= SHAPE_READY)
-        if not converged_only or ready:
-            fn = shape_lib.shape_function(name, params)
-            series = []
-            for tk, (_, pos) in frames.items():
-                if start <= tk < start + T:
-                    series.append((tk - start, float(np.mean(fn(pos[:, 0], pos[:, 1])))))
-            out.append((k, name, start, sorted(series)))
-        k += 1
-    return out
-
-
-def _formation_time(series: Sequence[tuple[float, float]], n: int, level: float = 0.8) -> float | None:
-    """First time the in-shape fraction climbs `level` of the way from its start to its final level.
-
-    None when the climb is not significant: less than 3 binomial standard deviations of the
-    final level over n robots (the shape did not form, the fraction only fluctuated)."""
-    if len(series) < 5:
-        return None
-    f = np.array([v for _, v in series])
-    f0 = f[0]
-    f_end = float(np.mean(f[-max(2, len(f) // 6):]))
-    if f_end - f0 <= 3.0 * math.sqrt(max(f_end * (1 - f_end), 1e-9) / max(n, 1)):
-        return None
-    target = f0 + level * (f_end - f0)
-    for dt, v in series:
-        if v >= target:
-            return dt
-    return None
-
-
 def _spec_shapes(spec: Mapping[str, Any]) -> list[str]:
     return [s for s in str(spec["shapes"]).split(",") if s]
 
 
-def _shape_moments(T: float) -> list[float]:
-    return [0.0, round(T / 6), round(T / 3), round(2 * T / 3), T - 1.0]
+def scored_occurrences(result: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
+    """Shape name -> its first complete occurrence that began with every robot converged
+    (the world's shape_formation record, world/metrics.py), in schedule order."""
+    out: dict[str, Mapping[str, Any]] = {}
+    for occ in result.get("shape_formation") or []:
+        if (isinstance(occ, Mapping) and occ.get("complete") and occ.get("converged_start")
+                and occ.get("share") is not None and occ["name"] not in out):
+            out[occ["name"]] = occ
+    return out
+
+
+def _formed(occ: Mapping[str, Any], interval: float) -> bool:
+    t = num(occ.get("t_enriched_s"))
+    return t is not None and t <= interval
+
+
+def _shown(records: Sequence[dict], names: Sequence[str]) -> dict[str, tuple[dict, Mapping[str, Any]] | None]:
+    """Per shape, the (record, occurrence) the snapshots show: the lowest seed that scored it
+    (a seed whose swarm converged late may miss a shape)."""
+    ordered = sorted(records, key=lambda r: r["spec"]["seed"])
+    scored = [(rec, scored_occurrences(rec["result"])) for rec in ordered]
+    return {name: next(((rec, occ[name]) for rec, occ in scored if name in occ), None) for name in names}
+
+
+def enrichment_curve(result: Mapping[str, Any], occ: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(seconds since the occurrence's start, enrichment) from the run's 1-s time series."""
+    ts = result.get("timeseries") or {}
+    t = np.asarray(ts.get("t", []), dtype=float)
+    f = np.asarray(ts.get("in_shape_fraction", []), dtype=float)
+    if not len(t) or len(f) != len(t):
+        return np.array([]), np.array([])
+    m = (t >= occ["t_start_s"]) & (t < occ["t_end_s"])
+    return t[m] - occ["t_start_s"], f[m] / float(occ["share"])
 
 
 class Shapes(Experiment):
     name = "shapes"
     figure = "Fig. shape"
-    help = "shape-formation snapshots: 150 robots in a 7.5 m arena switching DSA-SF shapes"
+    help = "shape formation: 150 robots in a 7.5 m arena switching DSA-SF shapes, judged by enrichment"
     claim = "150 robots in a 7.5 m arena: after convergence each shape emerges in about 40 s."
     presets: ClassVar[Mapping[str, Grid]] = {
         "smoke": {"robots": 12, "arena": 3.0, "shapes": ["circle", "horizontal_bar"], "shape_interval": 3.0,
                   "duration": 6.0, "rows_every_s": 1.0, "seeds": 1},
-        "quick": {"robots": 150, "arena": 7.5, "shapes": list(shape_lib.DEFAULT_SCHEDULE), "shape_interval": 40.0,
-                  "duration": 720.0, "rows_every_s": 2.0, "seeds": 1},
-        # 1500 s: 150 robots all claim convergence only at 550-800 s, and each of the six shapes
-        # should come round at least once after that
+        # seed 1 of the full sweep: the same runs, one cache
+        "quick": {"robots": 150, "arena": 7.5, "shapes": list(shape_lib.DEFAULT_SCHEDULE), "shape_interval": 60.0,
+                  "duration": 1500.0, "rows_every_s": 1.0, "seeds": 1},
+        # 1500 s: 150 robots all claim convergence at 750-1150 s (median 812 s over the first 6
+        # seeds), and each of the six shapes should come round at least once after that; a seed
+        # that converges after 1140 s misses the horizontal bar's last complete occurrence
         "full": {"robots": 150, "arena": 7.5, "shapes": list(shape_lib.DEFAULT_SCHEDULE), "shape_interval": 60.0,
-                 "duration": 1500.0, "rows_every_s": 1.0, "seeds": 3},
+                 "duration": 1500.0, "rows_every_s": 1.0, "seeds": 10},
     }
+
+    optional: ClassVar[Mapping[str, Any]] = READINGS
 
     def specs(self, grid: Grid) -> list[dict]:
         return shape_specs(grid)
@@ -145,29 +148,24 @@ class Shapes(Experiment):
             row = base_row(rec)
             if row["status"] == STATUS_OK:
                 r = rec["result"]
+                interval = float(rec["spec"]["shape_interval"])
                 row["t_conv_s"] = r.get("t_conv_s")
+                row["t_all_converged_s"] = r.get("t_all_converged_s")
                 row["simulated_s"] = r.get("simulated_s")
                 row["wall_s"] = r.get("wall_s")
-                grid = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
-                ivs = _shape_intervals(r, grid)
-                times = []
-                for k, name, _start, series in ivs:
-                    tf = _formation_time(series, int(rec["spec"]["robots"]))
-                    times.append(tf)
-                    row[f"form_s_{k}_{name}"] = tf
-                    row[f"in_shape_end_{k}_{name}"] = series[-1][1] if series else None
-                row["shapes_scored"] = len(ivs)
-                row["form_s_mean"] = mean_sd(times)[0] if any(t is not None for t in times) else None
-                sf = r.get("shape_formation")
-                if isinstance(sf, list):  # the world's own scoring (world/metrics.py), beside ours
-                    wt = []
-                    for occ in sf:
-                        if isinstance(occ, Mapping) and occ.get("complete") and occ.get("t_from_s") is not None:
-                            row[f"world_form_s_{occ['occurrence']}_{occ['name']}"] = occ.get("t_form_s")
-                            wt.append(occ.get("t_form_s"))
-                    row["world_form_s_mean"] = mean_sd(wt)[0] if any(num(v) is not None for v in wt) else None
-                    row["world_shapes_formed"] = sum(num(v) is not None for v in wt)
-                    row["world_shapes_scored"] = len(wt)
+                occs = scored_occurrences(r)
+                for name in dict.fromkeys(_spec_shapes(rec["spec"])):
+                    name = name.split(":")[0]
+                    occ = occs.get(name)
+                    row[f"start_s_{name}"] = None if occ is None else occ["t_start_s"]
+                    row[f"share_{name}"] = None if occ is None else occ["share"]
+                    for dt in SNAPSHOTS_S:
+                        row[f"enrichment_{dt:g}s_{name}"] = None if occ is None else occ["enrichment_at"].get(f"{dt:g}")
+                    row[f"enrichment_end_{name}"] = None if occ is None else occ["enrichment_final"]
+                    row[f"t_enriched_s_{name}"] = None if occ is None else occ["t_enriched_s"]
+                    row[f"formed_{name}"] = None if occ is None else _formed(occ, interval)
+                row["shapes_scored"] = len(occs)
+                row["shapes_formed"] = sum(_formed(o, interval) for o in occs.values())
                 if r.get("t_conv_s") is None:
                     row["status"] = "not converged"
             rows.append(row)
@@ -175,43 +173,47 @@ class Shapes(Experiment):
 
     def plot(self, rows: Sequence[Row], grid: Grid, path: Path, records: Sequence[dict] = ()) -> None:
         ok = [r for r in records if "result" in r and "robot_rows" in r["result"]]
-        fig, axes = new_figure()
         if not ok:
+            fig, _ = new_figure()
             save_figure(fig, path)
             return
+        ok = sorted(ok, key=lambda r: r["spec"]["seed"])
         rec = ok[0]
-        r = rec["result"]
         g = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
-        T = float(g["shape_interval"])
-        ivs = _shape_intervals(r, g) or _shape_intervals(r, g, converged_only=False)  # never converged: show it
-        latest: dict[str, tuple] = {}
-        for k, name, start, series in ivs:
-            latest[name] = (k, start, series)  # the last full occurrence of each shape
-        frames = _swarm_frame(r["robot_rows"])
-        names = [n for n in g["shapes"] if n.split(":")[0] in latest] or g["shapes"]
-        moments = _shape_moments(T)
-        import matplotlib.pyplot as plt
-
-        plt.close(fig)
-        fig, axes = new_figure(ncols=len(moments), nrows=max(1, len(names)), w=1.9, h=1.9)
-        half = float(rec["spec"]["arena"]) / 2
-        xx, yy = np.meshgrid(np.linspace(-half, half, 120), np.linspace(-half, half, 120))
+        names = list(dict.fromkeys(n.split(":")[0] for n in g["shapes"]))
         sched = dict(_schedule(g))
-        for i, full in enumerate(names):
-            name = full.split(":")[0]
+        shown = _shown(ok, names)
+        frames_of: dict[int, dict] = {}
+        half = float(rec["spec"]["arena"]) / 2
+        fig, axes = new_figure(ncols=len(SNAPSHOTS_S) + 1, nrows=len(names), w=1.9, h=1.9)
+        xx, yy = np.meshgrid(np.linspace(-half, half, 240), np.linspace(-half, half, 240))
+        interval = float(g["shape_interval"])
+        for i, name in enumerate(names):
             fn = shape_lib.shape_function(name, sched.get(name, {}))
-            mask = fn(xx, yy)
-            k, start, series = latest.get(name, (None, None, []))
-            for j, dt in enumerate(moments):
+            mask = fn(xx, yy).astype(float)
+            pick = shown[name]
+            occ, frames = None, {}
+            if pick is not None:
+                seed_rec, occ = pick
+                seed = seed_rec["spec"]["seed"]
+                if seed not in frames_of:
+                    frames_of[seed] = _swarm_frame(seed_rec["result"]["robot_rows"])
+                frames = frames_of[seed]
+            for j, dt in enumerate(SNAPSHOTS_S):
                 ax = axes[i, j]
                 ax.grid(False)
-                ax.contourf(xx, yy, mask.astype(float), levels=[0.5, 1.5], colors=["#d9e8f5"])
-                if start is not None:
-                    tk = min(frames, key=lambda t: abs(t - (start + dt)))
+                ax.contourf(xx, yy, mask, levels=[0.5, 1.5], colors=["#d9e8f5"])
+                ax.contour(xx, yy, mask, levels=[0.5], colors=["#3b6e99"], linewidths=0.6)
+                if occ is not None and frames:
+                    tk = min(frames, key=lambda t: abs(t - (occ["t_start_s"] + dt)))
                     _, pos = frames[tk]
                     inside = fn(pos[:, 0], pos[:, 1])
+                    frac = float(inside.mean())
                     ax.scatter(pos[:, 0], pos[:, 1], s=3, c=np.where(inside, "C0", "C3"), lw=0)
-                    ax.set_title(f"{name} +{tk - start:.0f} s ({100 * inside.mean():.0f} %)", fontsize=6)
+                    ax.set_title(f"{name} +{tk - occ['t_start_s']:.0f} s (seed {seed}): {100 * frac:.0f} % in, "
+                                 f"x{frac / occ['share']:.1f}", fontsize=6)
+                else:
+                    ax.set_title(f"{name}: no converged occurrence", fontsize=6)
                 ax.set_xlim(-half, half)
                 ax.set_ylim(-half, half)
                 ax.set_aspect("equal")
@@ -221,8 +223,29 @@ class Shapes(Experiment):
                     ax.set_ylabel(f"y [m], {2 * half:g} m box", fontsize=6)
                 if i == len(names) - 1:
                     ax.set_xlabel("x [m] (swarm frame)", fontsize=6)
-        fig.suptitle(f"{rec['spec']['robots']} robots, {2 * half:g} m arena, seed {rec['spec']['seed']}: true positions "
-                     f"in the swarm frame; blue = in shape; t_conv {fmt(r.get('t_conv_s'))} s", fontsize=8)
+            ax = axes[i, len(SNAPSHOTS_S)]
+            curves = []
+            for other in ok:
+                o = scored_occurrences(other["result"]).get(name)
+                if o is not None:
+                    t, e = enrichment_curve(other["result"], o)
+                    if len(t):
+                        ax.plot(t, e, color="0.6", lw=0.5)
+                        curves.append(np.interp(np.arange(interval), t, e))
+            if curves:
+                ax.plot(np.arange(interval), np.median(curves, axis=0), color="C0", lw=1.2, label="median")
+            ax.axhline(ENRICHMENT_LEVEL, color="C2", ls="--", lw=0.8)
+            ax.axhline(1.0, color="0.3", ls=":", lw=0.8)
+            ax.set_ylim(0, None)
+            ax.set_xlim(0, interval)
+            ax.tick_params(labelsize=5)
+            ax.set_title(f"{name}: enrichment, {len(curves)} seeds", fontsize=6)
+            if i == len(names) - 1:
+                ax.set_xlabel("s into the shape", fontsize=6)
+        fig.suptitle(f"{rec['spec']['robots']} robots, {2 * half:g} m arena, each shape's first occurrence after every "
+                     f"robot converged: true positions in the swarm frame, blue = in the shape (outlined)\n"
+                     f"x = enrichment, the in-shape fraction over the shape's area share (1: a uniform scatter; "
+                     f"dashed: {ENRICHMENT_LEVEL:g}); right: every seed (grey) and their median", fontsize=7)
         save_figure(fig, path)
 
     def summarise(self, rows: Sequence[Row], grid: Grid) -> tuple[str, str]:
@@ -230,42 +253,40 @@ class Shapes(Experiment):
         if not ok:
             nc = sum(r["status"] == "not converged" for r in rows)
             return f"{len(rows)} runs, {nc} not converged: no shape scored", "no verdict"
-        by_shape: dict[str, list] = {}
-        ends: dict[str, list] = {}
-        for r in ok:
-            for k, v in r.items():
-                if k.startswith("form_s_") and k != "form_s_mean" and not k.startswith("world_"):
-                    by_shape.setdefault(k.split("_", 3)[3], []).append(v)
-                if k.startswith("in_shape_end_"):
-                    ends.setdefault(k.split("_", 4)[4], []).append(v)
-        parts = []
-        allt = []
-        for name, vs in by_shape.items():
-            m, _, n = mean_sd(vs)
-            e = mean_sd(ends.get(name, []))[0]
-            parts.append(f"{name} {fmt(m, '{:.0f}')} s ({100 * e:.0f} % in shape at the end)" if n
-                         else f"{name} did not form ({100 * e:.0f} % in shape at the end)")
-            allt += [v for v in vs if v is not None]
-        conv = mean_sd([r["t_conv_s"] for r in ok])[0]
-        mean = float(np.mean(allt)) if allt else math.nan
-        text = (f"{len(ok)} run(s), t_conv {conv:.0f} s; time to 80 % of the final in-shape fraction: "
-                + "; ".join(parts) + f"; mean {fmt(mean, '{:.0f}')} s")
-        wm = [r.get("world_form_s_mean") for r in ok if "world_form_s_mean" in r]
-        if wm:
-            formed = sum(int(r.get("world_shapes_formed") or 0) for r in ok)
-            scored = sum(int(r.get("world_shapes_scored") or 0) for r in ok)
-            if scored:
-                text += (f". The world's shape_formation metric: {formed}/{scored} occurrences formed, "
-                         f"mean {fmt(mean_sd(wm)[0], '{:.0f}')} s")
-            else:
-                text += (". The world's shape_formation metric scores no occurrence (it starts when every robot "
-                         "claims convergence, which no complete shape followed)")
-        formed = sum(1 for vs in by_shape.values() if any(v is not None for v in vs))
-        mean_ci = stats.mean_ci(allt)
-        tests = [(mean_ci.below(SHAPE_FORM_TEST_S) if allt else False,
-                  f"shapes form in {mean_ci.format('{:.0f}', unit=' s')} on average over {len(allt)} formations "
-                  f"(paper: about {paper.CLAIM_SHAPE_FORM_S:g} s; test: under {SHAPE_FORM_TEST_S:g} s)"),
-                 (formed == len(by_shape), f"{formed} of {len(by_shape)} shapes form")]
+        names = list(dict.fromkeys(n.split(":")[0] for n in grid["shapes"]))
+        interval = float(grid["shape_interval"])
+        parts: list[str] = []
+        tests: list[tuple[bool | None, str]] = []
+        times: list[float] = []
+        all_formed = True
+        for name in names:
+            scored = [r for r in ok if r.get(f"formed_{name}") is not None]
+            formed = sum(bool(r[f"formed_{name}"]) for r in scored)
+            # a seed that never scored the shape (its swarm converged after the shape's last
+            # complete occurrence) counts against it: "in 8 of 10 seeds" means of all the seeds
+            share = stats.proportion_ci(formed, len(ok))
+            e40 = stats.median_ci([r.get(f"enrichment_40s_{name}") for r in scored])
+            tl = [v for v in (num(r.get(f"t_enriched_s_{name}")) for r in scored if r.get(f"formed_{name}"))
+                  if v is not None]
+            times += tl
+            unscored = len(ok) - len(scored)
+            parts.append(f"{name}: formed in {formed} of {len(ok)} seeds "
+                         f"({share.format('{:.0f}', scale=100, unit=' %')}"
+                         f"{f'; {unscored} converged too late to score it' if unscored else ''}), "
+                         f"x{fmt(e40.estimate, '{:.1f}')} "
+                         f"[{fmt(e40.low, '{:.1f}')}, {fmt(e40.high, '{:.1f}')}] at +40 s, "
+                         f"median {fmt(float(np.median(tl)) if tl else None, '{:.0f}')} s to x{ENRICHMENT_LEVEL:g}")
+            all_formed &= formed >= FORMED_SHARE * len(ok)
+        conv = stats.median_ci([r.get("t_all_converged_s") for r in ok])
+        text = (f"{len(ok)} run(s), every robot converged at {conv.format('{:.0f}', unit=' s')} (median); "
+                f"per shape, its first occurrence after that, enrichment = in-shape fraction / area share "
+                f"(1 = a uniform scatter): " + "; ".join(parts))
+        tests.append((all_formed, f"every shape reaches x{ENRICHMENT_LEVEL:g} (held 5 s) within {interval:g} s in at "
+                      f"least {100 * FORMED_SHARE:.0f} % of the seeds"))
+        tci = stats.median_ci(times)
+        tests.append((tci.below(SHAPE_FORM_TEST_S) if times else False,
+                      f"median time to x{ENRICHMENT_LEVEL:g} {tci.format('{:.0f}', unit=' s')} over {len(times)} "
+                      f"formations (paper: about {paper.CLAIM_SHAPE_FORM_S:g} s; test: under {SHAPE_FORM_TEST_S:g} s)"))
         return text, verdict(tests)
 
     def extra_outputs(self, records: Sequence[dict], grid: Grid, out_dir: Path, preset: str) -> list[Path]:
@@ -273,24 +294,26 @@ class Shapes(Experiment):
         ok = [r for r in records if "result" in r and "robot_rows" in r["result"]]
         if not ok:
             return []
-        rec = ok[0]
-        r = rec["result"]
-        g = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
-        T = float(g["shape_interval"])
-        frames = _swarm_frame(r["robot_rows"])
-        sched = _schedule(g)
+        g = {"shapes": _spec_shapes(ok[0]["spec"]), "shape_interval": ok[0]["spec"]["shape_interval"]}
+        names = list(dict.fromkeys(n.split(":")[0] for n in g["shapes"]))
+        sched = dict(_schedule(g))
         path = out_dir / f"{preset}-snapshots.csv"
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["t", "shape", "dt_in_shape", "id", "x_swarm", "y_swarm", "in_shape"])
-        for k, name, start, _ in _shape_intervals(r, g) or _shape_intervals(r, g, converged_only=False):
-            fn = shape_lib.shape_function(name, dict(sched[k % len(sched)][1]))
-            for dt in _shape_moments(T):
-                tk = min(frames, key=lambda t: abs(t - (start + dt)))
+        w.writerow(["seed", "t", "shape", "dt_in_shape", "share", "id", "x_swarm", "y_swarm", "in_shape"])
+        for name, pick in _shown(ok, names).items():
+            if pick is None:
+                continue
+            rec, occ = pick
+            frames = _swarm_frame(rec["result"]["robot_rows"])
+            fn = shape_lib.shape_function(name, sched.get(name, {}))
+            for dt in SNAPSHOTS_S:
+                tk = min(frames, key=lambda t: abs(t - (occ["t_start_s"] + dt)))
                 ids, pos = frames[tk]
                 inside = fn(pos[:, 0], pos[:, 1])
                 for rid, (x, y), ins in zip(ids.tolist(), pos.tolist(), inside.tolist()):
-                    w.writerow([tk, name, round(tk - start, 3), rid, round(x, 4), round(y, 4), int(ins)])
+                    w.writerow([rec["spec"]["seed"], tk, name, round(tk - occ["t_start_s"], 3),
+                                round(float(occ["share"]), 5), rid, round(x, 4), round(y, 4), int(ins)])
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(buf.getvalue())

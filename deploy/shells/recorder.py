@@ -53,7 +53,7 @@ import rerun as rr
 from dsa.protocol import paper
 from dsa.protocol.frames import Command, Telemetry
 from dsa.protocol.wire import HEADER_SIZE, MessageType
-from dsa.shells.recorder_draw import Frame, draw_frames, draw_observations, log_graph, segments
+from dsa.shells.recorder_draw import Frame, ShapeOutline, draw_frames, draw_observations, log_graph, segments
 from dsa.shells.recorder_scene import APPLICATION_ID, STATES, TYPES, default_blueprint, log_static, new_recording
 from dsa.world.neighbours import Links
 from dsa.world.radio import DROP_CAUSES, MALFORMED
@@ -98,6 +98,7 @@ class Recorder:
             raise ValueError(f"rate_hz must be a positive number, not {rate_hz!r}")
         self.rec = recording
         self.params = params
+        self._shape = ShapeOutline(params) if params.shapes else None
         self.t_node = float(t_node)
         self.dt = params.dt
         self.every = max(1, round(params.physics_hz / rate_hz))
@@ -289,7 +290,7 @@ class Recorder:
         """Draw every captured frame and hand it to Rerun (does not wait for the sinks)."""
         if self._frames:
             frames, self._frames = self._frames, []
-            draw_frames(self.rec, self.params, frames, self.every, self.per_robot_every)
+            draw_frames(self.rec, self.params, frames, self.every, self.per_robot_every, self._shape)
         if self._obs:
             obs, self._obs = self._obs, []
             draw_observations(self.rec, self.dt, obs)

@@ -15,8 +15,15 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from dsa.protocol import shapes
 from dsa.shells.recorder_scene import TYPES
 from dsa.world.world_params import WorldParams
+
+SHAPE_GRID_M = 0.05
+"""Cell of the grid the shape outline is traced on [m]: the outline is exact to this."""
+SHAPE_MOVE_M = 0.05
+"""The outline is logged again when the swarm frame's origin has moved this far [m] (or the
+shape changed): the frame drifts slowly once converged, so a few rows a minute suffice."""
 
 
 def send(rec: rr.RecordingStream, path: str, ticks: Sequence[int], dt: float, columns: Any,
@@ -30,6 +37,55 @@ def send(rec: rr.RecordingStream, path: str, ticks: Sequence[int], dt: float, co
 def segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Line segments a[i] -> b[i] as (m, 2, 2)."""
     return np.stack([a, b], axis=1).reshape(-1, 2, 2)
+
+
+def shape_outline(fn: Any, half: float, step: float = SHAPE_GRID_M) -> np.ndarray:
+    """The boundary of in_shape over [-half, half]^2 as segments (m, 2, 2) [m; swarm frame].
+
+    The edges between neighbouring grid cells on either side of the boundary: a staircase at
+    `step` that needs nothing but the shape function (a plugin's shape too) and no plotting
+    library on the recorder's side."""
+    g = np.arange(-half, half + 0.5 * step, step)
+    X, Y = np.meshgrid(g, g)  # rows are y, columns x
+    M = np.asarray(fn(X, Y), dtype=bool)
+    h = 0.5 * step
+    r, c = np.nonzero(M[:, 1:] != M[:, :-1])  # vertical edges, between x neighbours
+    x, y = 0.5 * (g[c] + g[c + 1]), g[r]
+    vert = np.stack([np.stack([x, y - h], axis=1), np.stack([x, y + h], axis=1)], axis=1)
+    r, c = np.nonzero(M[1:, :] != M[:-1, :])  # horizontal edges, between y neighbours
+    x, y = g[c], 0.5 * (g[r] + g[r + 1])
+    horiz = np.stack([np.stack([x - h, y], axis=1), np.stack([x + h, y], axis=1)], axis=1)
+    return np.concatenate([vert, horiz])
+
+
+class ShapeOutline:
+    """The DSA-SF shape in force, drawn in the swarm frame (world/shape, recorder_scene.py).
+
+    The outline is the shape's in swarm coordinates, moved by the swarm frame's mean origin
+    mean_j(GT_j - p_robot_j), so it sits where the robots' shared frame puts the shape. Logged
+    when the shape changes or the origin has moved SHAPE_MOVE_M; state kept across flushes."""
+
+    def __init__(self, p: WorldParams) -> None:
+        self.schedule, self.interval = p.shapes, p.shape_interval
+        # the swarm origin lies in the arena, so the swarm coordinates of its points are within +-arena
+        self.outlines = [shape_outline(shapes.shape_function(n, dict(kv)), p.arena) for n, kv in p.shapes]
+        self._last: tuple[int, np.ndarray] | None = None
+
+    def draw(self, rec: rr.RecordingStream, dt: float, ticks: Sequence[int], origin: np.ndarray,
+             has: np.ndarray) -> None:
+        rows: list[tuple[int, int, np.ndarray]] = []
+        for tick, o, h in zip(ticks, origin, has):
+            if not h:  # no robot reports yet: no swarm frame to draw the shape in
+                continue
+            k = shapes.shape_at(self.schedule, self.interval, tick * dt)
+            last = self._last
+            if last is None or last[0] != k or float(np.hypot(*(o - last[1]))) > SHAPE_MOVE_M:
+                self._last = (k, o.copy())
+                rows.append((tick, k, o))
+        if rows:
+            strips = np.concatenate([self.outlines[k] + o for _, k, o in rows])
+            send(rec, "world/shape", [t for t, _, _ in rows], dt, rr.LineStrips2D.columns(strips=strips),
+                 [len(self.outlines[k]) for _, k, _ in rows])
 
 
 class Frame:
@@ -68,7 +124,7 @@ class Frame:
 
 
 def draw_frames(rec: rr.RecordingStream, p: WorldParams, frames: list[Frame], every: int,
-                per_robot_every: int) -> None:
+                per_robot_every: int, shape: ShapeOutline | None = None) -> None:
     """Every layer of the buffered frames: one send_columns per entity (recorder.py rule 4).
 
     ``every`` and ``per_robot_every`` are the Recorder's: frames are the multiples of ``every``,
@@ -100,6 +156,8 @@ def draw_frames(rec: rr.RecordingStream, p: WorldParams, frames: list[Frame], ev
     axes = np.tile(np.array([[0.5, 0.0], [0.0, 0.5]]), (int(has.sum()), 1))
     send(rec, "world/frame/origin", ticks, dt,
          rr.Arrows2D.columns(origins=np.repeat(origin[has], 2, axis=0), vectors=axes), 2 * has)
+    if shape is not None:
+        shape.draw(rec, dt, ticks, origin, has)
 
     # radio links used since the previous frame
     fi = np.repeat(np.arange(F), [len(f.pairs) for f in frames])

@@ -16,6 +16,8 @@ Entity paths (all under one recording; instance order = robot id where it says "
     world/robots/error          LineStrips2D: estimate -> ground truth, per reporting robot
     world/frame/origin          Arrows2D: the swarm frame's mean origin mean_j(GT_j - p_robot_j)
                                 with its x and y axes (0.5 m)
+    world/shape                 LineStrips2D: the outline of the DSA-SF shape in force, in the
+                                swarm frame (moved by its mean origin); only with a shape schedule
     world/links                 LineStrips2D: robot pairs with at least one packet in
                                 Command.tx since the previous frame (sender -> dst, unordered)
     world/links/lost            LineStrips2D (red): pairs whose channel lost a packet since the
@@ -157,6 +159,9 @@ def log_static(rec: rr.RecordingStream, p: WorldParams) -> None:
                                                        draw_order=10.0), static=True)
     rec.log("world/observations", rr.LineStrips2D.from_fields(radii=0.02, colors=[(255, 180, 0, 220)],
                                                               draw_order=11.0), static=True)
+    if p.shapes:
+        rec.log("world/shape", rr.LineStrips2D.from_fields(radii=0.015, colors=[(40, 110, 225, 200)],
+                                                           draw_order=6.0), static=True)
     m = p.n_carriers
     if m:
         colour = [CARRIER_COLOURS[c % len(CARRIER_COLOURS)] for c in range(m)]
