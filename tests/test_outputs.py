@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections import namedtuple
 
 import numpy as np
@@ -131,3 +132,29 @@ def test_a_really_full_disk_stops_at_once_in_one_line(tiny_disk, cmd):
     assert p.returncode == 2, p.stderr
     assert "free" in p.stderr and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not list(tiny_disk.rglob("*.csv"))
+
+
+def test_a_signal_inside_a_pymunk_callback_is_not_lost():
+    """Rule 3 of deploy/cli/signals.py: an Interrupted raised in pymunk's collision callback
+    (where a signal lands if it arrives mid-step) is swallowed by cffi; the hook re-sends it."""
+    import pymunk
+
+    from dsa.cli.signals import stop_on_signals
+    from dsa.protocol.errors import Interrupted
+
+    space = pymunk.Space()
+    for x in (0.0, 0.15):
+        body = pymunk.Body(1.0, 1.0)
+        body.position = (x, 0.0)
+        space.add(body, pymunk.Circle(body, 0.1))
+
+    def begin(arbiter, space, data):
+        raise Interrupted(signal.SIGTERM)  # as the signal handler would, mid-step
+
+    space.on_collision(None, None, begin=begin)
+    with pytest.raises(Interrupted) as e, stop_on_signals("test"):
+        space.step(0.01)  # cffi reports the exception as unraisable and carries on
+        deadline = time.monotonic() + 30.0  # generous: the helper thread re-sends it at once
+        while time.monotonic() < deadline:
+            time.sleep(0.001)
+    assert e.value.signum == signal.SIGTERM
