@@ -43,7 +43,7 @@ from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.knowledge import KnowledgeTable
 from dsa.protocol import paper, shapes
 from dsa.world.arena import Arena
-from dsa.world.shape_metrics import time_to_level
+from dsa.world.shape_metrics import SHAPE_GRID, time_to_level
 from dsa.world.world_params import WorldParams
 
 BODIES = {"paper": {}, "authors": {"robot_mass": paper.AUTHORS_ROBOT_MASS, "friction": 0.0}}
@@ -90,7 +90,7 @@ def ideal(shape: str, reading: str, body: str, seed: int, n: int = 150, arena: f
     robots = [make_behaviour(fp, np.random.default_rng([seed, i])) for i in range(n)]
     fn = shapes.shape_function(sched[0][0], dict(sched[0][1]))
     b = 0.5 * arena - w.robot_radius
-    g = (np.arange(80) + 0.5) / 80 * 2 * b - b
+    g = (np.arange(SHAPE_GRID) + 0.5) / SHAPE_GRID * 2 * b - b  # the world's random-placement grid
     gx, gy = np.meshgrid(g, g)
     share = float(np.mean(fn(gx.ravel(), gy.ravel())))
     knowledge = KnowledgeTable(0)

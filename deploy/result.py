@@ -204,11 +204,11 @@ class Result:
 
     def to_pandas(self, table: Table = "timeseries") -> Any:
         """The table as a pandas DataFrame (pandas must be installed; rule 3)."""
-        return _pandas().DataFrame(self.table(table))
+        return _optional("pandas").DataFrame(self.table(table))
 
     def to_polars(self, table: Table = "timeseries") -> Any:
         """The table as a polars DataFrame (polars must be installed; rule 3)."""
-        return _polars().DataFrame(self.table(table))
+        return _optional("polars").DataFrame(self.table(table))
 
     # --- saving ---------------------------------------------------------------------------------
 
@@ -242,22 +242,13 @@ def read_columns(path: Path) -> Columns:
     return out
 
 
-def _pandas() -> Any:
+def _optional(module: str) -> Any:
+    """pandas or polars, imported on first use (rule 3): neither is a dependency."""
     try:
-        pandas = importlib.import_module("pandas")
+        return importlib.import_module(module)
     except ImportError:
-        raise ImportError("to_pandas() needs pandas, which dsa-swarm does not install: `pip install pandas` "
+        raise ImportError(f"to_{module}() needs {module}, which dsa-swarm does not install: `pip install {module}` "
                           "(or use the columns: numpy arrays)") from None
-    return pandas
-
-
-def _polars() -> Any:
-    try:
-        polars = importlib.import_module("polars")
-    except ImportError:
-        raise ImportError("to_polars() needs polars, which dsa-swarm does not install: `pip install polars` "
-                          "(or use the columns: numpy arrays)") from None
-    return polars
 
 
 def columns_of(rows: Sequence[Mapping[str, Any]]) -> Columns:
@@ -330,8 +321,8 @@ class SweepResult:
 
     def to_pandas(self) -> Any:
         """The rows as a pandas DataFrame (pandas must be installed)."""
-        return _pandas().DataFrame(self.rows)
+        return _optional("pandas").DataFrame(self.rows)
 
     def to_polars(self) -> Any:
         """The rows as a polars DataFrame (polars must be installed)."""
-        return _polars().DataFrame(self.rows)
+        return _optional("polars").DataFrame(self.rows)

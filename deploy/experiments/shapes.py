@@ -95,9 +95,14 @@ def scored_occurrences(result: Mapping[str, Any]) -> dict[str, Mapping[str, Any]
     return out
 
 
-def _formed(occ: Mapping[str, Any], interval: float) -> bool:
-    t = num(occ.get("t_enriched_s"))
-    return t is not None and t <= interval
+def _shape_names(shapes: Sequence[str]) -> list[str]:
+    """The schedule's shape names, once each, in order, without their parameters."""
+    return list(dict.fromkeys(n.split(":")[0] for n in shapes))
+
+
+def _formed(occ: Mapping[str, Any]) -> bool:
+    """Reached the level within the occurrence (enrichment_of looks at no sample after its end)."""
+    return num(occ.get("t_enriched_s")) is not None
 
 
 def _shown(records: Sequence[dict], names: Sequence[str]) -> dict[str, tuple[dict, Mapping[str, Any]] | None]:
@@ -148,14 +153,12 @@ class Shapes(Experiment):
             row = base_row(rec)
             if row["status"] == STATUS_OK:
                 r = rec["result"]
-                interval = float(rec["spec"]["shape_interval"])
                 row["t_conv_s"] = r.get("t_conv_s")
                 row["t_all_converged_s"] = r.get("t_all_converged_s")
                 row["simulated_s"] = r.get("simulated_s")
                 row["wall_s"] = r.get("wall_s")
                 occs = scored_occurrences(r)
-                for name in dict.fromkeys(_spec_shapes(rec["spec"])):
-                    name = name.split(":")[0]
+                for name in _shape_names(_spec_shapes(rec["spec"])):
                     occ = occs.get(name)
                     row[f"start_s_{name}"] = None if occ is None else occ["t_start_s"]
                     row[f"share_{name}"] = None if occ is None else occ["share"]
@@ -163,9 +166,9 @@ class Shapes(Experiment):
                         row[f"enrichment_{dt:g}s_{name}"] = None if occ is None else occ["enrichment_at"].get(f"{dt:g}")
                     row[f"enrichment_end_{name}"] = None if occ is None else occ["enrichment_final"]
                     row[f"t_enriched_s_{name}"] = None if occ is None else occ["t_enriched_s"]
-                    row[f"formed_{name}"] = None if occ is None else _formed(occ, interval)
+                    row[f"formed_{name}"] = None if occ is None else _formed(occ)
                 row["shapes_scored"] = len(occs)
-                row["shapes_formed"] = sum(_formed(o, interval) for o in occs.values())
+                row["shapes_formed"] = sum(_formed(o) for o in occs.values())
                 if r.get("t_conv_s") is None:
                     row["status"] = "not converged"
             rows.append(row)
@@ -180,7 +183,7 @@ class Shapes(Experiment):
         ok = sorted(ok, key=lambda r: r["spec"]["seed"])
         rec = ok[0]
         g = {"shapes": _spec_shapes(rec["spec"]), "shape_interval": rec["spec"]["shape_interval"]}
-        names = list(dict.fromkeys(n.split(":")[0] for n in g["shapes"]))
+        names = _shape_names(g["shapes"])
         sched = dict(_schedule(g))
         shown = _shown(ok, names)
         frames_of: dict[int, dict] = {}
@@ -253,7 +256,7 @@ class Shapes(Experiment):
         if not ok:
             nc = sum(r["status"] == "not converged" for r in rows)
             return f"{len(rows)} runs, {nc} not converged: no shape scored", "no verdict"
-        names = list(dict.fromkeys(n.split(":")[0] for n in grid["shapes"]))
+        names = _shape_names(grid["shapes"])
         interval = float(grid["shape_interval"])
         parts: list[str] = []
         tests: list[tuple[bool | None, str]] = []
@@ -295,7 +298,7 @@ class Shapes(Experiment):
         if not ok:
             return []
         g = {"shapes": _spec_shapes(ok[0]["spec"]), "shape_interval": ok[0]["spec"]["shape_interval"]}
-        names = list(dict.fromkeys(n.split(":")[0] for n in g["shapes"]))
+        names = _shape_names(g["shapes"])
         sched = dict(_schedule(g))
         path = out_dir / f"{preset}-snapshots.csv"
         buf = io.StringIO()
