@@ -29,10 +29,11 @@ from typing import overload
 import numpy as np
 
 from dsa.protocol import paper
+from dsa.protocol.wire import INVALID_FLAG
 
 from . import gaussian as G
 from .firmware_params import FirmwareParams
-from .gaussian import F32, Gaussian
+from .gaussian import F32, ONE32, Gaussian
 
 
 @dataclass
@@ -212,6 +213,86 @@ class LocalGraph:
     def outward_timesteps(self, peer: int) -> tuple[int, ...]:
         """The timesteps of the outward factors that point at `peer`, ascending."""
         return tuple(sorted(self._outward_by_peer.get(peer, _NO_FACTORS)))
+
+    # --- the interface the firmware and the exchange use (agent/graph_arrays.RowGraph too) ---
+
+    @property
+    def n_variables(self) -> int:
+        return len(self.variables)
+
+    @property
+    def n_factors(self) -> int:
+        return len(self.factors)
+
+    @property
+    def flops(self) -> int:
+        return self.ops.flops
+
+    @property
+    def damping_ops(self) -> int:
+        return self.ops.damping_ops
+
+    @property
+    def newest_ts(self) -> int | None:
+        return None if self.newest is None else self.newest.ts
+
+    @property
+    def newest_belief(self) -> Gaussian:
+        assert self.newest is not None, "no variable yet"
+        return self.newest.belief
+
+    def has_variable(self, ts: int) -> bool:
+        return ts in self.variables
+
+    def has_outward(self, peer: int, ts: int) -> bool:
+        return (peer, ts) in self.outward
+
+    def fire_at(self, k: int) -> None:
+        """Fire the k-th factor in creation order (the firmware's random pick)."""
+        self.fire(self.factors[k])
+
+    def answer_flat(self, src: int, timesteps: tuple[int, ...]) -> tuple[int, list]:
+        """(number of beliefs, flat items) answering src's request for `timesteps`; marks the
+        sent messages as delivered (agent/exchange.py)."""
+        flat: list = []
+        for ts in timesteps:
+            v = self.variables.get(ts)
+            if v is not None and v.belief[2] > 0:
+                ex, ey, lam = v.belief
+                flat += (ts, float(ex), float(ey), float(lam))  # exact: every float32 is a float64
+            else:
+                flat += (ts | INVALID_FLAG, 0.0, 0.0, 0.0)
+        for f in self.outward_to(src):
+            m = f.remote_computed
+            if m is not None:
+                flat += (f.ts, float(m[0]), float(m[1]), float(m[2]))
+                f.remote_delivered = m
+        return len(timesteps), flat
+
+    def apply_flat(self, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
+        """Store the peer's beliefs for our outward factors, fold its messages into our beliefs."""
+        one = ONE32  # one * x: the float32 scalar of a float that holds a float32 value, exactly
+        outward = self.outward
+        for k in range(0, 4 * n_beliefs, 4):
+            tsf = flat[k]
+            f = outward.get((peer, tsf & ~INVALID_FLAG))
+            if f is None:
+                continue
+            if tsf & INVALID_FLAG:
+                self.remove_factor(f)  # the peer's variable is gone: the factor goes too
+                continue
+            f.remote_belief = (one * flat[k + 1], one * flat[k + 2], one * flat[k + 3])
+            if eager:
+                self.fire(f)
+        touched: dict[int, Variable] = {}
+        for k in range(4 * n_beliefs, len(flat), 4):
+            tsf = flat[k]
+            msg = None if tsf & INVALID_FLAG else (one * flat[k + 1], one * flat[k + 2], one * flat[k + 3])
+            v = self.set_remote_message(tsf & ~INVALID_FLAG, peer, msg)
+            if v is not None:
+                touched[v.ts] = v
+        for v in touched.values():
+            self.update_belief(v)
 
     # --- beliefs and messages -----------------------------------------------------------
 

@@ -127,13 +127,13 @@ class Firmware:
         # 3. timestep boundary: new variable, odometry factor, outward factors
         ts = math.floor(t / p.t_node + _TS_EPS)
         g = self.graph
-        newest = g.newest
+        newest_ts = g.newest_ts
         boundary = False
-        if newest is None:
+        if newest_ts is None:
             g.add_first_variable(ts)
             self._reset_odometry()
             boundary = t - ts * p.t_node < frame.dt - _TS_EPS  # joined on a boundary tick
-        elif ts > newest.ts:
+        elif ts > newest_ts:
             sigma = max(self._sigma_v32 * self.path, self._sigma_floor32)
             g.add_variable(ts, (float(self.odom_x), float(self.odom_y)), float(sigma))
             self._reset_odometry()
@@ -149,8 +149,8 @@ class Firmware:
             carriers = [s for s in sightings if s.kind == _CARRIER]
         if carriers:
             p_robot = self._p_robot()
-            # g.newest is not None here: step 3 creates the first variable on the first tick
-            var = float(1.0 / g.newest.belief[2]) + (p.sigma_velocity * float(self.path)) ** 2  # type: ignore[union-attr]
+            # step 3 created the first variable on the first tick
+            var = float(1.0 / g.newest_belief[2]) + (p.sigma_velocity * float(self.path)) ** 2
             for s in carriers:
                 self.knowledge.observe(s.id, (p_robot[0] + s.rel[0], p_robot[1] + s.rel[1]),
                                        p.sigma_position ** 2 + var, t)
@@ -165,14 +165,13 @@ class Firmware:
         if t >= self.next_message:
             while self.next_message <= t:
                 self.next_message += p.t_message
-            if g.factors:
-                g.fire(g.factors[self._draws.below(len(g.factors))])
+            n_factors = g.n_factors
+            if n_factors:
+                g.fire_at(self._draws.below(n_factors))
             self._request(robots, t, tx)
 
         # 7. behaviour (self._p_robot(), written out: every tick)
-        nv = g.newest
-        assert nv is not None  # made at the first tick
-        b = nv.belief
+        b = g.newest_belief  # made at the first tick
         if b is not self._belief_seen:
             self._cache_mean(b)
         mu = self._mu
@@ -180,7 +179,7 @@ class Firmware:
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
         if self._robust:
             # g is a RobustGraph whenever _robust (make_graph): its detector judges peers from then on
-            g.judging = converged  # type: ignore[attr-defined]
+            g.judging = converged  # type: ignore[union-attr]
         senses = Senses(t, p_robot, converged, frame.v_sense, tuple(rels) if robots else _EMPTY,
                         carriers_in_view, self.knowledge, frame.contact)
         try:
@@ -200,10 +199,10 @@ class Firmware:
             vx, vy = vx * p.v_max / speed, vy * p.v_max / speed
 
         # Positional, in Telemetry's field order: twelve keywords cost as much as the frame itself.
-        tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.ops.flops,
-                        g.ops.damping_ops, len(g.variables), len(g.factors), self.behaviour.state,
+        tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.flops,
+                        g.damping_ops, g.n_variables, g.n_factors, self.behaviour.state,
                         self.protocol_errors, self.knowledge.estimates() if self._has_carriers else (),
-                        g.suspicion_report() if self._robust else ())  # type: ignore[attr-defined]  # RobustGraph if _robust
+                        g.suspicion_report() if self._robust else ())  # type: ignore[union-attr]  # RobustGraph if _robust
         return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _EMPTY, tel)
 
     # --- helpers --------------------------------------------------------------------------
@@ -216,7 +215,7 @@ class Firmware:
 
     def _p_robot(self) -> tuple[float, float]:
         """p_robot = mu(x_ts) + p_odom [m; swarm frame], float32 arithmetic."""
-        b = self.graph.newest.belief  # type: ignore[union-attr]  # called only after step 3 created a variable
+        b = self.graph.newest_belief  # called only after step 3 created a variable
         if b is not self._belief_seen:
             self._cache_mean(b)
         return float(self._mu[0] + self.odom_x), float(self._mu[1] + self.odom_y)

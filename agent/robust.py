@@ -46,6 +46,7 @@ from . import gaussian as G
 from .factor_graph import LocalGraph, ObservationFactor, Variable
 from .firmware_params import FirmwareParams
 from .gaussian import F32, Gaussian
+from .graph_arrays import RowGraph
 
 OPS_ROBUST_FACTOR = 21
 """Factor test: two means (4), residual (4), |r|^2 (3), innovation variance (5), d^2 (1),
@@ -200,6 +201,7 @@ class RobustGraph(LocalGraph):
         return super().set_remote_message(ts, peer, msg)
 
 
-def make_graph(params: FirmwareParams) -> LocalGraph:
-    """The paper's LocalGraph, or the RobustGraph when params.defence is 'robust'."""
-    return RobustGraph(params) if params.defence == "robust" else LocalGraph(params)
+def make_graph(params: FirmwareParams) -> RowGraph | RobustGraph:
+    """The paper's graph over arrays (agent/graph_arrays.py), or the RobustGraph (still on
+    the reference LocalGraph) when params.defence is 'robust'."""
+    return RobustGraph(params) if params.defence == "robust" else RowGraph.alone(params)

@@ -50,13 +50,13 @@ def traced_answers(ages: collections.Counter, gone: collections.Counter,
     original: Callable = exchange.apply_flat
 
     def apply_flat(graph, peer: int, n_beliefs: int, flat, eager: bool) -> None:
-        newest = graph.newest.ts
+        newest = graph.newest_ts
         kept: list = []
         kept_beliefs = 0
         for k in range(0, len(flat), 4):
             is_belief = k < 4 * n_beliefs
             ts = flat[k] & ~INVALID_FLAG
-            live = (peer, ts) in graph.outward if is_belief else ts in graph.variables
+            live = graph.has_outward(peer, ts) if is_belief else graph.has_variable(ts)
             kind = "belief" if is_belief else "message"
             age = newest - ts
             if live:

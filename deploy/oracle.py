@@ -198,8 +198,9 @@ def _partners(fws: Mapping[int, Firmware]) -> dict[int, list[int]]:
     """Robot -> the robots it shares an outward factor with (either way), ascending."""
     out: dict[int, set[int]] = {i: set() for i in fws}
     for i, fw in fws.items():
-        for peer, _ in fw.graph.outward:
-            if peer in fws:
+        for f in fw.export_graph()["factors"]:
+            peer = f.get("peer")
+            if f["type"] == "observation" and peer in fws:
                 out[i].add(peer)
                 out[peer].add(i)
     return {i: sorted(s) for i, s in out.items()}
@@ -216,7 +217,7 @@ def _exchange(fws: Mapping[int, Firmware], a: int, b: int, seq: int) -> None:
 
 
 def _means(fws: Mapping[int, Firmware]) -> np.ndarray:
-    return np.array([v.mean() for fw in fws.values() for v in fw.graph.variables.values()])
+    return np.array([v["mean"] for fw in fws.values() for v in fw.export_graph()["variables"]])
 
 
 def hold_fixed_point(fws: Mapping[int, Firmware], max_rounds: int = 5000, tol: float = 1e-5,
@@ -237,9 +238,9 @@ def hold_fixed_point(fws: Mapping[int, Firmware], max_rounds: int = 5000, tol: f
     for rnd in range(1, max_rounds + 1):
         for i, fw in fws.items():
             g = fw.graph
-            sweep = list(g.factors)
-            for f in sweep + sweep[::-1]:
-                g.fire(f)
+            sweep = list(range(g.n_factors))  # firing adds and removes no factor
+            for k in sweep + sweep[::-1]:
+                g.fire_at(k)
             for j in partners[i]:
                 for a, b in ((i, j), (j, i)):
                     seq = (seq + 1) & 0xFFFF

@@ -105,7 +105,7 @@ def _run_fixed_graph(pos, sees, z_noise, seconds):
     p = FirmwareParams(n_robots=len(pos), t_node=1e6, t_message=1 / 60)
     lb = Loopback(pos, sees, p, seed=3, z_noise=z_noise)
     lb.run(seconds)
-    gbp = np.array([lb.fw[i].graph.newest.mean() for i in range(len(pos))])
+    gbp = np.array([lb.fw[i].export_graph()["variables"][-1]["mean"] for i in range(len(pos))])
     return gbp, _least_squares(pos, sees, z_noise, p.sigma_prior, p.sigma_position)
 
 
@@ -151,17 +151,15 @@ def test_window_never_exceeds_n_window_and_reanchors():
     for _ in range(12 * 60):
         lb.step()
         for fw in lb.fw.values():
-            g = fw.graph
-            assert len(g.variables) <= p.n_window
-            oldest = g.oldest
-            priors = [f for f in g.factors if isinstance(f, PriorFactor)]
-            assert len(priors) == 1 and priors[0].var is oldest
-            live = set(g.variables)
-            for f in g.factors:
-                assert all(v.ts in live for v in f.variables())
-            assert all(ts in live for (_, ts) in g.outward)
-            assert all(ts in live for ts in g.variables)
-    assert all(len(fw.graph.variables) == p.n_window for fw in lb.fw.values())
+            g = fw.export_graph()  # the firmware's graph, whatever holds it (arrays or objects)
+            live = [v["ts"] for v in g["variables"]]
+            assert len(live) <= p.n_window and live == sorted(live)
+            priors = [f for f in g["factors"] if f["type"] == "prior"]
+            assert len(priors) == 1 and priors[0]["ts"] == live[0]
+            for f in g["factors"]:
+                ends = [f["ts_a"], f["ts_b"]] if f["type"] == "odometry" else [f["ts"]]
+                assert all(ts in live for ts in ends)
+    assert all(fw.graph.n_variables == p.n_window for fw in lb.fw.values())
 
 
 def test_marginal_reanchoring_keeps_the_belief():
@@ -183,20 +181,20 @@ def test_marginal_reanchoring_keeps_the_belief():
 def test_factors_pointing_at_pruned_variables_disappear_on_both_sides():
     lb = _walking_pair(8)
     for i, fw in lb.fw.items():
-        g = fw.graph
-        oldest = g.oldest.ts
+        g = fw.export_graph()
+        oldest = g["variables"][0]["ts"]
         # the peers' outward factors point at the same timesteps as our window (shared time)
         for j, other in lb.fw.items():
             if j == i:
                 continue
-            pointing_at_i = [ts for (peer, ts) in other.graph.outward if peer == i]
+            pointing_at_i = [f["ts"] for f in other.export_graph()["factors"]
+                             if f["type"] == "observation" and f["peer"] == i]
             assert pointing_at_i and min(pointing_at_i) >= oldest
-            # the per-peer index the exchange reads holds the same factors in the same order
-            assert [f.ts for f in other.graph.outward_to(i)] == pointing_at_i
+            # what the exchange asks for: the same factors, ascending
             assert other.graph.outward_timesteps(i) == tuple(sorted(pointing_at_i))
-        # remote messages only for variables we still hold
-        for v in g.variables.values():
-            assert set(v.remote) <= set(lb.fw) - {i}
+        # remote messages only from the other robots, and only into variables we still hold
+        for v in g["variables"]:
+            assert {m["robot"] for m in v["remote_messages"]} <= set(lb.fw) - {i}
 
 
 def test_invalid_reply_removes_the_outward_factor():

@@ -6,7 +6,9 @@ graph is held still, and the firmware's own factor updates and exchanges run to 
 point (deploy/oracle.py). Whatever the firmware's live schedule (when factors fire, when a
 new outward factor's first message goes out), loopy GBP's fixed point has GTSAM's marginal
 means; its sigmas are exact on trees and too small on loops. The negative checks break the
-message formula, the cavity and the exchange on purpose and show the check fails.
+message formula, the cavity and the exchange on purpose and show the check fails; they run
+on the reference LocalGraph (agent/factor_graph.py), whose methods can be patched, where the
+firmware's compiled array kernels cannot: the two are the same bits (tests/test_graph_arrays.py).
 """
 
 from __future__ import annotations
@@ -44,7 +46,10 @@ def swarm() -> oracle.OracleReport:
 def undamped_firmware() -> dict:
     """The same swarm with r_damp = 0: damping does not move a fixed point, only the way there,
     so the negative checks reach their (wrong) fixed points in a few hundred rounds."""
-    result = run_inprocess(replace_firmware(make_settings(**SWARM), r_damp=0.0))
+    with pytest.MonkeyPatch.context() as mp:  # the reference graph: its methods can be broken on purpose
+        mp.setattr("dsa.agent.firmware.make_graph", LocalGraph)
+        result = run_inprocess(replace_firmware(make_settings(**SWARM), r_damp=0.0))
+    assert all(type(fw.graph) is LocalGraph for fw in result.firmware.values())
     return result.firmware
 
 

@@ -10,6 +10,7 @@ from dsa.agent import gaussian as G
 from dsa.agent.factor_graph import LocalGraph, ObservationFactor
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.graph_arrays import RowGraph
 from dsa.agent.robust import OPS_ROBUST_FACTOR, RobustGraph, make_graph
 from dsa.protocol.errors import SettingsError
 
@@ -30,9 +31,9 @@ def _graph(judging: bool = True) -> tuple[RobustGraph, ObservationFactor]:
 
 
 def test_the_paper_graph_unless_the_defence_is_set():
-    assert type(make_graph(FirmwareParams())) is LocalGraph
+    assert type(make_graph(FirmwareParams())) is RowGraph
     assert type(make_graph(ROBUST)) is RobustGraph
-    assert type(Firmware(0, 1).graph) is LocalGraph
+    assert type(Firmware(0, 1).graph) is RowGraph
     with pytest.raises(SettingsError):
         FirmwareParams(defence="maybe")
     with pytest.raises(SettingsError):

@@ -55,8 +55,8 @@ def run(args: Flags) -> int:
     lb.run(args.seconds)
     us = lambda xs: statistics.median(xs) / 1000 if xs else None  # noqa: E731
     res = {
-        "variables": len(fw0.graph.variables),
-        "factors": len(fw0.graph.factors),
+        "variables": fw0.graph.n_variables,
+        "factors": fw0.graph.n_factors,
         "neighbours": 3,
         "ticks": len(timed),
         "median_step_us": us([d for d, _ in timed]),

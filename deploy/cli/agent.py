@@ -122,4 +122,7 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, SettingsError) as exc:
         print(f"agent: {exc}", file=sys.stderr, flush=True)
         return 2
+    from dsa.agent import graph_arrays
+
+    graph_arrays.warm()  # the compiled kernels loaded before the robots join, not in their first ticks
     return agent_process.main(ids, opts)

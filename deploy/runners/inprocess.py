@@ -22,6 +22,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from dsa.agent import graph_arrays
 from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
 from dsa.protocol import gcpolicy
@@ -86,6 +87,7 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
     if prepare is not None:
         prepare(world)
     adversary = dict(settings.world.adversaries)
+    graph_arrays.warm()  # the compile (or cache load) before the clock starts, not in tick 0
     fws = {i: make_firmware(i, settings.seed, settings.firmware, adversary.get(i)) for i in world.robot_ids}
     watch = StepWatch(plugin_timeout, _interrupt_main).start() if plugin_timeout else None
     armed, old = _arm(watch)

@@ -154,6 +154,8 @@ class AgentFleet:
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        if len(self.groups) > 1:
+            _warm_kernels(env)
         try:
             for ids in self.groups:
                 log = log_dir / f"agent-{ids[0]}.log"
@@ -240,6 +242,18 @@ class AgentFleet:
 
     def exit_codes(self) -> list[int | None]:
         return [p.poll() for p in self.procs]
+
+
+def _warm_kernels(env: dict[str, str]) -> None:
+    """Compile the firmware's kernels once, in a child of their own, before the agents start:
+    on a machine whose numba cache is cold, N agents compiling at once would take N times as
+    long (they share the cores) and could outlast the join timeout. With the cache warm this
+    is one short process (it loads the cache and exits); the world process never imports the
+    compiler itself. A failure here is not fatal: each agent warms its own kernels anyway."""
+    with contextlib.suppress(OSError, subprocess.SubprocessError):
+        subprocess.run([sys.executable, "-c", "from dsa.agent import graph_arrays; graph_arrays.warm()"],
+                       env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       timeout=300, check=False)
 
 
 def _wait_all(procs: Sequence[subprocess.Popen], timeout: float) -> None:

@@ -1,0 +1,275 @@
+"""The local factor graphs of a batch of robots as arrays, and one robot's view of them.
+
+`GraphBatch` owns the arrays of agent/graph_kernels.py for B robots (fixed window slots,
+padded factor and remote-message slots that grow when a robot needs more) and the
+parameters the kernels read. `RowGraph` is robot b's graph with the interface the firmware
+and the exchange use; a lone robot is a batch of one.
+
+The arithmetic is agent/graph_kernels.py's; agent/factor_graph.LocalGraph is the reference
+it matches bit for bit (tests/test_graph_arrays.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import graph_kernels as K
+from .firmware_params import FirmwareParams
+from .gaussian import F32, ONE32, Gaussian
+
+_FACTORS0 = 16
+"""Initial factor slots per robot: a window of 10 variables holds 10 odometry and prior
+factors plus the outward ones; the arrays double when a robot needs more."""
+_REMOTE0 = 4
+"""Initial remote-message slots per variable (one per peer whose factor reaches it)."""
+
+
+def _grow(a: np.ndarray, axis: int, size: int) -> np.ndarray:
+    pad = [(0, 0)] * a.ndim
+    pad[axis] = (0, size - a.shape[axis])
+    return np.pad(a, pad)
+
+
+@dataclass
+class GraphBatch:
+    """The graphs of `n` robots with the same parameters."""
+
+    params: FirmwareParams
+    n: int = 1
+    var_ts: np.ndarray = field(init=False)
+    var_bel: np.ndarray = field(init=False)
+    st: np.ndarray = field(init=False)
+    fac_i: np.ndarray = field(init=False)
+    fac_f: np.ndarray = field(init=False)
+    rem_n: np.ndarray = field(init=False)
+    rem_peer: np.ndarray = field(init=False)
+    rem_msg: np.ndarray = field(init=False)
+    prm64: np.ndarray = field(init=False)
+    prm32: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        p, n = self.params, self.n
+        slots = p.n_window + 1  # n_window, and the new one before the prune
+        self.var_ts = np.zeros((n, slots), np.int64)
+        self.var_bel = np.zeros((n, slots, 3), F32)
+        self.st = np.zeros((n, K.ST_COLUMNS), np.int64)
+        self.fac_i = np.zeros((n, _FACTORS0, K.FAC_I_COLUMNS), np.int64)
+        self.fac_f = np.zeros((n, _FACTORS0, K.FAC_F_COLUMNS), F32)
+        self.rem_n = np.zeros((n, slots), np.int64)
+        self.rem_peer = np.zeros((n, slots, _REMOTE0), np.int64)
+        self.rem_msg = np.zeros((n, slots, _REMOTE0, 3), F32)
+        prm64 = np.zeros(6, np.float64)
+        prm64[K.P_EPS] = p.lambda_epsilon
+        prm64[K.P_REL] = p.lambda_relative_epsilon
+        prm64[K.P_WINDOW] = p.n_window
+        prm64[K.P_FIRST_AT_CREATION] = p.first_message == "creation"
+        prm64[K.P_MARGINAL] = p.reanchor == "marginal"
+        prm64[K.P_HAS_STANDIN] = p.sigma_standin is not None
+        prm32 = np.zeros(5, F32)
+        prm32[K.P32_DAMP] = F32(p.r_damp)
+        prm32[K.P32_KEEP] = F32(1.0) - F32(p.r_damp)
+        if p.sigma_standin is not None:
+            s = F32(p.sigma_standin)
+            prm32[K.P32_STANDIN] = F32(1.0) / (s * s)
+        prm32[K.P32_SIGMA_POSITION] = F32(p.sigma_position)
+        prm32[K.P32_SIGMA_PRIOR] = F32(p.sigma_prior)
+        self.prm64, self.prm32 = prm64, prm32
+
+    # --- room (graph_kernels rule 4) ------------------------------------------------------
+
+    def ensure_factors(self, b: int, extra: int) -> None:
+        need = int(self.st[b, K.NFAC]) + extra
+        if need > self.fac_i.shape[1]:
+            size = max(need, 2 * self.fac_i.shape[1])
+            self.fac_i = _grow(self.fac_i, 1, size)
+            self.fac_f = _grow(self.fac_f, 1, size)
+
+    def ensure_remote(self, b: int, extra: int) -> None:
+        need = int(self.rem_n[b].max()) + extra
+        if need > self.rem_peer.shape[2]:
+            size = max(need, 2 * self.rem_peer.shape[2])
+            self.rem_peer = _grow(self.rem_peer, 2, size)
+            self.rem_msg = _grow(self.rem_msg, 2, size)
+
+    def row(self, b: int) -> RowGraph:
+        return RowGraph(self, b)
+
+
+class RowGraph:
+    """Robot b's local graph in a GraphBatch: the interface of agent/factor_graph.LocalGraph
+    that the firmware and the exchange use.
+
+    The counts and the newest belief are plain attributes, refreshed after each call that
+    changes the row (`_sync`): the firmware reads them every tick, and changes them only
+    about ten times a second.
+    """
+
+    def __init__(self, batch: GraphBatch, b: int = 0) -> None:
+        self.batch = batch
+        self.b = b
+        self.n_variables = 0
+        self.n_factors = 0
+        self.flops = 0
+        """Belief updates and between-factor messages, in the paper's accounting."""
+        self.damping_ops = 0
+        self.newest_ts: int | None = None
+        self.newest_belief: Gaussian = (F32(0.0), F32(0.0), F32(0.0))
+        """The newest variable's belief, three float32 scalars: a new tuple only when it
+        changed (the firmware caches its mean on it)."""
+        self._version = -1
+        self._sync()
+
+    @classmethod
+    def alone(cls, params: FirmwareParams) -> RowGraph:
+        """A lone robot's graph: a batch of one."""
+        return cls(GraphBatch(params, 1), 0)
+
+    def _sync(self) -> None:
+        bt, b = self.batch, self.b
+        head, n_var, self.n_factors, self.flops, self.damping_ops, version = bt.st[b].tolist()
+        self.n_variables = n_var
+        if version != self._version:
+            self._version = version
+            if n_var:
+                v = (head + n_var - 1) % bt.var_ts.shape[1]
+                self.newest_ts = int(bt.var_ts[b, v])
+                x = bt.var_bel[b, v]
+                self.newest_belief = (x[0], x[1], x[2])
+            else:
+                self.newest_ts = None
+
+    # --- queries ----------------------------------------------------------------------
+
+    def has_variable(self, ts: int) -> bool:
+        bt = self.batch
+        return K.find_variable(bt.var_ts, bt.st, self.b, ts) >= 0
+
+    def has_outward(self, peer: int, ts: int) -> bool:
+        bt = self.batch
+        return K.find_outward(bt.st, bt.fac_i, self.b, peer, ts) >= 0
+
+    def outward_timesteps(self, peer: int) -> tuple[int, ...]:
+        bt = self.batch
+        return tuple(K.outward_timesteps(bt.st, bt.fac_i, self.b, peer).tolist())
+
+    # --- building the graph -----------------------------------------------------------
+
+    def add_first_variable(self, ts: int) -> None:
+        bt = self.batch
+        bt.ensure_factors(self.b, 1)
+        K.add_first_variable(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg,
+                             bt.prm64, bt.prm32, self.b, ts)
+        self._sync()
+
+    def add_variable(self, ts: int, odom: tuple[float, float], odom_sigma: float) -> None:
+        bt = self.batch
+        bt.ensure_factors(self.b, 2)
+        K.add_variable(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg,
+                       bt.prm64, bt.prm32, self.b, ts, float(odom[0]), float(odom[1]), float(odom_sigma))
+        self._sync()
+
+    def add_observation(self, peer: int, z: tuple[float, float]) -> int:
+        bt = self.batch
+        bt.ensure_factors(self.b, 1)
+        k = K.add_observation(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32,
+                              self.b, peer, float(z[0]), float(z[1]))
+        self._sync()
+        return int(k)
+
+    # --- GBP ----------------------------------------------------------------------------
+
+    def fire_at(self, k: int) -> None:
+        """Fire the k-th factor in creation order (the firmware's random pick)."""
+        bt = self.batch
+        K.fire(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
+               self.b, k)
+        self._sync()
+
+    def answer_flat(self, src: int, timesteps: tuple[int, ...]) -> tuple[int, list]:
+        """(number of beliefs, flat items) answering src's request (agent/exchange.py)."""
+        bt, b = self.batch, self.b
+        n_max = len(timesteps) + int(bt.st[b, K.NFAC])
+        out_ts = np.empty(n_max, np.int64)
+        out_val = np.empty((n_max, 3), F32)
+        n = K.answer(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, b, src,
+                     np.asarray(timesteps, np.int64), out_ts, out_val)
+        # marking messages delivered changes no count and no belief: nothing to _sync
+        flat: list = []
+        for ts, val in zip(out_ts[:n].tolist(), out_val[:n].tolist()):
+            flat += (ts, *val)  # exact: every float32 is a float64
+        return len(timesteps), flat
+
+    def apply_flat(self, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
+        """Fold a peer's response into the graph (agent/exchange.apply_flat)."""
+        bt, b = self.batch, self.b
+        items = np.asarray(flat, np.float64).reshape(-1, 4)
+        bt.ensure_remote(b, items.shape[0] - n_beliefs)
+        # contiguous arrays of fixed dtypes: one compiled signature per kernel, whatever the input
+        K.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
+                bt.prm64, bt.prm32, int(b), int(peer), int(n_beliefs), items[:, 0].astype(np.int64),
+                np.ascontiguousarray(items[:, 1:]), bool(eager))
+        self._sync()
+
+    # --- export --------------------------------------------------------------------------
+
+    def export(self) -> dict:
+        """The graph as plain JSON-able data, in agent/factor_graph.LocalGraph.export's form."""
+        bt, b = self.batch, self.b
+
+        def g(x: np.ndarray) -> dict:
+            return {"eta": [float(x[0]), float(x[1])], "lam": float(x[2])}
+
+        def opt(k: int, flag: int, col: int) -> dict | None:
+            return g(bt.fac_f[b, k, col:col + 3]) if bt.fac_i[b, k, flag] else None
+
+        V = bt.var_ts.shape[1]
+        slots = [(int(bt.st[b, K.HEAD]) + k) % V for k in range(self.n_variables)]
+        variables = []
+        for v in slots:
+            bel = bt.var_bel[b, v]
+            variables.append({
+                "ts": int(bt.var_ts[b, v]),
+                "belief": g(bel),
+                "mean": [float(bel[0] / bel[2]), float(bel[1] / bel[2])] if bel[2] > 0 else None,
+                "remote_messages": [{"robot": int(bt.rem_peer[b, v, r]), **g(bt.rem_msg[b, v, r])}
+                                    for r in range(int(bt.rem_n[b, v]))],
+            })
+        factors = []
+        for k in range(self.n_factors):
+            fi, ff = bt.fac_i[b, k], bt.fac_f[b, k]
+            kind = int(fi[K.KIND])
+            if kind == K.PRIOR:
+                factors.append({"type": "prior", "ts": int(bt.var_ts[b, fi[K.A]]), "factor": g(ff[K.MA:K.MA + 3])})
+                continue
+            z = [float(ff[K.ZX]), float(ff[K.ZY])]
+            sigma = float(ONE32 / np.sqrt(ff[K.LAMF]))
+            if kind == K.ODOMETRY:
+                factors.append({"type": "odometry", "ts_a": int(bt.var_ts[b, fi[K.A]]),
+                                "ts_b": int(bt.var_ts[b, fi[K.B]]), "z": z, "sigma": sigma,
+                                "msg_a": opt(k, K.HAS_A, K.MA), "msg_b": opt(k, K.HAS_B, K.MB)})
+            else:
+                factors.append({"type": "observation", "ts": int(fi[K.TS]), "peer": int(fi[K.PEER]), "z": z,
+                                "sigma": sigma, "msg_a": opt(k, K.HAS_A, K.MA),
+                                "remote_belief": opt(k, K.HAS_RBEL, K.RBEL),
+                                "remote_computed": opt(k, K.HAS_RCOMP, K.RCOMP),
+                                "remote_delivered": opt(k, K.HAS_RDEL, K.RDEL)})
+        return {"variables": variables, "factors": factors}
+
+
+def warm() -> None:
+    """Compile (or load from numba's cache) every kernel the firmware calls, on a throwaway
+    graph: the shells call it before a run starts, so no robot pays the compile inside a
+    tick, and a launcher calls it before it starts agent processes, so they load the cache
+    rather than all compile at once. Without numba it costs a few milliseconds."""
+    g = RowGraph.alone(FirmwareParams(n_window=2))
+    g.add_first_variable(0)
+    g.add_observation(1, (0.5, 0.0))
+    g.add_variable(1, (0.1, 0.0), 0.05)
+    g.add_variable(2, (0.1, 0.0), 0.05)  # prunes: the window of 2 is full
+    g.fire_at(0)
+    g.answer_flat(1, g.outward_timesteps(1))
+    g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)
+    g.has_variable(2)
+    g.has_outward(1, 2)

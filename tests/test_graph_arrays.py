@@ -1,0 +1,182 @@
+"""The array graph (agent/graph_arrays.py) against the reference LocalGraph, bit for bit.
+
+Random sequences of every operation the firmware makes (new variables, observations, random
+firings, answers to requests, responses with invalid flags and hostile numbers) are applied to
+both; after each one the exported graphs, as JSON (which keeps -0.0 and NaN apart), and the
+operation counts must be equal. test_python_form_matches replays in a child process with
+NUMBA_DISABLE_JIT=1: the kernels as Python must give the same bits as compiled.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dsa.agent import exchange
+from dsa.agent.factor_graph import LocalGraph
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.graph_arrays import GraphBatch, RowGraph
+from dsa.protocol.wire import INVALID_FLAG, GbpRequest
+
+VARIANTS = {
+    "paper": {},
+    "belief-reanchor": {"reanchor": "belief"},
+    "fired-first": {"first_message": "fired"},
+    "standin": {"sigma_standin": 0.5},
+    "eager": {"eager": True},
+    "small-window": {"n_window": 2},
+}
+
+
+def _same(ref: LocalGraph, arr: RowGraph) -> None:
+    assert json.dumps(ref.export(), sort_keys=True) == json.dumps(arr.export(), sort_keys=True)
+    assert (ref.ops.flops, ref.ops.damping_ops) == (arr.flops, arr.damping_ops)
+    assert len(ref.factors) == arr.n_factors and len(ref.variables) == arr.n_variables
+    assert tuple(ref.newest.belief) == tuple(arr.newest_belief)
+    assert ref.newest.ts == arr.newest_ts
+
+
+def _number(rng: np.random.Generator) -> float:
+    """Mostly plausible float32 values, sometimes hostile ones."""
+    u = rng.random()
+    if u < 0.03:
+        return float(rng.choice([math.nan, math.inf, -math.inf, 0.0, -0.0, 1e-30, 3e38]))
+    return float(np.float32(rng.normal(0.0, 30.0)))
+
+
+def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
+    rng = np.random.default_rng(seed)
+    ref, arr = LocalGraph(params), RowGraph.alone(params)
+    ts = int(rng.integers(0, 5))
+    ref.add_first_variable(ts)
+    arr.add_first_variable(ts)
+    _same(ref, arr)
+    peers = range(1, 6)
+    for _ in range(steps):
+        op = rng.random()
+        if op < 0.15:
+            ts += int(rng.choice([1, 1, 1, 2]))
+            odom = (float(rng.normal(0, 0.3)), float(rng.normal(0, 0.3)))
+            sigma = float(np.float32(max(0.005, abs(rng.normal(0, 0.05)))))
+            ref.add_variable(ts, odom, sigma)
+            arr.add_variable(ts, odom, sigma)
+        elif op < 0.35:
+            peer = int(rng.choice(peers))
+            z = (float(rng.normal(0, 0.3)), float(rng.normal(0, 0.3)))
+            f = ref.add_observation(peer, z)
+            k = arr.add_observation(peer, z)
+            assert (f is None) == (k < 0)
+        elif op < 0.65:
+            k = int(rng.integers(len(ref.factors)))
+            ref.fire(ref.factors[k])
+            arr.fire_at(k)
+        elif op < 0.8:
+            peer = int(rng.choice(peers))
+            assert ref.outward_timesteps(peer) == arr.outward_timesteps(peer)
+            asked = tuple(sorted({ts - int(d) for d in rng.integers(0, 14, size=int(rng.integers(0, 5)))}))
+            want = exchange._answer_flat(ref, GbpRequest(peer, 0, 1, asked))
+            assert arr.answer_flat(peer, asked) == want
+        else:
+            peer = int(rng.choice(peers))
+            flat: list = []
+            mine = list(ref.outward_timesteps(peer)) or [ts]
+            n_beliefs = int(rng.integers(0, 4))
+            for _ in range(n_beliefs):
+                t = int(rng.choice(mine)) if rng.random() < 0.8 else ts - int(rng.integers(0, 12))
+                flag = INVALID_FLAG if rng.random() < 0.15 else 0
+                flat += (t | flag, _number(rng), _number(rng), abs(_number(rng)))
+            for _ in range(int(rng.integers(0, 4))):
+                t = ts - int(rng.integers(0, 12))
+                flag = INVALID_FLAG if rng.random() < 0.2 else 0
+                lam = abs(_number(rng)) if rng.random() < 0.9 else -abs(_number(rng))
+                flat += (t | flag, _number(rng), _number(rng), lam)
+            exchange.apply_flat(ref, peer, n_beliefs, tuple(flat), params.eager)
+            arr.apply_flat(peer, n_beliefs, tuple(flat), params.eager)
+        _same(ref, arr)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_array_graph_matches_reference(variant: str, seed: int) -> None:
+    replay(seed, FirmwareParams(**VARIANTS[variant]))
+
+
+def test_batch_rows_are_independent() -> None:
+    """Two robots in one batch: each row is what it would be alone (batch size changes nothing)."""
+    p = FirmwareParams()
+    batch = GraphBatch(p, 3)
+    rows = [batch.row(b) for b in range(3)]
+    alone = [RowGraph.alone(p) for _ in range(3)]
+    rng = np.random.default_rng(7)
+    for b in range(3):
+        rows[b].add_first_variable(b)
+        alone[b].add_first_variable(b)
+    for step in range(300):
+        b = int(rng.integers(3))
+        peer = int(rng.integers(5, 40))
+        for g in (rows[b], alone[b]):
+            if step % 7 == 0:
+                g.add_variable(g.newest_ts + 1, (0.1, -0.2), 0.02)
+            elif step % 3 == 0:
+                g.add_observation(peer, (0.3, 0.1))
+            else:
+                g.fire_at(step % g.n_factors)
+        for r, a in zip(rows, alone):
+            assert json.dumps(r.export()) == json.dumps(a.export())
+
+
+_CHILD = """
+import sys
+sys.path.insert(0, {tests!r})
+from dsa.agent import jit
+assert not jit.COMPILED, "NUMBA_DISABLE_JIT=1 should run the kernels as Python"
+from test_graph_arrays import VARIANTS, replay
+from dsa.agent.firmware_params import FirmwareParams
+for name, kw in sorted(VARIANTS.items()):
+    for seed in range(3):
+        replay(seed, FirmwareParams(**kw), steps=120)
+print("same")
+"""
+
+
+def test_python_form_matches() -> None:
+    """Without a compiler (numba absent, or NUMBA_DISABLE_JIT=1) the kernels run as Python and
+    still match the reference bit for bit."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    code = _CHILD.format(tests=str(Path(__file__).parent))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("same")
+
+
+def test_sim_same_without_compiler() -> None:
+    """A whole run (10 robots, 30 s, exchanges, windows pruned) gives the same result JSON with
+    the kernels compiled and as Python."""
+    import os
+    import subprocess
+    import sys
+
+    def run(disable: str) -> dict:
+        env = {**os.environ, "NUMBA_DISABLE_JIT": disable}
+        out = subprocess.run([sys.executable, "-m", "dsa", "sim", "--robots", "10", "--duration", "30",
+                              "--seed", "4", "--json"], env=env, capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, out.stderr[-2000:]
+        res = json.loads(out.stdout)
+        for k in ("wall_s", "rtf", "cpu_s", "rtf_cpu"):
+            res.pop(k, None)
+        return res
+
+    compiled, python = run("0"), run("1")
+    assert compiled["flops_per_s_per_robot"] > 0 and compiled["r_error_m"] < 1.0
+    assert compiled == python
