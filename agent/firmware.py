@@ -34,6 +34,7 @@ from .behaviours import BEHAVIOURS, Senses, make_behaviour
 from .draws import BoundedDraws
 from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, ZERO32, sqrt32
+from .graph_arrays import RowGraph
 from .knowledge import KnowledgeTable
 from .robust import make_graph
 
@@ -49,13 +50,15 @@ scaled back to v_max, as ever; beyond it, it is a PluginError."""
 
 
 class Firmware:
-    def __init__(self, robot_id: int, seed: int, params: FirmwareParams | None = None) -> None:
+    def __init__(self, robot_id: int, seed: int, params: FirmwareParams | None = None,
+                 graph: RowGraph | None = None) -> None:
         self.id = robot_id
         self.p = params or FirmwareParams()
         self.rng = np.random.default_rng([int(seed), int(robot_id)])
         self._draws = BoundedDraws(self.rng)
         """self.rng.integers(n), bit for bit, cheaper (agent/draws.py)."""
-        self.graph = make_graph(self.p)  # the paper's LocalGraph unless a defence is set
+        # the paper's graph over arrays (a row of a Swarm's batch, or a batch of one) unless a defence is set
+        self.graph = graph if graph is not None else make_graph(self.p)
         self._robust = self.p.defence != "none"
         self.knowledge = KnowledgeTable(self.p.n_carriers)
         try:

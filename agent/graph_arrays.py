@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import graph_kernels as K
+from . import jit
 from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, Gaussian
 
@@ -50,6 +51,7 @@ class GraphBatch:
     prm32: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
+        jit.compile_kernels()  # once per process: the compiled kernels wherever a graph is (agent/jit.py)
         p, n = self.params, self.n
         slots = p.n_window + 1  # n_window, and the new one before the prune
         self.var_ts = np.zeros((n, slots), np.int64)
@@ -258,11 +260,13 @@ class RowGraph:
         return {"variables": variables, "factors": factors}
 
 
-def warm() -> None:
+def warm() -> bool:
     """Compile (or load from numba's cache) every kernel the firmware calls, on a throwaway
-    graph: the shells call it before a run starts, so no robot pays the compile inside a
-    tick, and a launcher calls it before it starts agent processes, so they load the cache
-    rather than all compile at once. Without numba it costs a few milliseconds."""
+    graph (agent/jit.py rule 1): the shells call it before a run starts, so no robot pays
+    the compile inside a tick, and a launcher calls it before it starts agent processes, so
+    they load the cache rather than all compile at once. Without numba it costs a few
+    milliseconds and the kernels stay Python. Whether they are compiled."""
+    compiled = jit.compile_kernels()
     g = RowGraph.alone(FirmwareParams(n_window=2))
     g.add_first_variable(0)
     g.add_observation(1, (0.5, 0.0))
@@ -273,3 +277,4 @@ def warm() -> None:
     g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)
     g.has_variable(2)
     g.has_outward(1, 2)
+    return compiled

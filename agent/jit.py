@@ -2,40 +2,71 @@
 
 Rules:
 1. A kernel is written once, in the subset of Python that numba compiles (loops over
-   NumPy arrays, scalars, tuples), and decorated with `kernel`. With numba it runs
-   compiled (`njit`, cached on disk next to the module, so the compile is paid once per
-   machine); without it the same function runs as Python, slower, with the same results.
+   NumPy arrays, scalars, tuples), and decorated with `kernel`. It runs as Python until
+   `compile_kernels()` runs (the first GraphBatch of a process calls it, and so does
+   agent/graph_arrays.warm, which the shells call before a run): then, if
+   numba is installed, every kernel is replaced in its module by numba's compiled form
+   (`njit`, cached on disk next to the module, so the compile is paid once per machine).
+   Kernels call each other through their module's globals, so the compiled ones call the
+   compiled ones. A process that never runs the firmware (the world of `dsa run`) never
+   imports numba, which costs about 120 MiB of memory.
 2. `error_model="numpy"`: a float division by zero gives inf or NaN, as NumPy's float32
    scalars do, never ZeroDivisionError; the guards of agent/factor_graph.py rule 5 catch them.
 3. No fastmath: every operation is the IEEE single-precision one, in the order written,
    so compiled and interpreted kernels give the same bits (tests/test_graph_arrays.py).
-4. numba's own NUMBA_DISABLE_JIT=1 runs the kernels as Python with numba installed (to
-   compare the two forms; tests/test_graph_arrays.py does); on a robot without numba that
-   is what happens anyway.
+4. numba's own NUMBA_DISABLE_JIT=1 keeps the Python form with numba installed (to compare
+   the two forms; tests/test_graph_arrays.py does); on a robot without numba that is what
+   runs anyway, with the same results, slower.
 5. The cache is numba's, in __pycache__ beside this package's modules, keyed by the source
    and the CPU: like a .pyc it is a build artefact, not firmware state.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from collections.abc import Callable
-from types import ModuleType
 from typing import TypeVar
 
 F = TypeVar("F", bound=Callable)
 
-_numba: ModuleType | None
-try:  # numba is optional: the robot side installs slim (deploy/ros2/requirements-robot.txt)
-    import numba as _numba
-except ImportError:
-    _numba = None
-
-COMPILED: bool = _numba is not None and not getattr(_numba.config, "DISABLE_JIT", False)
-"""Whether the kernels run compiled (numba) or as Python."""
+AVAILABLE: bool = importlib.util.find_spec("numba") is not None
+"""Whether numba is installed (found, not imported)."""
+_KERNELS: list[Callable] = []
+_compiled = False
 
 
 def kernel(fn: F) -> F:
-    """`fn` compiled by numba (rule 1), or `fn` itself when numba is absent."""
-    if _numba is None:
-        return fn
-    return _numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
+    """Register `fn` as a kernel (rule 1): the Python function until compile_kernels, its
+    compiled form when defined after it."""
+    _KERNELS.append(fn)
+    return _njit(fn) if _compiled else fn
+
+
+def _njit(fn: F) -> F:
+    import numba
+
+    return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)  # type: ignore[return-value]
+
+
+def compile_kernels() -> bool:
+    """Replace every registered kernel by its numba form, once per process (the compile
+    itself happens at each kernel's first call, or loads from the cache). Whether the
+    kernels are now compiled: False without numba or with NUMBA_DISABLE_JIT=1."""
+    global _compiled
+    if not AVAILABLE:
+        return False
+    if not _compiled:
+        for fn in _KERNELS:
+            setattr(sys.modules[fn.__module__], fn.__name__, _njit(fn))
+        _compiled = True
+    return compiled()
+
+
+def compiled() -> bool:
+    """Whether the kernels run compiled in this process."""
+    if not _compiled:
+        return False
+    import numba
+
+    return not getattr(numba.config, "DISABLE_JIT", False)

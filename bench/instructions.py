@@ -45,13 +45,27 @@ def _interpreter() -> str:
         return os.path.realpath(sys.executable) if f.read(2) == b"#!" else sys.executable
 
 
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(_ROOT), os.environ.get("PYTHONPATH")]))}
+
+
+def warm_kernels() -> None:
+    """Compile the firmware's kernels under valgrind once, uncounted. numba keys its cache by
+    the CPU it sees, and valgrind's emulated CPU is another one: without this each counted run
+    would compile them afresh, and compiling dwarfs the ticks (a difference of -56 M
+    instructions per tick was what came out)."""
+    code = "from dsa.agent import graph_arrays; graph_arrays.warm()"
+    subprocess.run(["valgrind", "--tool=none", _interpreter(), "-c", code], capture_output=True, env=_env(),
+                   cwd=_ROOT, check=False)
+
+
 def instructions(robots: int, arena: float, ticks: int, seed: int) -> int:
     """Instructions callgrind counts for a whole process that runs `ticks` ticks."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "callgrind.out"
         cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", _interpreter(),
                "-c", _RUN.format(robots=robots, arena=arena, ticks=ticks, seed=seed)]
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(_ROOT), os.environ.get("PYTHONPATH")]))}
+        env = _env()
         # String hashes are salted per process, and the salt moves dict probing by a few per
         # cent of the instructions: a fixed salt makes two runs of the same code count alike.
         env.setdefault("PYTHONHASHSEED", "0")
@@ -75,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     if shutil.which("valgrind") is None:
         print("valgrind is not installed: apt-get install valgrind", file=sys.stderr)
         return 1
+    warm_kernels()
     warm = 60  # the short run: start-up, imports and the first second of the swarm
     short = instructions(a.robots, a.arena, warm, a.seed)
     long = instructions(a.robots, a.arena, warm + a.ticks, a.seed)

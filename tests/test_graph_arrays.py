@@ -100,6 +100,7 @@ def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
         _same(ref, arr)
 
 
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")  # the reference's float32 scalars warn on 3e38
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
@@ -134,8 +135,8 @@ def test_batch_rows_are_independent() -> None:
 _CHILD = """
 import sys
 sys.path.insert(0, {tests!r})
-from dsa.agent import jit
-assert not jit.COMPILED, "NUMBA_DISABLE_JIT=1 should run the kernels as Python"
+from dsa.agent import graph_arrays
+assert not graph_arrays.warm(), "NUMBA_DISABLE_JIT=1 should keep the kernels Python"
 from test_graph_arrays import VARIANTS, replay
 from dsa.agent.firmware_params import FirmwareParams
 for name, kw in sorted(VARIANTS.items()):

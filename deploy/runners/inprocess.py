@@ -2,8 +2,10 @@
 
 Same firmware, same world, same frames as the Zenoh path, no network: for fast
 deterministic sweeps and for the bit-identity test against `dsa run --clock lockstep`.
-Each robot's Firmware gets exactly the TickFrame dataclass the network path would decode,
-and its Command goes back to the world as is.
+Each robot gets exactly the TickFrame dataclass the network path would decode, and its
+Command goes back to the world as is. Where agent/swarm.py supports the settings (DSA-RW,
+honest robots, no carriers, no defence) one `Swarm.step` steps every robot, with the same
+Commands bit for bit as each robot's `Firmware.step`, which runs everything else.
 
 Bad plugins (docs/plugins.md): a PluginError from a robot's step or the world's (a plugin that
 does not import, raises, returns a bad velocity) leaves the loop with the robot and the tick
@@ -25,6 +27,7 @@ from typing import Any
 from dsa.agent import graph_arrays
 from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
+from dsa.agent.swarm import Swarm
 from dsa.protocol import gcpolicy
 from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command
@@ -72,23 +75,36 @@ class _StepTimeout(BaseException):
     so that no plugin's ``except Exception`` swallows it."""
 
 
+BATCHED_FROM = 100
+"""Swarms of this many robots or more take the batched step (same results either way): its
+numpy calls cost about 100 us a tick whatever the size, which 10 robots' steps (70 us) do
+not repay; from about 100 robots on it is as fast or faster (docs/decisions.md#d101)."""
+
 _WAKE = signal.SIGUSR1
 """The signal the watch sends the main thread to interrupt a late step (a stuck sleep too)."""
 
 
 def run_inprocess(settings: RunSettings, progress: Progress | None = None, progress_every: int = 60,
                   on_tick: OnTick | None = None, prepare: Callable[[World], None] | None = None,
-                  plugin_timeout: float | None = DEFAULT_PLUGIN_TIMEOUT) -> RunResult:
+                  plugin_timeout: float | None = DEFAULT_PLUGIN_TIMEOUT, batched: bool = True) -> RunResult:
     """Run a whole scenario; `progress(world)` is called every `progress_every` ticks;
     `prepare(world)` once before tick 0 (output streams, and a handle on the world for a
     partial result when the run is interrupted or a plugin fails: PluginError);
-    `plugin_timeout` [s] the budget of one robot's step (None or 0: unwatched)."""
+    `plugin_timeout` [s] the budget of one robot's step (None or 0: unwatched); `batched`
+    steps the swarm in one call where agent/swarm.py supports the settings (False: each
+    robot's Firmware.step, the reference the batched step is tested against)."""
     world = World(settings.world, settings.seed, settings.n_ticks)
     if prepare is not None:
         prepare(world)
     adversary = dict(settings.world.adversaries)
     graph_arrays.warm()  # the compile (or cache load) before the clock starts, not in tick 0
-    fws = {i: make_firmware(i, settings.seed, settings.firmware, adversary.get(i)) for i in world.robot_ids}
+    swarm: Swarm | None = None
+    if batched and len(world.robot_ids) >= BATCHED_FROM and Swarm.supports(settings.firmware, adversary):
+        # the whole swarm in one step (agent/swarm.py): built-in code only, so nothing to watch
+        swarm = Swarm(world.robot_ids, settings.seed, settings.firmware)
+        fws, plugin_timeout = swarm.firmware, None
+    else:
+        fws = {i: make_firmware(i, settings.seed, settings.firmware, adversary.get(i)) for i in world.robot_ids}
     watch = StepWatch(plugin_timeout, _interrupt_main).start() if plugin_timeout else None
     armed, old = _arm(watch)
     try:
@@ -96,7 +112,9 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
             t0 = time.perf_counter()
             c0 = time.process_time()
             for k in range(settings.n_ticks):
-                if watch is None:
+                if swarm is not None:
+                    commands = swarm.step(world.frames())
+                elif watch is None:
                     commands = {f.robot_id: fws[f.robot_id].step(f) for f in world.frames()}
                 else:
                     commands = _watched_steps(watch, fws, world, plugin_timeout or 0.0)
@@ -111,6 +129,8 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
             wall = time.perf_counter() - t0
             cpu = time.process_time() - c0
     finally:
+        if swarm is not None:
+            swarm.sync()  # the robots' Firmware objects hold their state again (agent/swarm.py rule 2)
         if watch is not None:
             watch.stop()
         if armed:

@@ -1,0 +1,277 @@
+"""Every robot of a process in one step: the firmware's tick over arrays (`Swarm.step`).
+
+The robots' graphs are the rows of one GraphBatch (agent/graph_arrays.py), and the
+per-tick state the firmware keeps per robot (odometry, timing, the random walk) is an array
+over the robots; one call steps them all. What is rare stays per robot, in each robot's own
+Firmware object and with its own generator: a GBP iteration and its request, a packet in, a
+new leg of the walk. So the draws, their order and every float32 operation are those of
+`Firmware.step`, and a robot's Commands are the same bits in a swarm of any size as alone
+(tests/test_swarm.py).
+
+Rules:
+1. `Swarm.supports(params, adversaries)` says when the batched step applies: honest robots
+   (no adversary), no carriers (DSA-KE's knowledge stays per robot), no defence, and the
+   behaviour DSA-RW with rw_collision 'contact' or 'push'. Elsewhere the shells step each
+   robot's Firmware as before; that path also runs every behaviour plugin (`Senses ->
+   velocity`, per robot).
+2. The step takes the frames and returns the Commands `Firmware.step` would (the world's
+   interface is unchanged), and writes the per-robot state back into the Firmware objects
+   when asked (`sync`), so that a run's result (t_met_half, the walk, export_graph) reads
+   them as ever.
+3. Arithmetic that decides bits is written as the firmware writes it: float32 arrays where
+   it uses float32 scalars (elementwise IEEE operations either way), Python's math where it
+   uses math (hypot, atan2, cos, sin differ from numpy's in the last bit).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from dsa.protocol.frames import Command, ObjectKind, Packet, Telemetry, TickFrame
+
+from . import graph_kernels as K
+from . import tick_kernels as TK
+from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
+from .firmware_params import FirmwareParams
+from .gaussian import F32
+from .graph_arrays import GraphBatch
+
+_ROBOT = ObjectKind.ROBOT
+_EMPTY: tuple = ()
+BATCHED_COLLISIONS = ("contact", "push")
+"""The random walk's collision readings the batched step implements ('reflect' judges the
+sensed velocity over several ticks: per robot)."""
+
+
+class Swarm:
+    """The robots `ids` (same parameters, same seed) stepped as one."""
+
+    def __init__(self, ids: Sequence[int], seed: int, params: FirmwareParams) -> None:
+        if not self.supports(params, {}):
+            raise ValueError("the batched step does not apply to these settings (Swarm.supports)")
+        self.p = p = params
+        self.ids = list(ids)
+        n = len(self.ids)
+        self.batch = GraphBatch(p, n)
+        self.row = {rid: k for k, rid in enumerate(self.ids)}
+        self.firmware: dict[int, Firmware] = {
+            rid: Firmware(rid, seed, p, graph=self.batch.row(k)) for k, rid in enumerate(self.ids)}
+        self._fw = [self.firmware[rid] for rid in self.ids]
+        self.odom_x = np.zeros(n, F32)
+        self.odom_y = np.zeros(n, F32)
+        self.path = np.zeros(n, F32)
+        self.t_start = np.full(n, math.nan)
+        self.next_message = np.full(n, math.inf)
+        self.newest_ts = np.full(n, -1, np.int64)
+        self.t_met_half = np.full(n, math.nan)
+        # the random walk (agent/behaviours.RandomWalk's fields, by robot)
+        walks = [fw.behaviour.walk for fw in self._fw]  # type: ignore[attr-defined]  # DsaRW (supports)
+        self.heading = np.array([w.heading for w in walks], float)
+        self.ux = np.array([w._unit[0] for w in walks], float)
+        self.uy = np.array([w._unit[1] for w in walks], float)
+        self.leg_end = np.array([w.leg_end for w in walks], float)
+        self.settled_at = np.array([w.settled_at for w in walks], float)
+        self.speed = np.array([w.speed for w in walks], float)
+        self.reflections = np.zeros(n, np.int64)
+        self._started = 0
+        """How many robots have had their first tick."""
+        self._contact = p.rw_collision == "contact"
+        self._sigma_v32 = F32(p.sigma_velocity)
+        self._sigma_floor32 = F32(p.sigma_odometry_floor)
+        self._warm()
+
+    def _warm(self) -> None:
+        """Compile (or load) the tick kernels now, on no robots, not inside the first tick."""
+        none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
+        TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.newest_ts,
+                    self.next_message, self.leg_end, none.copy())
+        TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start,
+                    self.t_met_half, 1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
+        TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
+
+    @staticmethod
+    def supports(params: FirmwareParams, adversaries: Mapping[int, object]) -> bool:
+        """Whether these settings run on the batched step (rule 1)."""
+        return (not adversaries and params.n_carriers == 0 and params.defence == "none"
+                and params.behaviour == "rw" and params.rw_collision in BATCHED_COLLISIONS)
+
+    # --- the tick -----------------------------------------------------------------------
+
+    def step(self, frames: Sequence[TickFrame]) -> dict[int, Command]:
+        """One tick of every robot with a frame (the living ones): their Commands, by id."""
+        n = len(frames)
+        if not n:
+            return {}
+        p = self.p
+        f0 = frames[0]
+        t, dt, tick = f0.t, f0.dt, f0.tick
+        rows = np.fromiter([self.row[f.robot_id] for f in frames], np.int64, n)
+        fws = [self._fw[r] for r in rows.tolist()]
+        if self._started < len(self._fw):  # first tick of a robot: its clock and phase, as Firmware.step
+            for r in rows.tolist():
+                if math.isnan(self.t_start[r]):
+                    self.t_start[r] = t
+                    self.next_message[r] = t + float(self._fw[r].rng.uniform(0.0, p.t_message))
+                    self._started += 1
+
+        # 1. odometry (and which robots cross a boundary, are due, end a leg: agent/tick_kernels.py)
+        v = np.array([f.v_sense for f in frames], float)
+        vx, vy = v[:, 0].astype(F32), v[:, 1].astype(F32)
+        hyp = np.fromiter(map(math.hypot, vx.tolist(), vy.tolist()), float, n)
+        ts = math.floor(t / p.t_node + _TS_EPS)
+        flags = np.empty(n, np.int64)
+        TK.odometry(rows, vx, vy, hyp, F32(dt), t, ts, self.odom_x, self.odom_y, self.path, self.newest_ts,
+                    self.next_message, self.leg_end, flags)
+
+        # 2. senses: the robots in view, and who is new
+        robots: dict[int, list] = {}  # by index into frames, for the robots that see one
+        for i, f in enumerate(frames):
+            if f.sightings:
+                robots[i] = self._sense(int(rows[i]), f, t)
+
+        # 3. timestep boundary: new variable, odometry factor, outward factors
+        crossing = np.flatnonzero(flags & (TK.FIRST | TK.LATER))
+        if len(crossing):
+            self._boundary(rows, flags, crossing, ts, t, dt, fws, robots)
+
+        # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
+        tx: dict[int, list[Packet]] = {}  # by index into frames, for the robots that send
+        for i, f in enumerate(frames):
+            if f.rx:
+                fw = fws[i]
+                out_i = tx[i] = []
+                for pkt in f.rx:
+                    fw._receive(pkt, out_i)
+        for i in np.flatnonzero(flags & TK.DUE).tolist():
+            r = int(rows[i])
+            nm = float(self.next_message[r])
+            while nm <= t:
+                nm += p.t_message
+            self.next_message[r] = nm
+            fw = fws[i]
+            g = fw.graph
+            if g.n_factors:
+                g.fire_at(fw._draws.below(g.n_factors))
+            fw._request(robots.get(i, _EMPTY), t, tx.setdefault(i, []))
+
+        # 7. the estimate, the proxy and the behaviour (DSA-RW)
+        bt = self.batch
+        p_x, p_y, sigma = np.empty(n), np.empty(n), np.empty(n)
+        converged = np.empty(n, np.bool_)
+        TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
+                    p_x, p_y, sigma, converged)
+        cmd_x, cmd_y = self._walk(rows, flags, t, tick, frames, fws)
+
+        # Telemetry and Command in Firmware.step's order (positional: see there)
+        conv = converged.tolist()
+        states = ["converged" if c else "walk" for c in conv]
+        for fw, s in zip(fws, states):
+            fw.behaviour.state = s
+        st = bt.st[rows]
+        counts = zip(st[:, K.FLOPS].tolist(), st[:, K.DAMP].tolist(), st[:, K.NVAR].tolist(), st[:, K.NFAC].tolist())
+        out: dict[int, Command] = {}
+        get_tx = tx.get
+        for i, (f, fw, px, py, sg, c, (fl, dmp, nv, nf), s, x, y) in enumerate(zip(
+                frames, fws, p_x.tolist(), p_y.tolist(), sigma.tolist(), conv, counts, states, cmd_x, cmd_y)):
+            tel = Telemetry((px, py), sg, c, len(fw.met), fw.t_met_half, fl, dmp, nv, nf, s, fw.protocol_errors,
+                            (), ())
+            pkts = get_tx(i)
+            out[f.robot_id] = Command(f.robot_id, tick, (x, y), tuple(pkts) if pkts else _EMPTY, tel)
+        return out
+
+    # --- the parts ------------------------------------------------------------------------
+
+    def _sense(self, r: int, f: TickFrame, t: float) -> list:
+        """Step 2 of Firmware.step for robot row r: its robots in view (returned); the met set."""
+        fw = self._fw[r]
+        me, met = fw.id, fw.met
+        robots = []
+        for s in f.sightings:
+            if s.kind == _ROBOT and s.id != me:
+                robots.append(s)
+                if s.id not in met:
+                    met.add(s.id)
+                    if math.isnan(self.t_met_half[r]) and len(met) > self.p.n_robots / 2:
+                        self.t_met_half[r] = fw.t_met_half = t - float(self.t_start[r])
+        return robots
+
+    def _boundary(self, rows: np.ndarray, flags: np.ndarray, crossing: np.ndarray, ts: int, t: float, dt: float,
+                  fws: list[Firmware], robots: dict[int, list]) -> None:
+        """Step 3 of Firmware.step: x_ts and its odometry factor; outward factors on a boundary."""
+        p = self.p
+        joined_on_boundary = t - ts * p.t_node < dt - _TS_EPS
+        for i in crossing.tolist():
+            r = int(rows[i])
+            g = fws[i].graph
+            if flags[i] & TK.FIRST:
+                g.add_first_variable(ts)
+                boundary = joined_on_boundary
+            else:
+                sigma = max(self._sigma_v32 * self.path[r], self._sigma_floor32)
+                g.add_variable(ts, (float(self.odom_x[r]), float(self.odom_y[r])), float(sigma))
+                boundary = True
+            self.newest_ts[r] = ts
+            self.odom_x[r] = self.odom_y[r] = self.path[r] = 0.0
+            if boundary:
+                for s in robots.get(i, _EMPTY):
+                    g.add_observation(s.id, s.rel)
+
+    def _walk(self, rows: np.ndarray, flags: np.ndarray, t: float, tick: int, frames: Sequence[TickFrame],
+              fws: list[Firmware]) -> tuple[list, list]:
+        """DSA-RW's command for every robot (agent/behaviours.RandomWalk.direction at v_fast)."""
+        p = self.p
+        if self._contact:
+            for i, f in enumerate(frames):  # a contact began this tick: reflect the heading (rare)
+                c = f.contact
+                if c is not None and not flags[i] & TK.LEG_OVER:  # t < leg_end
+                    r = int(rows[i])
+                    ux, uy = float(self.ux[r]), float(self.uy[r])
+                    nx, ny = c
+                    un = ux * nx + uy * ny
+                    if un < 0.0:
+                        self._turn(r, math.atan2(uy - 2.0 * un * ny, ux - 2.0 * un * nx))
+                        self.reflections[r] += 1
+        for i in np.flatnonzero(flags & TK.LEG_OVER).tolist():  # a new leg: direction, duration (rare)
+            r = int(rows[i])
+            rng = fws[i].rng
+            self._turn(r, float(rng.uniform(-math.pi, math.pi)))
+            dur = max(p.rw_duration_min, float(rng.normal(p.rw_duration_mean, p.rw_duration_sd)))
+            self.leg_end[r] = t + dur
+            self.settled_at[r] = t + p.rw_settle
+        n = len(rows)
+        cx, cy = np.empty(n), np.empty(n)
+        near = TK.walk(rows, flags, t, p.v_fast, p.rw_settle, p.v_max * (1.0 - 1e-9), self.ux, self.uy, self.speed,
+                       self.settled_at, cx, cy)
+        xs, ys = cx.tolist(), cy.tolist()
+        if near:  # at or above v_max: Firmware.step's exact check and scaling
+            for i in range(n):
+                vx, vy = xs[i], ys[i]
+                norm = math.hypot(vx, vy)
+                if not norm <= p.v_max * _SPEED_SLACK:
+                    raise fws[i]._behaviour_error(f"returned an over-speed velocity ({vx!r}, {vy!r})", tick)
+                if norm > p.v_max:
+                    xs[i], ys[i] = vx * p.v_max / norm, vy * p.v_max / norm
+        return xs, ys
+
+    def _turn(self, r: int, heading: float) -> None:
+        self.heading[r] = heading
+        self.ux[r], self.uy[r] = math.cos(heading), math.sin(heading)
+
+    # --- rule 2 -------------------------------------------------------------------------------
+
+    def sync(self) -> None:
+        """Write the per-robot state back into the Firmware objects (their odometry, clock and
+        walk), so that code reading a robot's Firmware after the run sees what it would."""
+        for k, fw in enumerate(self._fw):
+            fw.odom_x, fw.odom_y, fw.path = self.odom_x[k], self.odom_y[k], self.path[k]
+            fw.t_start = None if math.isnan(self.t_start[k]) else float(self.t_start[k])
+            fw.next_message = float(self.next_message[k])
+            w = fw.behaviour.walk  # type: ignore[attr-defined]  # DsaRW (supports)
+            w.heading, w._unit = float(self.heading[k]), (float(self.ux[k]), float(self.uy[k]))
+            w.leg_end, w.settled_at, w.speed = float(self.leg_end[k]), float(self.settled_at[k]), float(self.speed[k])
+            w.reflections += int(self.reflections[k])
+            self.reflections[k] = 0
+

@@ -1,0 +1,103 @@
+"""The batched step (agent/swarm.py) against each robot's Firmware.step, bit for bit.
+
+One world per way of stepping its robots: every robot's own Firmware.step (the reference),
+one Swarm of all of them, and the swarm split into batches of 1 and of 3 (the batch sizes of
+a lone agent process and of a batched one). Every tick's Commands must be the same bytes,
+and after the run each robot's exported graph and walk the same. The runs are dense (robots
+meet, exchange, collide with walls and each other, windows fill and prune) and a robot
+dies mid-run, so its frames stop.
+"""
+
+from __future__ import annotations
+
+import json
+
+import msgspec
+import pytest
+
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.swarm import Swarm
+from dsa.runners.inprocess import run_inprocess
+from dsa.settings import make_settings, replace_firmware
+from dsa.world.core import World
+
+ENC = msgspec.msgpack.Encoder()
+
+
+def _batches(ids: list[int], size: int) -> list[list[int]]:
+    return [ids[k:k + size] for k in range(0, len(ids), size)]
+
+
+def _run(settings, batch: int | None, kill: tuple[int, int] | None = (40, 3)) -> tuple[list[bytes], dict]:
+    """Every tick's Commands (encoded) and the robots' Firmware, stepped per robot (batch None)
+    or in Swarms of `batch` robots."""
+    w = World(settings.world, settings.seed, settings.n_ticks)
+    ids = list(w.robot_ids)
+    if batch is None:
+        fws = {i: Firmware(i, settings.seed, settings.firmware) for i in ids}
+        swarms: list[Swarm] = []
+    else:
+        swarms = [Swarm(b, settings.seed, settings.firmware) for b in _batches(ids, batch)]
+        fws = {i: fw for s in swarms for i, fw in s.firmware.items()}
+    ticks = []
+    for k in range(settings.n_ticks):
+        if kill is not None and k == kill[0]:
+            w.mark_dead(kill[1])
+        frames = w.frames()
+        if batch is None:
+            cmds = {f.robot_id: fws[f.robot_id].step(f) for f in frames}
+        else:
+            cmds = {}
+            for s in swarms:
+                cmds.update(s.step([f for f in frames if f.robot_id in s.row]))
+            cmds = dict(sorted(cmds.items()))
+        ticks.append(ENC.encode(cmds))
+        w.step(cmds)
+    for s in swarms:
+        s.sync()
+    return ticks, fws
+
+
+@pytest.mark.parametrize("collision", ["contact", "push"])
+def test_batched_step_matches_firmware_at_every_batch_size(collision: str) -> None:
+    s = replace_firmware(make_settings(robots=7, arena=2.0, duration=25.0, seed=5), rw_collision=collision)
+    ref_ticks, ref_fws = _run(s, None)
+    for batch in (1, 3, 7):
+        ticks, fws = _run(s, batch)
+        for k, (a, b) in enumerate(zip(ref_ticks, ticks)):
+            assert a == b, f"batch {batch}: tick {k} differs"
+        for i, fw in fws.items():
+            ref = ref_fws[i]
+            assert json.dumps(fw.export_graph()) == json.dumps(ref.export_graph())
+            assert (fw.t_met_half, fw.next_message, fw.seq) == (ref.t_met_half, ref.next_message, ref.seq)
+            w, rw = fw.behaviour.walk, ref.behaviour.walk
+            assert (w.heading, w.leg_end, w.reflections) == (rw.heading, rw.leg_end, rw.reflections)
+            assert (fw.odom_x, fw.odom_y, fw.path) == (ref.odom_x, ref.odom_y, ref.path)
+    assert sum(fw.behaviour.walk.reflections for fw in ref_fws.values()) > 0 or collision == "push"
+    assert all(fw.graph.n_factors > fw.graph.n_variables for fw in ref_fws.values())  # they observed each other
+
+
+def test_inprocess_runner_same_either_way(monkeypatch) -> None:
+    """`dsa sim`'s runner gives the same result with the batched step and without it."""
+    s = make_settings(robots=12, arena=3.0, duration=30.0, seed=2)
+    monkeypatch.setattr("dsa.runners.inprocess.BATCHED_FROM", 1)  # this small swarm batched too
+
+    def result(batched: bool) -> dict:
+        out = run_inprocess(s, batched=batched).summary()
+        for k in ("wall_s", "rtf", "cpu_s", "rtf_cpu"):
+            out.pop(k, None)
+        return out
+
+    assert result(True) == result(False)
+
+
+def test_supports_only_what_it_implements() -> None:
+    assert Swarm.supports(FirmwareParams(), {})
+    assert not Swarm.supports(FirmwareParams(behaviour="sf"), {})
+    assert not Swarm.supports(FirmwareParams(rw_collision="reflect"), {})
+    assert not Swarm.supports(FirmwareParams(n_carriers=3), {})
+    assert not Swarm.supports(FirmwareParams(defence="robust"), {})
+    assert not Swarm.supports(FirmwareParams(), {2: "spoof"})
+    with pytest.raises(ValueError, match="supports"):
+        Swarm([0, 1], 1, FirmwareParams(behaviour="sf"))
