@@ -76,9 +76,9 @@ class _StepTimeout(BaseException):
 
 
 BATCHED_FROM = 100
-"""Swarms of this many robots or more take the batched step (same results either way): its
-numpy calls cost about 100 us a tick whatever the size, which 10 robots' steps (70 us) do
-not repay; from about 100 robots on it is as fast or faster (docs/decisions.md#d101)."""
+"""Swarms of this many robots or more take the batched step (same results either way): at
+ten robots it costs as much as their own steps or a little more, from 100 on less
+(docs/decisions.md#d101)."""
 
 _WAKE = signal.SIGUSR1
 """The signal the watch sends the main thread to interrupt a late step (a stuck sleep too)."""
