@@ -22,6 +22,16 @@ if os.environ.get("CI"):
 pytest_plugins = ["tests.ros_helpers"]
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the firmware's kernels once, in the controlling process, before pytest-xdist's
+    workers start: on a fresh checkout numba's cache is empty, and every worker (and every
+    agent process a test starts) compiling the same kernels at once only shares the cores."""
+    if not hasattr(session.config, "workerinput"):  # the controller (or a run without xdist)
+        from dsa.agent import graph_arrays
+
+        graph_arrays.warm()
+
+
 @pytest.fixture
 def procs():
     """Child processes of one test, every one killed (its whole process group) at the end."""

@@ -23,8 +23,12 @@ def run_nodes(argv: list[str] | None, makers: dict[str, Callable]) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from dsa.agent import graph_arrays
     from dsa.protocol.errors import PluginError
 
+    # The firmware's kernels compiled (or loaded from numba's cache) before the node spins:
+    # in its first step they would take seconds, past the step budget (agent/jit.py).
+    graph_arrays.warm()
     args = list(sys.argv if argv is None else argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
