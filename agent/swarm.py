@@ -87,7 +87,7 @@ class Swarm:
         """Compile (or load) the tick kernels now, on no robots, not inside the first tick."""
         none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
         TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.newest_ts,
-                    self.next_message, self.leg_end, none.copy())
+                    self.next_message, self.leg_end, none.copy(), np.empty((3, 0), np.int64))
         TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start,
                     self.t_met_half, 1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
         TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
@@ -123,8 +123,9 @@ class Swarm:
         hyp = np.fromiter(map(math.hypot, vx.tolist(), vy.tolist()), float, n)
         ts = math.floor(t / p.t_node + _TS_EPS)
         flags = np.empty(n, np.int64)
-        TK.odometry(rows, vx, vy, hyp, F32(dt), t, ts, self.odom_x, self.odom_y, self.path, self.newest_ts,
-                    self.next_message, self.leg_end, flags)
+        events = np.empty((3, n), np.int64)
+        n_cross, n_due, n_leg = TK.odometry(rows, vx, vy, hyp, F32(dt), t, ts, self.odom_x, self.odom_y, self.path,
+                                            self.newest_ts, self.next_message, self.leg_end, flags, events)
 
         # 2. senses: the robots in view, and who is new
         robots: dict[int, list] = {}  # by index into frames, for the robots that see one
@@ -133,9 +134,8 @@ class Swarm:
                 robots[i] = self._sense(int(rows[i]), f, t)
 
         # 3. timestep boundary: new variable, odometry factor, outward factors
-        crossing = np.flatnonzero(flags & (TK.FIRST | TK.LATER))
-        if len(crossing):
-            self._boundary(rows, flags, crossing, ts, t, dt, fws, robots)
+        if n_cross:
+            self._boundary(rows, flags, events[0, :n_cross].tolist(), ts, t, dt, fws, robots)
 
         # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
         tx: dict[int, list[Packet]] = {}  # by index into frames, for the robots that send
@@ -145,7 +145,7 @@ class Swarm:
                 out_i = tx[i] = []
                 for pkt in f.rx:
                     fw._receive(pkt, out_i)
-        for i in np.flatnonzero(flags & TK.DUE).tolist():
+        for i in events[1, :n_due].tolist():
             r = int(rows[i])
             nm = float(self.next_message[r])
             while nm <= t:
@@ -163,7 +163,7 @@ class Swarm:
         converged = np.empty(n, np.bool_)
         TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
                     p_x, p_y, sigma, converged)
-        cmd_x, cmd_y = self._walk(rows, flags, t, tick, frames, fws)
+        cmd_x, cmd_y = self._walk(rows, flags, events[2, :n_leg].tolist(), t, tick, frames, fws)
 
         # Telemetry and Command in Firmware.step's order (positional: see there)
         conv = converged.tolist()
@@ -198,12 +198,12 @@ class Swarm:
                         self.t_met_half[r] = fw.t_met_half = t - float(self.t_start[r])
         return robots
 
-    def _boundary(self, rows: np.ndarray, flags: np.ndarray, crossing: np.ndarray, ts: int, t: float, dt: float,
+    def _boundary(self, rows: np.ndarray, flags: np.ndarray, crossing: list[int], ts: int, t: float, dt: float,
                   fws: list[Firmware], robots: dict[int, list]) -> None:
         """Step 3 of Firmware.step: x_ts and its odometry factor; outward factors on a boundary."""
         p = self.p
         joined_on_boundary = t - ts * p.t_node < dt - _TS_EPS
-        for i in crossing.tolist():
+        for i in crossing:
             r = int(rows[i])
             g = fws[i].graph
             if flags[i] & TK.FIRST:
@@ -219,8 +219,8 @@ class Swarm:
                 for s in robots.get(i, _EMPTY):
                     g.add_observation(s.id, s.rel)
 
-    def _walk(self, rows: np.ndarray, flags: np.ndarray, t: float, tick: int, frames: Sequence[TickFrame],
-              fws: list[Firmware]) -> tuple[list, list]:
+    def _walk(self, rows: np.ndarray, flags: np.ndarray, leg_over: list[int], t: float, tick: int,
+              frames: Sequence[TickFrame], fws: list[Firmware]) -> tuple[list, list]:
         """DSA-RW's command for every robot (agent/behaviours.RandomWalk.direction at v_fast)."""
         p = self.p
         if self._contact:
@@ -234,7 +234,7 @@ class Swarm:
                     if un < 0.0:
                         self._turn(r, math.atan2(uy - 2.0 * un * ny, ux - 2.0 * un * nx))
                         self.reflections[r] += 1
-        for i in np.flatnonzero(flags & TK.LEG_OVER).tolist():  # a new leg: direction, duration (rare)
+        for i in leg_over:  # a new leg: direction, duration (rare)
             r = int(rows[i])
             rng = fws[i].rng
             self._turn(r, float(rng.uniform(-math.pi, math.pi)))

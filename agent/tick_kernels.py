@@ -23,9 +23,12 @@ new leg of the walk."""
 
 
 @kernel
-def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, newest_ts, next_message, leg_end, flags):
+def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, newest_ts, next_message, leg_end, flags, events):
     """p_odom += v dt, path += |v| dt (float32; `hyp` is |v| in double, from Python's
-    math.hypot of the float32 components, as Firmware.step computes it); then the flags."""
+    math.hypot of the float32 components, as Firmware.step computes it); then the flags, and
+    in events[0], [1], [2] the indices of the robots that cross a boundary, are due, end a
+    leg, in order: their counts are returned."""
+    n_cross = n_due = n_leg = 0
     for i in range(rows.shape[0]):
         r = rows[i]
         odom_x[r] += vx[i] * dt32
@@ -41,6 +44,16 @@ def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, newest_ts, ne
         if t >= leg_end[r]:
             f |= LEG_OVER
         flags[i] = f
+        if f & (FIRST | LATER):
+            events[0, n_cross] = i
+            n_cross += 1
+        if f & DUE:
+            events[1, n_due] = i
+            n_due += 1
+        if f & LEG_OVER:
+            events[2, n_leg] = i
+            n_leg += 1
+    return n_cross, n_due, n_leg
 
 
 @kernel
