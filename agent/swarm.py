@@ -2,11 +2,11 @@
 
 The robots' graphs are the rows of one GraphBatch (agent/graph_arrays.py), and the
 per-tick state the firmware keeps per robot (odometry, timing, the random walk) is an array
-over the robots; one call steps them all. What is rare stays per robot, in each robot's own
-Firmware object and with its own generator: a GBP iteration and its request, a packet in, a
-new leg of the walk. So the draws, their order and every float32 operation are those of
-`Firmware.step`, and a robot's Commands are the same bits in a swarm of any size as alone
-(tests/test_swarm.py).
+over the robots, stepped by the compiled loops of agent/tick_kernels.py; one call steps
+them all. What is rare stays per robot, in each robot's own Firmware object and with its own
+generator: a GBP iteration and its request, a packet in, a new leg of the walk. So the
+draws, their order and every float32 operation are those of `Firmware.step`, and a robot's
+Commands are the same bits in a swarm of any size as alone (tests/test_swarm.py).
 
 Rules:
 1. `Swarm.supports(params, adversaries)` says when the batched step applies: honest robots
@@ -18,9 +18,10 @@ Rules:
    interface is unchanged), and writes the per-robot state back into the Firmware objects
    when asked (`sync`), so that a run's result (t_met_half, the walk, export_graph) reads
    them as ever.
-3. Arithmetic that decides bits is written as the firmware writes it: float32 arrays where
-   it uses float32 scalars (elementwise IEEE operations either way), Python's math where it
-   uses math (hypot, atan2, cos, sin differ from numpy's in the last bit).
+3. Arithmetic that decides bits is written as the firmware writes it: float32 operations in
+   the compiled loops where it uses numpy's float32 scalars (the same IEEE operations),
+   Python's math where it uses math (hypot, atan2, cos, sin: numpy's and the compiler's may
+   differ in the last bit).
 """
 
 from __future__ import annotations
