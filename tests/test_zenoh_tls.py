@@ -144,7 +144,7 @@ def test_refusals_across_hosts_are_in_the_world_report(procs, tmp_path):
     assert hs.get("not a TLS client (plain TCP?)", 0) >= 1, hs
     assert hs.get("certificate not issued by the swarm CA", 0) >= 1, hs
     assert set(hs) == {"no client certificate", "certificate expired", "not a TLS client (plain TCP?)",
-                       "certificate not issued by the swarm CA"}, hs
+                       "certificate not issued by the swarm CA"}, (hs, sec.get("handshake_errors"))  # what it was
     links = _robot_links(sec)
     assert sorted(links) == ["robot-0", "robot-1", "robot-2", "robot-3", "robot-3.2"]
     assert sorted(x["remote"].split(":")[0] for x in links["robot-2"]) == [f"tls/{h1.addr}", f"tls/{h2.addr}"]
