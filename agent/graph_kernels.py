@@ -18,12 +18,14 @@ for bit; tests/test_graph_arrays.py replays random operations on both):
 1. Every number of a belief or message is float32, every operation one IEEE float32
    operation in the reference's order: sums run over the factors in creation order, then
    the remote messages in insertion order, so the rounding is the same.
-2. A variable's factors are the batch's factors that name its slot, in creation order: the
-   reference's per-variable list is that same order (both append, both remove in place).
+2. A variable's factors are its robot's factors (its row's) that name its slot, in creation
+   order: the reference's per-variable list is that same order (both append, both remove in
+   place).
 3. A prior stores its Gaussian as message MA (its message to its variable is itself).
 4. The arrays have room (agent/graph_arrays.py grows them before a call that adds a factor
    or a remote message); a kernel never allocates state.
-5. One robot per call (`b`): the batch steps call them in a loop over the rows that act.
+5. One robot per call (`b`): a robot's view (graph_arrays.RowGraph) calls them for its row,
+   and agent/swarm.py for the rows that act this tick.
 """
 
 from __future__ import annotations
