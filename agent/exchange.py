@@ -34,11 +34,6 @@ def make_request(graph: ExchangeGraph, me: int, peer: int, seq: int) -> GbpReque
     return GbpRequest(me, peer, seq, graph.outward_timesteps(peer))
 
 
-def _answer_flat(graph: ExchangeGraph, req: GbpRequest) -> tuple[int, list]:
-    """(number of beliefs, flat items) answering `req`; marks the sent messages as delivered."""
-    return graph.answer_flat(req.src, req.timesteps)
-
-
 def answer_payload(graph: ExchangeGraph, me: int, req: GbpRequest) -> bytes:
     n_beliefs, flat = graph.answer_flat(req.src, req.timesteps)
     return wire.encode_response_flat(me, req.src, req.seq, n_beliefs, flat)

@@ -386,6 +386,20 @@ def _prune_oldest(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm3
 
 
 @kernel
+def _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, a, col, flag):
+    """A new factor k's first (undamped) message to its x_b end, from x_a = slot a's whole
+    belief, stored at col (one of the factor's two messages: half its flops)."""
+    z = np.float32(0.0)
+    ok, i0, i1, i2 = _incoming(var_bel, prm64, b, a, False, z, z, z)
+    if ok:
+        st[b, FLOPS] += _HALF_BETWEEN
+        t0, t1, t2 = _to_b(fac_f[b, k, LAMF], fac_f[b, k, ZX], fac_f[b, k, ZY], i0, i1, i2)
+        ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, False, z, z, z)
+        if ok:
+            _store(fac_i, fac_f, b, k, col, flag, m0, m1, m2)
+
+
+@kernel
 def add_variable(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, ts, ox, oy, sigma):
     """x_ts with its odometry factor from the newest variable; it gets the factor's first
     (undamped) message at once; the window is then pruned to n_window."""
@@ -393,14 +407,7 @@ def add_variable(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32
     v = _new_variable(var_ts, var_bel, st, rem_n, b, ts)
     k = _append_factor(st, fac_i, fac_f, b, ODOMETRY, prev, v, -1, var_ts[b, prev])
     _set_between(fac_f, b, k, ox, oy, sigma)
-    z = np.float32(0.0)
-    ok, i0, i1, i2 = _incoming(var_bel, prm64, b, prev, False, z, z, z)
-    if ok:
-        st[b, FLOPS] += _HALF_BETWEEN
-        t0, t1, t2 = _to_b(fac_f[b, k, LAMF], fac_f[b, k, ZX], fac_f[b, k, ZY], i0, i1, i2)
-        ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, False, z, z, z)
-        if ok:
-            _store(fac_i, fac_f, b, k, MB, HAS_B, m0, m1, m2)
+    _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, prev, MB, HAS_B)
     update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, v)
     while st[b, NVAR] > prm64[P_WINDOW]:
         _prune_oldest(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b)
@@ -420,14 +427,7 @@ def add_observation(var_ts, var_bel, st, fac_i, fac_f, prm64, prm32, b, peer, zx
     k = _append_factor(st, fac_i, fac_f, b, OBSERVATION, v, -1, peer, ts)
     _set_between(fac_f, b, k, zx, zy, prm32[P32_SIGMA_POSITION])
     if prm64[P_FIRST_AT_CREATION]:
-        z = np.float32(0.0)
-        ok, i0, i1, i2 = _incoming(var_bel, prm64, b, v, False, z, z, z)
-        if ok:
-            st[b, FLOPS] += _HALF_BETWEEN
-            t0, t1, t2 = _to_b(fac_f[b, k, LAMF], fac_f[b, k, ZX], fac_f[b, k, ZY], i0, i1, i2)
-            ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, False, z, z, z)
-            if ok:
-                _store(fac_i, fac_f, b, k, RCOMP, HAS_RCOMP, m0, m1, m2)
+        _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, v, RCOMP, HAS_RCOMP)
     return k
 
 

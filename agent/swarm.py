@@ -66,7 +66,6 @@ class Swarm:
         self.path = np.zeros(n, F32)
         self.t_start = np.full(n, math.nan)
         self.next_message = np.full(n, math.inf)
-        self.newest_ts = np.full(n, -1, np.int64)
         self.t_met_half = np.full(n, math.nan)
         # the random walk (agent/behaviours.RandomWalk's fields, by robot)
         walks = [fw.behaviour.walk for fw in self._fw]  # type: ignore[attr-defined]  # DsaRW (supports)
@@ -87,8 +86,8 @@ class Swarm:
     def _warm(self) -> None:
         """Compile (or load) the tick kernels now, on no robots, not inside the first tick."""
         none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
-        TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.newest_ts,
-                    self.next_message, self.leg_end, none.copy(), np.empty((3, 0), np.int64))
+        TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.batch.st,
+                    self.batch.var_ts, self.next_message, self.leg_end, none.copy(), np.empty((3, 0), np.int64))
         TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start,
                     self.t_met_half, 1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
         TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
@@ -125,8 +124,9 @@ class Swarm:
         ts = math.floor(t / p.t_node + _TS_EPS)
         flags = np.empty(n, np.int64)
         events = np.empty((3, n), np.int64)
+        bt = self.batch
         n_cross, n_due, n_leg = TK.odometry(rows, vx, vy, hyp, F32(dt), t, ts, self.odom_x, self.odom_y, self.path,
-                                            self.newest_ts, self.next_message, self.leg_end, flags, events)
+                                            bt.st, bt.var_ts, self.next_message, self.leg_end, flags, events)
 
         # 2. senses: the robots in view, and who is new
         robots: dict[int, list] = {}  # by index into frames, for the robots that see one
@@ -159,7 +159,6 @@ class Swarm:
             fw._request(robots.get(i, _EMPTY), t, tx.setdefault(i, []))
 
         # 7. the estimate, the proxy and the behaviour (DSA-RW)
-        bt = self.batch
         p_x, p_y, sigma = np.empty(n), np.empty(n), np.empty(n)
         converged = np.empty(n, np.bool_)
         TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
@@ -214,7 +213,6 @@ class Swarm:
                 sigma = max(self._sigma_v32 * self.path[r], self._sigma_floor32)
                 g.add_variable(ts, (float(self.odom_x[r]), float(self.odom_y[r])), float(sigma))
                 boundary = True
-            self.newest_ts[r] = ts
             self.odom_x[r] = self.odom_y[r] = self.path[r] = 0.0
             if boundary:
                 for s in robots.get(i, _EMPTY):

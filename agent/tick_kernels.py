@@ -23,21 +23,22 @@ new leg of the walk."""
 
 
 @kernel
-def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, newest_ts, next_message, leg_end, flags, events):
+def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, st, var_ts, next_message, leg_end, flags, events):
     """p_odom += v dt, path += |v| dt (float32; `hyp` is |v| in double, from Python's
     math.hypot of the float32 components, as Firmware.step computes it); then the flags, and
     in events[0], [1], [2] the indices of the robots that cross a boundary, are due, end a
     leg, in order: their counts are returned."""
     n_cross = n_due = n_leg = 0
+    slots = var_ts.shape[1]
     for i in range(rows.shape[0]):
         r = rows[i]
         odom_x[r] += vx[i] * dt32
         odom_y[r] += vy[i] * dt32
         path[r] += np.float32(hyp[i]) * dt32
         f = 0
-        if newest_ts[r] < 0:
+        if st[r, K.NVAR] == 0:
             f |= FIRST
-        elif ts > newest_ts[r]:
+        elif ts > var_ts[r, (st[r, K.HEAD] + st[r, K.NVAR] - 1) % slots]:  # the newest variable's
             f |= LATER
         if t >= next_message[r]:
             f |= DUE

@@ -21,7 +21,7 @@ from dsa.agent import exchange
 from dsa.agent.factor_graph import LocalGraph
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.graph_arrays import GraphBatch, RowGraph
-from dsa.protocol.wire import INVALID_FLAG, GbpRequest
+from dsa.protocol.wire import INVALID_FLAG
 
 VARIANTS = {
     "paper": {},
@@ -79,7 +79,7 @@ def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
             peer = int(rng.choice(peers))
             assert ref.outward_timesteps(peer) == arr.outward_timesteps(peer)
             asked = tuple(sorted({ts - int(d) for d in rng.integers(0, 14, size=int(rng.integers(0, 5)))}))
-            want = exchange._answer_flat(ref, GbpRequest(peer, 0, 1, asked))
+            want = ref.answer_flat(peer, asked)
             assert arr.answer_flat(peer, asked) == want
         else:
             peer = int(rng.choice(peers))
