@@ -10,7 +10,7 @@ perf_counter (the timer costs ~0.1 us a call, three calls a tick).
     python bench/inprocess_split.py --robots 1000 --arena 50 --duration 5 --batched
 
 --batched steps the robots with one Swarm.step a tick (agent/swarm.py, what the runner uses
-for DSA-RW swarms of 100 or more), the default each robot's Firmware.step.
+for DSA-RW swarms of 20 or more), the default each robot's Firmware.step.
 """
 
 from __future__ import annotations

@@ -75,10 +75,10 @@ class _StepTimeout(BaseException):
     so that no plugin's ``except Exception`` swallows it."""
 
 
-BATCHED_FROM = 100
-"""Swarms of this many robots or more take the batched step (same results either way): at
-ten robots it costs as much as their own steps or a little more, from 100 on less
-(docs/decisions.md#d101)."""
+BATCHED_FROM = 20
+"""Swarms of this many robots or more take the batched step (same results either way): below
+it the batched step's fixed cost per tick makes it as dear as the robots' own steps or dearer,
+from 20 on it is cheaper (docs/decisions.md#d102)."""
 
 _WAKE = signal.SIGUSR1
 """The signal the watch sends the main thread to interrupt a late step (a stuck sleep too)."""

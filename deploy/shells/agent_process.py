@@ -3,7 +3,9 @@
 Rules:
 1. The firmware is the same object the in-process runner drives: ``Firmware.step`` gets the
    decoded TickFrame and its Command is encoded and published as is. The shell adds nothing
-   to the robot's behaviour: no clock reads, no retries, no reordering.
+   to the robot's behaviour: no clock reads, no retries, no reordering. With ``--batch`` the
+   robots of the process step in one ``Swarm.step`` where it applies, the same bits
+   (deploy/shells/batch_host.py).
 2. Every sample is validated (protocol/framecodec.py); a malformed one, a frame for another
    robot or an old tick is counted as garbage and dropped, never raised. The count rides on
    every Command so the world can report it.
@@ -53,6 +55,7 @@ from dsa.protocol.frames import Command
 from dsa.protocol.wire import ProtocolError
 from dsa.shells import session as zs
 from dsa.shells import step_watch
+from dsa.shells.batch_host import BatchHost
 
 DISPATCH = ("inline", "loop")
 
@@ -79,7 +82,8 @@ class AgentOptions:
     verbose: bool = False
     batch: bool = False
     """Batch the frames and commands of all robots of this process into one message each way
-    per tick (see BatchHost); needs a contiguous id range."""
+    per tick, and step them in one call where it applies (deploy/shells/batch_host.py); needs
+    a contiguous id range."""
     dispatch: str = "inline"
     """Where a tick frame is stepped: ``inline`` on Zenoh's receive thread (one wake-up fewer
     per tick: measured ~25% less CPU per agent), or ``loop``: handed to the asyncio loop with
@@ -154,6 +158,11 @@ class AgentNode:
         self.stats = NodeStats()
         self.session: zs.Session | None = None
         self.firmware: Firmware | None = None
+        self.seed = 0
+        self.params: FirmwareParams | None = None
+        self.adversary: str | None = None
+        """The run's seed, this robot's settings and adversary kind (from the run config, at open)."""
+        self._watch: step_watch.StepWatch | None = None
         self.last_tick = -1
         self.end_reason = ""
         self.error: BaseException | None = None
@@ -201,7 +210,8 @@ class AgentNode:
             raise ValueError(f"robot {self.id} is not in swarm {self.swarm!r} (ids {min(ids)}..{max(ids)})")
         adversary = {int(i): str(kind) for i, kind in cfg.get("adversaries", ())}.get(self.id)
         self._watch = step_watch.agent_watch(self, cfg)  # the run's plugins installed here, and the step budget
-        self.firmware = make_firmware(self.id, int(cfg["seed"]), params, adversary)
+        self.seed, self.params, self.adversary = int(cfg["seed"]), params, adversary
+        self.firmware = make_firmware(self.id, self.seed, params, adversary)
         s = self.session
         cb = zs.direct_callback(self._on_sample)
         self._keep.append(s.declare_subscriber(self._tick_key, cb))
@@ -364,82 +374,6 @@ class AgentNode:
             st.garbage += 1
 
 
-class BatchHost:
-    """The robots of one process, batched: the world sends all their frames in one message
-    (``htick/<first>``) and gets all their commands back in one (``hcmd/<first>``). Each
-    robot keeps its own session, firmware and liveliness token; the host rides on the first
-    robot's session. Needs a contiguous id range."""
-
-    def __init__(self, nodes: Sequence[AgentNode]) -> None:
-        ids = [n.id for n in nodes]
-        if ids != list(range(ids[0], ids[0] + len(ids))):
-            raise ValueError(f"--batch needs a contiguous id range (a-b), not {ids}")
-        self.nodes = {n.id: n for n in nodes}
-        self.first, self.last = ids[0], ids[-1]
-        self.garbage = 0
-        self._lock = threading.Lock()
-        self._last_tick = -1
-        self._last_out: bytes | None = None
-        self._pub: zs.Publisher | None = None
-        self._keep: list = []
-
-    def declare(self, session: zs.Session, swarm: str) -> None:
-        first = self.nodes[self.first]
-        self._seal = first.seal
-        self._sender = first.sender
-        self._tick_key = keys.host_tick(swarm, self.first)
-        self._cmd_key = keys.host_cmd(swarm, self.first)
-        self._pub = session.declare_publisher(keys.host_cmd(swarm, self.first), express=True,
-                                              congestion_control=zs.CongestionControl.BLOCK)
-        self._keep.append(self._pub)
-        self._keep.append(session.declare_subscriber(keys.host_tick(swarm, self.first),
-                                                     zs.direct_callback(self._on_batch)))
-        self._keep.append(session.liveliness().declare_token(keys.host_alive(swarm, self.first, self.last)))
-
-    def _on_batch(self, sample: zs.Sample) -> None:
-        with self._lock:
-            data = zs.payload_bytes(sample)
-            tick = None
-            try:
-                if self._seal is not None:
-                    tick, _, data = self._seal.open(self._tick_key, data)
-                frames = framecodec.decode_tick_batch(data)
-                if tick is not None and any(f.tick != tick for f in frames):
-                    raise ProtocolError("sealed tick differs from the frames' tick")
-            except ProtocolError:
-                self.garbage += 1
-                return
-            if tick is None and frames:
-                tick = frames[0].tick
-            assert self._pub is not None  # batches arrive only once declare() subscribed
-            if tick is not None and tick == self._last_tick and self._last_out is not None:
-                self._pub.put(self._last_out)  # the world resent the batch: ours was lost
-                return
-            cmds = []
-            for f in frames:
-                node = self.nodes.get(f.robot_id)
-                cmd = node.step(f) if node is not None else None
-                if cmd is None:
-                    self.garbage += node is None
-                    continue
-                cmds.append(cmd)
-            if not cmds:
-                return
-            garbage = self.garbage + sum(n.stats.garbage for n in self.nodes.values())
-            try:
-                out = framecodec.encode_command_batch(cmds, garbage)
-            except ProtocolError as exc:
-                self.nodes[cmds[0].robot_id]._fail(frames[0], exc)
-                return
-            if self._seal is not None:
-                out = self._seal.seal(self._cmd_key, cmds[0].tick, out, self._sender)
-            self._last_tick, self._last_out = cmds[0].tick, out
-            self._pub.put(out)
-
-    def close(self) -> None:
-        self._keep.clear()
-
-
 def explain_connect_errors() -> None:
     """Say why a TLS connection fails (Zenoh tells only at DEBUG): one stderr line per reason."""
     seen: set[tuple[str, str]] = set()
@@ -511,7 +445,8 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
                 for node in nodes:
                     node.declare_token()
                 if opts.verbose:
-                    _log(f"robots {host.first}-{host.last} joined swarm {opts.swarm!r} (batched)")
+                    how = "one Swarm.step" if host.swarm is not None else "each Firmware.step"
+                    _log(f"robots {host.first}-{host.last} joined swarm {opts.swarm!r} (batched: {how})")
             with gcpolicy.run_loop():  # start-up objects frozen, rarer young collections (protocol/gcpolicy.py)
                 await done.wait()
     except (Refused, SettingsError) as exc:  # another agent runs it; this run's plugins are not installed here
@@ -544,6 +479,11 @@ async def run_agents(ids: Sequence[int], opts: AgentOptions) -> int:
         for node in nodes:
             s = node.stats
             _log(f"robot {node.id}: {s.frames} frames, {s.garbage} garbage dropped, end: {node.end_reason or why}")
+    if host is not None and host.batches:  # one line per batching process (`dsa run --agent-logs DIR` keeps it)
+        k = 1e3 / host.batches
+        _log(f"robots {host.first}-{host.last}: {host.batches} batches, receive-thread CPU per batch "
+             f"{host.cpu_batch_s * k:.2f} ms, of it stepping {host.cpu_step_s * k:.2f} ms "
+             f"({'one Swarm.step' if host.swarm is not None else 'each Firmware.step'})")
     return code
 
 

@@ -1,0 +1,197 @@
+"""The robots of one agent process in one message each way per tick (`dsa agent --batch`).
+
+The world sends all their frames in one message (``htick/<first>``) and gets all their
+commands back in one (``hcmd/<first>``). Each robot keeps its own session, Firmware and
+liveliness token (deploy/shells/agent_process.py); the host rides on the first robot's
+session. Needs a contiguous id range.
+
+Rules:
+1. Where the batched step applies (agent/swarm.py `Swarm.supports`: DSA-RW, honest robots,
+   no carriers, no defence), the host steps its robots in one `Swarm.step`, the call the
+   in-process runner makes for a whole swarm; the robots' Firmware objects are the Swarm's.
+   Elsewhere it steps each robot's Firmware in turn (the reference). Both give the same bits
+   (tests/test_zenoh_run.py: a batched `dsa run` equals `dsa sim`).
+2. Validation is each robot's, as without the host: a frame for a robot it does not hold, an
+   old tick, or one for a robot that has failed is counted as garbage and dropped. A batch
+   that does not verify or decode is garbage as a whole.
+3. A batch the world sends again (same tick: our commands were lost) is answered with the
+   commands already sent, never stepped twice.
+4. The batched step runs built-in code only (rule 1), so it has no plugin to watch; a
+   firmware error in it stops every robot of the host, with the tick it happened at.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.swarm import Swarm
+from dsa.protocol import framecodec, keys
+from dsa.protocol.frames import Command, TickFrame
+from dsa.protocol.wire import ProtocolError
+from dsa.shells import session as zs
+
+
+class HostedRobot(Protocol):
+    """What the host needs of a robot: deploy/shells/agent_process.AgentNode, opened."""
+
+    id: int
+    seed: int
+    params: FirmwareParams | None
+    adversary: str | None
+    firmware: Firmware | None
+    seal: Any
+    sender: bytes
+    stats: Any
+    last_tick: int
+    error: BaseException | None
+    _watch: Any
+
+    def step(self, frame: TickFrame) -> Command | None: ...
+
+    def _fail(self, frame: TickFrame, exc: BaseException) -> None: ...
+
+
+class BatchHost:
+    """Rules 1-4 for the opened robots ``nodes`` (contiguous ids)."""
+
+    def __init__(self, nodes: Sequence[HostedRobot]) -> None:
+        ids = [n.id for n in nodes]
+        if ids != list(range(ids[0], ids[0] + len(ids))):
+            raise ValueError(f"--batch needs a contiguous id range (a-b), not {ids}")
+        self.nodes = {n.id: n for n in nodes}
+        self.first, self.last = ids[0], ids[-1]
+        self.garbage = 0
+        self.swarm: Swarm | None = None
+        self.batches = 0
+        self.cpu_step_s = 0.0
+        self.cpu_batch_s = 0.0
+        """Batches stepped, and the receive thread's CPU seconds in their steps and in the whole
+        of their handling (unseal, decode, step, encode, seal, publish): `dsa agent -v` prints
+        them, to say where an agent's time goes."""
+        self._lock = threading.Lock()
+        self._last_tick = -1
+        self._last_out: bytes | None = None
+        self._pub: zs.Publisher | None = None
+        self._keep: list = []
+
+    def declare(self, session: zs.Session, swarm: str) -> None:
+        """Once every robot has opened (its run config read, its Firmware built) and before
+        any joins: the batched step if it applies (rule 1), then the host's keys."""
+        self.swarm = self._make_swarm()
+        first = self.nodes[self.first]
+        self._seal = first.seal
+        self._sender = first.sender
+        self._tick_key = keys.host_tick(swarm, self.first)
+        self._cmd_key = keys.host_cmd(swarm, self.first)
+        self._pub = session.declare_publisher(self._cmd_key, express=True,
+                                              congestion_control=zs.CongestionControl.BLOCK)
+        self._keep.append(self._pub)
+        self._keep.append(session.declare_subscriber(self._tick_key, zs.direct_callback(self._on_batch)))
+        self._keep.append(session.liveliness().declare_token(keys.host_alive(swarm, self.first, self.last)))
+
+    def _make_swarm(self) -> Swarm | None:
+        """A Swarm over the host's robots if they share one seed and settings and it supports
+        them; its Firmware objects replace the robots' own (built the same way, none stepped)."""
+        nodes = list(self.nodes.values())
+        p, seed = nodes[0].params, nodes[0].seed
+        if p is None or any(n.params != p or n.seed != seed or n.adversary is not None for n in nodes):
+            return None
+        if not Swarm.supports(p, {}):
+            return None
+        sw = Swarm(list(self.nodes), seed, p)
+        for n in nodes:
+            n.firmware = sw.firmware[n.id]
+            if n._watch is not None:  # rule 4: built-in code only, nothing to watch (and one idle
+                n._watch.stop()       # thread per robot, waking to look, costs the stepping thread the GIL)
+                n._watch = None
+        return sw
+
+    def _on_batch(self, sample: zs.Sample) -> None:
+        c0 = time.thread_time()
+        with self._lock:
+            self._handle_batch(sample)
+            self.cpu_batch_s += time.thread_time() - c0
+
+    def _handle_batch(self, sample: zs.Sample) -> None:
+        """One batch (rules 2-3), under the host's lock."""
+        data = zs.payload_bytes(sample)
+        tick = None
+        try:
+            if self._seal is not None:
+                tick, _, data = self._seal.open(self._tick_key, data)
+            frames = framecodec.decode_tick_batch(data)
+            if tick is not None and any(f.tick != tick for f in frames):
+                raise ProtocolError("sealed tick differs from the frames' tick")
+        except ProtocolError:
+            self.garbage += 1
+            return
+        if tick is None and frames:
+            tick = frames[0].tick
+        assert self._pub is not None  # batches arrive only once declare() subscribed
+        if tick is not None and tick == self._last_tick and self._last_out is not None:
+            self._pub.put(self._last_out)  # rule 3: the world resent the batch, ours was lost
+            return
+        c0 = time.thread_time()
+        cmds = self._step(frames) if self.swarm is None else self._step_swarm(self.swarm, frames)
+        self.cpu_step_s += time.thread_time() - c0
+        if not cmds:
+            return
+        garbage = self.garbage + sum(n.stats.garbage for n in self.nodes.values())
+        try:
+            out = framecodec.encode_command_batch(cmds, garbage)
+        except ProtocolError as exc:
+            self.nodes[cmds[0].robot_id]._fail(frames[0], exc)
+            return
+        if self._seal is not None:
+            out = self._seal.seal(self._cmd_key, cmds[0].tick, out, self._sender)
+        self._last_tick, self._last_out = cmds[0].tick, out
+        self.batches += 1
+        self._pub.put(out)
+
+    def _step(self, frames: Sequence[TickFrame]) -> list[Command]:
+        """Each robot's Firmware.step in turn (the reference path)."""
+        cmds = []
+        for f in frames:
+            node = self.nodes.get(f.robot_id)
+            cmd = node.step(f) if node is not None else None
+            if cmd is None:
+                self.garbage += node is None
+                continue
+            cmds.append(cmd)
+        return cmds
+
+    def _step_swarm(self, sw: Swarm, frames: Sequence[TickFrame]) -> list[Command]:
+        """Rule 2's checks per robot, then one Swarm.step over the frames that pass them."""
+        ok: list[TickFrame] = []
+        for f in frames:
+            node = self.nodes.get(f.robot_id)
+            if node is None:
+                self.garbage += 1
+            elif f.tick <= node.last_tick or node.error is not None or (ok and f.tick != ok[0].tick):
+                node.stats.garbage += 1
+            else:
+                node.last_tick = f.tick
+                ok.append(f)
+        if not ok:
+            return []
+        try:
+            by_id = sw.step(ok)
+        except Exception as exc:  # noqa: BLE001 -- rule 4: a firmware bug stops the host's robots
+            for node in self.nodes.values():
+                node._fail(ok[0], exc)
+            return []
+        for f in ok:
+            self.nodes[f.robot_id].stats.frames += 1
+        return [by_id[f.robot_id] for f in ok]
+
+    def close(self) -> None:
+        """Release the host's keys; the robots' Firmware objects get the Swarm's state back
+        (agent/swarm.py rule 2)."""
+        self._keep.clear()
+        if self.swarm is not None:
+            self.swarm.sync()

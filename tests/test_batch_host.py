@@ -1,0 +1,84 @@
+"""The batching agent host (deploy/shells/batch_host.py) without Zenoh: when it takes the
+batched step, that its robots' Commands are Firmware.step's bits, and that it drops what
+each robot would drop. The same host over Zenoh: tests/test_zenoh_run.py (batched lockstep
+`dsa run` equals `dsa sim`)."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+
+import msgspec
+import pytest
+
+from dsa.agent.firmware import Firmware
+from dsa.settings import make_settings, replace_firmware
+from dsa.shells.agent_process import AgentNode, AgentOptions
+from dsa.shells.batch_host import BatchHost
+from dsa.world.core import World
+
+ENC = msgspec.msgpack.Encoder()
+
+
+def _host(settings, ids, adversary: dict[int, str] | None = None, params=None) -> BatchHost:
+    """A host over AgentNodes set up as open() leaves them (run config read, Firmware built)."""
+    nodes = []
+    for i in ids:
+        n = AgentNode(i, AgentOptions(), asyncio.Event())
+        n.seed, n.params, n.adversary = settings.seed, params or settings.firmware, (adversary or {}).get(i)
+        n.firmware = Firmware(i, n.seed, n.params)
+        nodes.append(n)
+    host = BatchHost(nodes)
+    host.swarm = host._make_swarm()
+    return host
+
+
+def test_the_host_steps_in_one_swarm_only_where_the_batched_step_applies():
+    s = make_settings(robots=4, duration=1.0, seed=2)
+    host = _host(s, range(4))
+    assert host.swarm is not None
+    assert all(host.nodes[i].firmware is host.swarm.firmware[i] for i in range(4))
+    assert _host(s, range(4), adversary={2: "spoof"}).swarm is None
+    assert _host(s, range(4), params=dataclasses.replace(s.firmware, defence="robust")).swarm is None
+    assert _host(s, range(4), params=dataclasses.replace(s.firmware, rw_collision="reflect")).swarm is None
+
+
+@pytest.mark.parametrize("collision", ["contact", "push"])
+def test_the_hosts_swarm_gives_firmware_steps_bits(collision):
+    s = replace_firmware(make_settings(robots=6, arena=2.0, duration=15.0, seed=7), rw_collision=collision)
+    ref_world, world = World(s.world, s.seed, s.n_ticks), World(s.world, s.seed, s.n_ticks)
+    ref = {i: Firmware(i, s.seed, s.firmware) for i in ref_world.robot_ids}
+    hosts = [_host(s, [0, 1, 2]), _host(s, [3, 4, 5])]
+    exchanged = 0
+    for _ in range(s.n_ticks):
+        ref_cmds = {f.robot_id: ref[f.robot_id].step(f) for f in ref_world.frames()}
+        frames = world.frames()
+        cmds = {}
+        for h in hosts:
+            for c in h._step_swarm(h.swarm, [f for f in frames if f.robot_id in h.nodes]):
+                cmds[c.robot_id] = c
+        assert ENC.encode(dict(sorted(cmds.items()))) == ENC.encode(ref_cmds)
+        exchanged += sum(len(c.tx) for c in cmds.values())
+        ref_world.step(ref_cmds)
+        world.step(cmds)
+    assert exchanged > 0
+    assert all(h.nodes[i].stats.frames == s.n_ticks and h.nodes[i].stats.garbage == 0 for h in hosts for i in h.nodes)
+
+
+def test_the_host_drops_what_each_robot_would_drop_and_a_failure_stops_all():
+    s = make_settings(robots=4, duration=1.0, seed=3)
+    host = _host(s, [0, 1])
+    world = World(s.world, s.seed, s.n_ticks)
+    frames = world.frames()  # robots 0-3: 2 and 3 are not this host's
+    assert [c.robot_id for c in host._step_swarm(host.swarm, frames)] == [0, 1]
+    assert host.garbage == 2
+    assert host._step_swarm(host.swarm, frames[:2]) == []  # the same tick again: old for each robot
+    assert [host.nodes[i].stats.garbage for i in (0, 1)] == [1, 1]
+    world.step({})
+    nxt = world.frames()
+    host.nodes[1].error = RuntimeError("failed before")
+    assert [c.robot_id for c in host._step_swarm(host.swarm, nxt[:2])] == [0]
+    host.nodes[1].error = None
+    broken = msgspec.structs.replace(nxt[0], tick=nxt[0].tick + 1, v_sense=("fast", 1.0))  # a firmware bug's stand-in
+    assert host._step_swarm(host.swarm, [broken]) == []
+    assert all(isinstance(host.nodes[i].error, ValueError) for i in (0, 1))
