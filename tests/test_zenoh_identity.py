@@ -20,16 +20,19 @@ def _lines(text: str) -> list[str]:
 
 
 def test_a_second_agent_for_a_live_id_is_refused_and_the_result_unchanged(procs, tmp_path):
+    # The world waits for robot 2 (--require-all) while the duplicate of robot 1 comes and is
+    # refused, so the refusal never races the end of a run that takes a second of wall clock.
     ep = endpoint()
     args = ["--robots", "3", "--arena", "3", "--duration", "20", "--seed", "9"]
-    world = procs.world(tmp_path, ep, *args, "--require-all", "--cmd-timeout", "120")
-    for i in range(3):
-        procs.agent(tmp_path, ep, str(i))
-    wait_for(lambda: "world: starting" in world.stderr(), 240, "the world to start")
+    world = procs.world(tmp_path, ep, *args, "--require-all", "--join-timeout", "400", "--cmd-timeout", "120")
+    first = [procs.agent(tmp_path, ep, str(i)) for i in range(2)]
+    wait_for(lambda: "robot 1 joined" in first[1].stderr(), 240, "robot 1 to join")
     dup = procs.start(["-m", "dsa", "agent", "--id", "1", "--connect", ep], tmp_path, "dup")
-    assert dup.wait(timeout=120) == 2, dup.stderr()
+    assert dup.wait(timeout=240) == 2, dup.stderr()
     lines = _lines(dup.stderr())
     assert len(lines) == 1 and "already run by another agent" in lines[0], dup.stderr()
+    assert "world: starting" not in world.stderr()  # the refusal came while the world waited
+    procs.agent(tmp_path, ep, "2")
     assert world.wait(timeout=400) == 0, world.stderr()
     r = world.json()
     assert r["dead"] == [] and r["zenoh"]["duplicate_commands"] == 0
