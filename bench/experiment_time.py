@@ -27,6 +27,10 @@ the CPU one robot-tick takes, and the robot-ticks of nearly every run are known 
 
     python bench/experiment_time.py --cache /tmp/cache              # this tree
     python bench/experiment_time.py --cache /tmp/cache --ref /tmp/b33pkg --json
+    python bench/experiment_time.py --cache /tmp/cache --preset quick --only conv-vs-tmessage
+
+The last form checks the method: a quick sweep can also be timed whole (`dsa experiment
+conv-vs-tmessage --preset quick --cache EMPTY_DIR`) and set against its projection.
 
 Restore the cache first: `mkdir -p C && tar xJf docs/results/runs-cache-v4.tar.xz -C C`.
 """
@@ -66,8 +70,8 @@ def _grid_point(spec: dict) -> str:
     return json.dumps({k: v for k, v in spec.items() if k != "seed"}, sort_keys=True)
 
 
-def plan(cache: Path) -> dict[str, list[dict]]:
-    """Rules 1-2: every run of the full presets with its robots and estimated ticks."""
+def plan(cache: Path, preset: str = "full", only: list[str] | None = None) -> dict[str, list[dict]]:
+    """Rules 1-2: every run of the experiments' preset with its robots and estimated ticks."""
     from dsa.experiments.canary import canary_digest
     from dsa.experiments.registry import EXPERIMENTS
     from dsa.experiments.sweep import load_cached
@@ -75,9 +79,11 @@ def plan(cache: Path) -> dict[str, list[dict]]:
     digest = canary_digest()
     out: dict[str, list[dict]] = {}
     for name, exp in EXPERIMENTS.items():
+        if only and name not in only:
+            continue
         runs = []
         known: dict[str, list[float]] = defaultdict(list)
-        for spec in exp.specs(exp.grid("full")):
+        for spec in exp.specs(exp.grid(preset)):
             rec = load_cached(cache, spec, digest=digest)
             res = (rec or {}).get("result")
             run: dict[str, Any] = {"spec": spec, "robots": int(spec.get("robots", 10)), "ticks": None, "source": "none"}
@@ -165,6 +171,8 @@ def project(runs: dict[str, list[dict]], costs: dict[str, list[float]], workers:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cache", type=Path, required=True, help="the sweep cache (restored runs-cache archive)")
+    ap.add_argument("--preset", default="full", help="the experiments' preset (default: the paper's, full)")
+    ap.add_argument("--only", default="", help="these experiments only, comma-separated (default: all)")
     ap.add_argument("--ref", metavar="PYTHONPATH", help="also sample with the tree on this PYTHONPATH (before)")
     ap.add_argument("--per", type=int, default=4, help="sampled runs per experiment")
     ap.add_argument("--per-beta", type=int, default=12, help="sampled runs of beta (two thirds of the robot-ticks)")
@@ -178,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiment_time: no cache directory {a.cache}: restore docs/results/runs-cache-v4.tar.xz into it",
               file=sys.stderr)
         return 2
-    runs = plan(a.cache)
+    runs = plan(a.cache, a.preset, [x for x in a.only.split(",") if x])
     picks = sample(runs, {"*": a.per, "beta": a.per_beta, "shapes": 1}, random.Random(a.seed))
     trees = {"now": None, **({"ref": a.ref} if a.ref else {})}
     costs: dict[str, dict[str, list[float]]] = {t: defaultdict(list) for t in trees}
@@ -196,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{i + 1}/{len(picks)} {time.monotonic() - t0:.0f} s] {name} N={run['robots']}: "
               + ", ".join(f"{t} {row[t]:.2f} us/robot-tick" for t in trees if row.get(t) is not None),
               file=sys.stderr, flush=True)
-    out = {"date": time.strftime("%Y-%m-%d"), "cap_s": a.cap, "samples": samples,
+    out = {"date": time.strftime("%Y-%m-%d"), "preset": a.preset, "cap_s": a.cap, "samples": samples,
            "projection": {t: project(runs, costs[t], a.workers) for t in trees},
            "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     if a.json:

@@ -71,8 +71,8 @@ class BatchHost:
         self.cpu_step_s = 0.0
         self.cpu_batch_s = 0.0
         """Batches stepped, and the receive thread's CPU seconds in their steps and in the whole
-        of their handling (unseal, decode, step, encode, seal, publish): `dsa agent -v` prints
-        them, to say where an agent's time goes."""
+        of their handling (unseal, decode, step, encode, seal, publish): the agent prints them
+        at exit (one stderr line), to say where its time goes."""
         self._lock = threading.Lock()
         self._last_tick = -1
         self._last_out: bytes | None = None
