@@ -58,7 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="step frames on Zenoh's receive thread (inline) or on the asyncio loop")
     parser.add_argument("--batch", action="store_true",
                         help="one frame message and one command message per tick for all robots of this "
-                        "process (ids must be a range a-b); each robot keeps its own session and token")
+                        "process (ids must be a range a-b); each robot keeps its own session and token; DSA-RW "
+                        "robots are then stepped in one batched call, with the same results")
     parser.add_argument("--secret-file", metavar="FILE", default=None,
                         help=f"the swarm secret of the world (else ${sealing.SECRET_ENV}); `dsa run` hands its "
                         "agents theirs on stdin")

@@ -37,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="robots per agent process (each keeps its own firmware and Zenoh session)")
     g.add_argument("--batch", action="store_true",
                    help="with K > 1: one frame message and one command message per agent process per tick "
-                   "(fewer Zenoh wake-ups; each robot keeps its own session and liveliness token)")
+                   "(fewer Zenoh wake-ups; each robot keeps its own session and liveliness token); DSA-RW "
+                   "robots are then stepped in one batched call, with the same results")
     g.add_argument("--agent-dispatch", choices=("inline", "loop"), default="inline",
                    help="agents step frames on Zenoh's receive thread (inline) or on their asyncio loop")
     g.add_argument("--agent-logs", metavar="DIR", help="keep the agents' stderr here (default: discarded)")
