@@ -218,8 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {name:20s} {e['runs']:5d} runs {e['robot_ticks_g']:6.3f} G robot-ticks x "
                   f"{e['us_per_robot_tick']:5.2f} us = {e['cpu_h']:6.2f} +- {e['cpu_h_se']:.2f} CPU-h "
                   f"({e['samples']} samples; ticks: {src})")
-    if math.isfinite(out["load_average"]):
-        print(f"load average {out['load_average']:.2f} on {out['cpus']} cores, {out['date']}")
+    print(f"load average {out['load_average']:.2f} on {out['cpus']} cores, {out['date']}")
     return 0
 
 

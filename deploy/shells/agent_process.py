@@ -225,6 +225,14 @@ class AgentNode:
         if token:
             self.declare_token()
 
+    def unwatch(self) -> None:
+        """Stop this robot's step watch: its steps run built-in code only from now on (a
+        batching host's one Swarm.step), and an idle watch thread per robot costs the stepping
+        thread the GIL."""
+        if self._watch is not None:
+            self._watch.stop()
+            self._watch = None
+
     def check_free(self) -> None:
         """Refused if another agent's token for this robot is live (a second agent, same id)."""
         assert self.session is not None, "open() first"

@@ -49,7 +49,8 @@ class HostedRobot(Protocol):
     stats: Any
     last_tick: int
     error: BaseException | None
-    _watch: Any
+
+    def unwatch(self) -> None: ...
 
     def step(self, frame: TickFrame) -> Command | None: ...
 
@@ -106,9 +107,7 @@ class BatchHost:
         sw = Swarm(list(self.nodes), seed, p)
         for n in nodes:
             n.firmware = sw.firmware[n.id]
-            if n._watch is not None:  # rule 4: built-in code only, nothing to watch (and one idle
-                n._watch.stop()       # thread per robot, waking to look, costs the stepping thread the GIL)
-                n._watch = None
+            n.unwatch()  # rule 4: built-in code only, nothing to watch
         return sw
 
     def _on_batch(self, sample: zs.Sample) -> None:
