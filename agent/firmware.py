@@ -21,7 +21,7 @@ t_message (own phase): fire one random local factor, then request from one robot
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -171,7 +171,7 @@ class Firmware:
             n_factors = g.n_factors
             if n_factors:
                 g.fire_at(self._draws.below(n_factors))
-            self._request(robots, t, tx)
+            self._request([s.id for s in robots], t, tx)
 
         # 7. behaviour (self._p_robot(), written out: every tick)
         b = g.newest_belief  # made at the first tick
@@ -234,11 +234,11 @@ class Firmware:
         self.seq = (self.seq + 1) & 0xFFFF
         return self.seq
 
-    def _request(self, robots, t: float, tx: list[Packet]) -> None:
-        """Pick one robot in range at random (not one asked within comms_dwell) and ask it."""
+    def _request(self, in_view: Iterable[int], t: float, tx: list[Packet]) -> None:
+        """Pick one robot in range (ids in_view) at random, not one asked within comms_dwell, and ask it."""
         dwell = self.p.comms_dwell
-        candidates = sorted({s.id for s in robots
-                             if dwell <= 0 or t - self.last_request.get(s.id, -math.inf) >= dwell})
+        candidates = sorted({j for j in in_view
+                             if dwell <= 0 or t - self.last_request.get(j, -math.inf) >= dwell})
         if not candidates:
             return
         peer = candidates[self._draws.below(len(candidates))]

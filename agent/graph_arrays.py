@@ -105,7 +105,8 @@ class RowGraph:
 
     The counts and the newest belief are plain attributes, refreshed after each call that
     changes the row (`_sync`): the firmware reads them every tick, and changes them only
-    about ten times a second.
+    about ten times a second. A kernel that changes rows from outside (agent/swarm.py's
+    batched fires) leaves them behind until `refresh()` or the row's next change.
     """
 
     def __init__(self, batch: GraphBatch, b: int = 0) -> None:
@@ -127,6 +128,11 @@ class RowGraph:
     def alone(cls, params: FirmwareParams) -> RowGraph:
         """A lone robot's graph: a batch of one."""
         return cls(GraphBatch(params, 1), 0)
+
+    def refresh(self) -> None:
+        """Read the counts and the newest belief again, after kernels changed the row
+        outside this object (agent/swarm.py fires a tick's due robots in one call)."""
+        self._sync()
 
     def _sync(self) -> None:
         bt, b = self.batch, self.b
@@ -218,6 +224,7 @@ class RowGraph:
 
     def export(self) -> dict:
         """The graph as plain JSON-able data, in agent/factor_graph.LocalGraph.export's form."""
+        self._sync()
         bt, b = self.batch, self.b
 
         def g(x: np.ndarray) -> dict:
@@ -273,6 +280,9 @@ def warm() -> bool:
     g.add_variable(1, (0.1, 0.0), 0.05)
     g.add_variable(2, (0.1, 0.0), 0.05)  # prunes: the window of 2 is full
     g.fire_at(0)
+    K.fire_each(g.batch.var_ts, g.batch.var_bel, g.batch.st, g.batch.fac_i, g.batch.fac_f, g.batch.rem_n,
+                g.batch.rem_msg, g.batch.prm64, g.batch.prm32, np.zeros(1, np.int64), np.zeros(1, np.int64))
+    g.refresh()
     g.answer_flat(1, g.outward_timesteps(1))
     g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)
     g.has_variable(2)

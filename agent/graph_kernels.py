@@ -254,6 +254,13 @@ def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, k):
 
 
 
+
+@kernel
+def fire_each(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, rows, ks):
+    """`fire` for robot rows[j]'s factor ks[j], for every j: a tick's due robots in one call."""
+    for j in range(len(rows)):
+        fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, rows[j], ks[j])
+
 @kernel
 def _move_factor(fac_i, fac_f, b, dst, src):
     """Factor src's fields into place dst (loops, not slices: less for the compiler)."""

@@ -14,10 +14,11 @@ Rules:
    behaviour DSA-RW with rw_collision 'contact' or 'push'. Elsewhere the shells step each
    robot's Firmware as before; that path also runs every behaviour plugin (`Senses ->
    velocity`, per robot).
-2. The step takes the frames and returns the Commands `Firmware.step` would (the world's
-   interface is unchanged), and writes the per-robot state back into the Firmware objects
-   when asked (`sync`), so that a run's result (t_met_half, the walk, export_graph) reads
-   them as ever.
+2. `step_batch` takes the world's FrameBatch and returns one CommandBatch (arrays both
+   ways: protocol/batches.py); `step` takes the frames and returns the Commands, through
+   the same code. Either holds what `Firmware.step` would return. The Swarm writes the
+   per-robot state back into the Firmware objects when asked (`sync`), so that a run's
+   result (t_met_half, the walk, export_graph) reads them as ever.
 3. Arithmetic that decides bits is written as the firmware writes it: float32 operations in
    the compiled loops where it uses numpy's float32 scalars (the same IEEE operations),
    Python's math where it uses math (hypot, atan2, cos, sin: numpy's and the compiler's may
@@ -31,7 +32,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from dsa.protocol.frames import Command, ObjectKind, Packet, Telemetry, TickFrame
+from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
+from dsa.protocol.frames import Command, Packet, TickFrame
 
 from . import graph_kernels as K
 from . import tick_kernels as TK
@@ -40,7 +42,6 @@ from .firmware_params import FirmwareParams
 from .gaussian import F32
 from .graph_arrays import GraphBatch
 
-_ROBOT = ObjectKind.ROBOT
 _EMPTY: tuple = ()
 BATCHED_COLLISIONS = ("contact", "push")
 """The random walk's collision readings the batched step implements ('reflect' judges the
@@ -58,6 +59,8 @@ class Swarm:
         n = len(self.ids)
         self.batch = GraphBatch(p, n)
         self.row = {rid: k for k, rid in enumerate(self.ids)}
+        self._every_row = np.arange(n, dtype=np.int64)
+        self._ids_array = np.array(self.ids, np.int64) if self.ids == sorted(self.ids) else None
         self.firmware: dict[int, Firmware] = {
             rid: Firmware(rid, seed, p, graph=self.batch.row(k)) for k, rid in enumerate(self.ids)}
         self._fw = [self.firmware[rid] for rid in self.ids]
@@ -76,6 +79,9 @@ class Swarm:
         self.settled_at = np.array([w.settled_at for w in walks], float)
         self.speed = np.array([w.speed for w in walks], float)
         self.reflections = np.zeros(n, np.int64)
+        self.n_met = np.array([len(fw.met) for fw in self._fw], np.int64)
+        self.protocol_errors = np.array([fw.protocol_errors for fw in self._fw], np.int64)
+        """Each robot's len(met) and protocol_errors, kept as they change (for the telemetry)."""
         self._started = 0
         """How many robots have had their first tick."""
         self._contact = p.rw_collision == "contact"
@@ -102,24 +108,27 @@ class Swarm:
 
     def step(self, frames: Sequence[TickFrame]) -> dict[int, Command]:
         """One tick of every robot with a frame (the living ones): their Commands, by id."""
-        n = len(frames)
-        if not n:
+        if not frames:
             return {}
+        return self.step_batch(FrameBatch.from_frames(frames)).commands()
+
+    def step_batch(self, fb: FrameBatch) -> CommandBatch:
+        """`step` on a FrameBatch (protocol/batches.py): the same Commands, as one CommandBatch."""
+        n = len(fb)
         p = self.p
-        f0 = frames[0]
-        t, dt, tick = f0.t, f0.dt, f0.tick
-        rows = np.fromiter([self.row[f.robot_id] for f in frames], np.int64, n)
-        fws = [self._fw[r] for r in rows.tolist()]
+        t, dt, tick = fb.t, fb.dt, fb.tick
+        rows = self._rows_of(fb.ids)
+        rl = rows.tolist()
+        fws = [self._fw[r] for r in rl]
         if self._started < len(self._fw):  # first tick of a robot: its clock and phase, as Firmware.step
-            for r in rows.tolist():
+            for r in rl:
                 if math.isnan(self.t_start[r]):
                     self.t_start[r] = t
                     self.next_message[r] = t + float(self._fw[r].rng.uniform(0.0, p.t_message))
                     self._started += 1
 
         # 1. odometry (and which robots cross a boundary, are due, end a leg: agent/tick_kernels.py)
-        v = np.array([f.v_sense for f in frames], float)
-        vx, vy = v[:, 0].astype(F32), v[:, 1].astype(F32)
+        vx, vy = fb.v_sense[:, 0].astype(F32), fb.v_sense[:, 1].astype(F32)
         hyp = np.fromiter(map(math.hypot, vx.tolist(), vy.tolist()), float, n)
         ts = math.floor(t / p.t_node + _TS_EPS)
         flags = np.empty(n, np.int64)
@@ -128,78 +137,111 @@ class Swarm:
         n_cross, n_due, n_leg = TK.odometry(rows, vx, vy, hyp, F32(dt), t, ts, self.odom_x, self.odom_y, self.path,
                                             bt.st, bt.var_ts, self.next_message, self.leg_end, flags, events)
 
-        # 2. senses: the robots in view, and who is new
-        robots: dict[int, list] = {}  # by index into frames, for the robots that see one
-        for i, f in enumerate(frames):
-            if f.sightings:
-                robots[i] = self._sense(int(rows[i]), f, t)
+        # 2. senses: the robots in view (ids by row, for the rows that see one), and who is new
+        in_view = self._sense(fb, rl, fws, t)
 
         # 3. timestep boundary: new variable, odometry factor, outward factors
         if n_cross:
-            self._boundary(rows, flags, events[0, :n_cross].tolist(), ts, t, dt, fws, robots)
+            self._boundary(fb, rows, flags, events[0, :n_cross].tolist(), ts, t, dt, fws, in_view)
 
         # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
-        tx: dict[int, list[Packet]] = {}  # by index into frames, for the robots that send
-        for i, f in enumerate(frames):
-            if f.rx:
-                fw = fws[i]
-                out_i = tx[i] = []
-                for pkt in f.rx:
-                    fw._receive(pkt, out_i)
-        for i in events[1, :n_due].tolist():
-            r = int(rows[i])
+        tx: dict[int, list[Packet]] = {}  # by row, for the robots that send
+        for i, pkts in fb.rx.items():
+            fw = fws[i]
+            out_i = tx[i] = []
+            for pkt in pkts:
+                fw._receive(pkt, out_i)
+            self.protocol_errors[rl[i]] = fw.protocol_errors
+        if n_due:
+            self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, tx)
+
+        # 7. the estimate, the proxy and the behaviour (DSA-RW)
+        p_xy = np.empty((2, n))  # rows x and y, contiguous for the kernel; p_xy.T is (n, 2)
+        sigma = np.empty(n)
+        converged = np.empty(n, np.bool_)
+        TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
+                    p_xy[0], p_xy[1], sigma, converged)
+        cmd_vel = self._walk(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws)
+
+        # Telemetry and Command as Firmware.step makes them (protocol/batches.py holds the columns)
+        states = ["converged" if c else "walk" for c in converged.tolist()]
+        for fw, s in zip(fws, states):
+            fw.behaviour.state = s
+        st = bt.st[rows]
+        tel = TelemetryBatch(self._all_rows(n), p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
+                             st[:, K.FLOPS], st[:, K.DAMP], st[:, K.NVAR], st[:, K.NFAC], states,
+                             self.protocol_errors[rows])
+        return CommandBatch(tick, fb.ids, cmd_vel, {i: tuple(pk) for i, pk in tx.items() if pk}, tel)
+
+    # --- the parts ------------------------------------------------------------------------
+
+    def _exchange(self, due: list[int], rl: list[int], fws: list[Firmware], in_view: dict[int, list[int]],
+                  t: float, tx: dict[int, list[Packet]]) -> None:
+        """Step 6 of Firmware.step for the due robots: each fires one factor of its own pick
+        (its own draws; all in one kernel call: a robot's fire touches its own row only),
+        then asks one robot in view."""
+        p, bt = self.p, self.batch
+        n_factors = bt.st[:, K.NFAC]
+        fire_rows, fire_k = [], []
+        for i in due:
+            r = rl[i]
             nm = float(self.next_message[r])
             while nm <= t:
                 nm += p.t_message
             self.next_message[r] = nm
+            nf = int(n_factors[r])
+            if nf:
+                fire_rows.append(r)
+                fire_k.append(fws[i]._draws.below(nf))
+        if fire_rows:
+            K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64,
+                        bt.prm32, np.array(fire_rows, np.int64), np.array(fire_k, np.int64))
+            # the rows' RowGraph attributes (counts, newest belief) catch up at their next
+            # change or at sync(): nothing in the batched step reads them
+        for i in due:
+            fws[i]._request(in_view.get(i, _EMPTY), t, tx.setdefault(i, []))
+
+    def _rows_of(self, ids: np.ndarray) -> np.ndarray:
+        """The swarm's rows of the robots ids (KeyError for a robot it does not hold)."""
+        if len(ids) == len(self.ids) and self._ids_array is not None and np.array_equal(ids, self._ids_array):
+            return self._every_row
+        row = self.row
+        return np.fromiter((row[i] for i in ids.tolist()), np.int64, len(ids))
+
+    def _all_rows(self, n: int) -> np.ndarray:
+        if len(self._every_row) != n:
+            return np.arange(n, dtype=np.int64)
+        return self._every_row
+
+    def _sense(self, fb: FrameBatch, rl: list[int], fws: list[Firmware], t: float) -> dict[int, list[int]]:
+        """Step 2 of Firmware.step: every row's robots in view, by row (for the rows that see
+        one); the met sets and t_met_half."""
+        start = fb.robot_start
+        seen = (start[1:] != start[:-1]).nonzero()[0].tolist()
+        if not seen:
+            return {}
+        sl = start.tolist()
+        ids = fb.robot_id.tolist()
+        half = self.p.n_robots / 2
+        out: dict[int, list[int]] = {}
+        for i in seen:
             fw = fws[i]
-            g = fw.graph
-            if g.n_factors:
-                g.fire_at(fw._draws.below(g.n_factors))
-            fw._request(robots.get(i, _EMPTY), t, tx.setdefault(i, []))
-
-        # 7. the estimate, the proxy and the behaviour (DSA-RW)
-        p_x, p_y, sigma = np.empty(n), np.empty(n), np.empty(n)
-        converged = np.empty(n, np.bool_)
-        TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
-                    p_x, p_y, sigma, converged)
-        cmd_x, cmd_y = self._walk(rows, flags, events[2, :n_leg].tolist(), t, tick, frames, fws)
-
-        # Telemetry and Command in Firmware.step's order (positional: see there)
-        conv = converged.tolist()
-        states = ["converged" if c else "walk" for c in conv]
-        for fw, s in zip(fws, states):
-            fw.behaviour.state = s
-        st = bt.st[rows]
-        counts = zip(st[:, K.FLOPS].tolist(), st[:, K.DAMP].tolist(), st[:, K.NVAR].tolist(), st[:, K.NFAC].tolist())
-        out: dict[int, Command] = {}
-        get_tx = tx.get
-        for i, (f, fw, px, py, sg, c, (fl, dmp, nv, nf), s, x, y) in enumerate(zip(
-                frames, fws, p_x.tolist(), p_y.tolist(), sigma.tolist(), conv, counts, states, cmd_x, cmd_y)):
-            tel = Telemetry((px, py), sg, c, len(fw.met), fw.t_met_half, fl, dmp, nv, nf, s, fw.protocol_errors,
-                            (), ())
-            pkts = get_tx(i)
-            out[f.robot_id] = Command(f.robot_id, tick, (x, y), tuple(pkts) if pkts else _EMPTY, tel)
+            me, met = fw.id, fw.met
+            v = ids[sl[i]:sl[i + 1]]
+            if me in v:
+                v = [j for j in v if j != me]
+            out[i] = v
+            k = len(met)
+            met.update(v)
+            if len(met) > k:
+                r = rl[i]
+                self.n_met[r] = len(met)
+                if len(met) > half and math.isnan(self.t_met_half[r]):
+                    self.t_met_half[r] = fw.t_met_half = t - float(self.t_start[r])
         return out
 
-    # --- the parts ------------------------------------------------------------------------
-
-    def _sense(self, r: int, f: TickFrame, t: float) -> list:
-        """Step 2 of Firmware.step for robot row r: its robots in view (returned); the met set."""
-        fw = self._fw[r]
-        me, met = fw.id, fw.met
-        robots = []
-        for s in f.sightings:
-            if s.kind == _ROBOT and s.id != me:
-                robots.append(s)
-                if s.id not in met:
-                    met.add(s.id)
-                    if math.isnan(self.t_met_half[r]) and len(met) > self.p.n_robots / 2:
-                        self.t_met_half[r] = fw.t_met_half = t - float(self.t_start[r])
-        return robots
-
-    def _boundary(self, rows: np.ndarray, flags: np.ndarray, crossing: list[int], ts: int, t: float, dt: float,
-                  fws: list[Firmware], robots: dict[int, list]) -> None:
+    def _boundary(self, fb: FrameBatch, rows: np.ndarray, flags: np.ndarray, crossing: list[int], ts: int,
+                  t: float, dt: float, fws: list[Firmware], in_view: dict[int, list[int]]) -> None:
         """Step 3 of Firmware.step: x_ts and its odometry factor; outward factors on a boundary."""
         p = self.p
         joined_on_boundary = t - ts * p.t_node < dt - _TS_EPS
@@ -214,18 +256,20 @@ class Swarm:
                 g.add_variable(ts, (float(self.odom_x[r]), float(self.odom_y[r])), float(sigma))
                 boundary = True
             self.odom_x[r] = self.odom_y[r] = self.path[r] = 0.0
-            if boundary:
-                for s in robots.get(i, _EMPTY):
-                    g.add_observation(s.id, s.rel)
+            if boundary and i in in_view:
+                a, b = int(fb.robot_start[i]), int(fb.robot_start[i + 1])
+                me = fws[i].id
+                for j, (x, y) in zip(fb.robot_id[a:b].tolist(), fb.robot_rel[a:b].tolist()):
+                    if j != me:
+                        g.add_observation(j, (x, y))
 
-    def _walk(self, rows: np.ndarray, flags: np.ndarray, leg_over: list[int], t: float, tick: int,
-              frames: Sequence[TickFrame], fws: list[Firmware]) -> tuple[list, list]:
-        """DSA-RW's command for every robot (agent/behaviours.RandomWalk.direction at v_fast)."""
+    def _walk(self, fb: FrameBatch, rows: np.ndarray, flags: np.ndarray, leg_over: list[int], t: float, tick: int,
+              fws: list[Firmware]) -> np.ndarray:
+        """DSA-RW's command (n, 2) for every robot (agent/behaviours.RandomWalk.direction at v_fast)."""
         p = self.p
         if self._contact:
-            for i, f in enumerate(frames):  # a contact began this tick: reflect the heading (rare)
-                c = f.contact
-                if c is not None and not flags[i] & TK.LEG_OVER:  # t < leg_end
+            for i, c in sorted(fb.contact.items()):  # a contact began this tick: reflect the heading (rare)
+                if not flags[i] & TK.LEG_OVER:  # t < leg_end
                     r = int(rows[i])
                     ux, uy = float(self.ux[r]), float(self.uy[r])
                     nx, ny = c
@@ -241,19 +285,19 @@ class Swarm:
             self.leg_end[r] = t + dur
             self.settled_at[r] = t + p.rw_settle
         n = len(rows)
-        cx, cy = np.empty(n), np.empty(n)
+        out = np.empty((2, n))  # rows x and y, contiguous for the kernel; out.T is (n, 2)
         near = TK.walk(rows, flags, t, p.v_fast, p.rw_settle, p.v_max * (1.0 - 1e-9), self.ux, self.uy, self.speed,
-                       self.settled_at, cx, cy)
-        xs, ys = cx.tolist(), cy.tolist()
+                       self.settled_at, out[0], out[1])
         if near:  # at or above v_max: Firmware.step's exact check and scaling
+            xs, ys = out[0].tolist(), out[1].tolist()
             for i in range(n):
                 vx, vy = xs[i], ys[i]
                 norm = math.hypot(vx, vy)
                 if not norm <= p.v_max * _SPEED_SLACK:
                     raise fws[i]._behaviour_error(f"returned an over-speed velocity ({vx!r}, {vy!r})", tick)
                 if norm > p.v_max:
-                    xs[i], ys[i] = vx * p.v_max / norm, vy * p.v_max / norm
-        return xs, ys
+                    out[0, i], out[1, i] = vx * p.v_max / norm, vy * p.v_max / norm
+        return out.T
 
     def _turn(self, r: int, heading: float) -> None:
         self.heading[r] = heading
@@ -265,6 +309,7 @@ class Swarm:
         """Write the per-robot state back into the Firmware objects (their odometry, clock and
         walk), so that code reading a robot's Firmware after the run sees what it would."""
         for k, fw in enumerate(self._fw):
+            fw.graph.refresh()  # type: ignore[union-attr]  # a RowGraph: no defence (supports)
             fw.odom_x, fw.odom_y, fw.path = self.odom_x[k], self.odom_y[k], self.path[k]
             fw.t_start = None if math.isnan(self.t_start[k]) else float(self.t_start[k])
             fw.next_message = float(self.next_message[k])

@@ -1,7 +1,8 @@
 """The batched step (agent/swarm.py) against each robot's Firmware.step, bit for bit.
 
 One world per way of stepping its robots: every robot's own Firmware.step (the reference),
-one Swarm of all of them, and the swarm split into batches of 1 and of 3 (the batch sizes of
+one Swarm of all of them (given its frames as Sighting objects and as one FrameBatch of
+arrays), and the swarm split into batches of 1 and of 3 (the batch sizes of
 a lone agent process and of a batched one). Every tick's Commands must be the same bytes,
 and after the run each robot's exported graph and walk the same. The runs are dense (robots
 meet, exchange, collide with walls and each other, windows fill and prune) and a robot
@@ -29,21 +30,28 @@ def _batches(ids: list[int], size: int) -> list[list[int]]:
     return [ids[k:k + size] for k in range(0, len(ids), size)]
 
 
-def _run(settings, batch: int | None, kill: tuple[int, int] | None = (40, 3)) -> tuple[list[bytes], dict]:
-    """Every tick's Commands (encoded) and the robots' Firmware, stepped per robot (batch None)
-    or in Swarms of `batch` robots."""
+def _run(settings, batch: int | str | None, kill: tuple[int, int] | None = (40, 3)) -> tuple[list[bytes], dict]:
+    """Every tick's Commands (encoded, then the world's results) and the robots' Firmware,
+    stepped per robot (batch None), in Swarms of `batch` robots, or (batch "arrays") in one
+    Swarm that takes the world's FrameBatch and gives it a CommandBatch (protocol/batches.py)."""
     w = World(settings.world, settings.seed, settings.n_ticks)
     ids = list(w.robot_ids)
     if batch is None:
         fws = {i: Firmware(i, settings.seed, settings.firmware) for i in ids}
         swarms: list[Swarm] = []
     else:
-        swarms = [Swarm(b, settings.seed, settings.firmware) for b in _batches(ids, batch)]
+        size = len(ids) if batch == "arrays" else int(batch)
+        swarms = [Swarm(b, settings.seed, settings.firmware) for b in _batches(ids, size)]
         fws = {i: fw for s in swarms for i, fw in s.firmware.items()}
     ticks = []
     for k in range(settings.n_ticks):
         if kill is not None and k == kill[0]:
             w.mark_dead(kill[1])
+        if batch == "arrays":
+            cb = swarms[0].step_batch(w.frames_batch())
+            ticks.append(ENC.encode(cb.commands()))
+            w.step(cb)
+            continue
         frames = w.frames()
         if batch is None:
             cmds = {f.robot_id: fws[f.robot_id].step(f) for f in frames}
@@ -56,6 +64,7 @@ def _run(settings, batch: int | None, kill: tuple[int, int] | None = (40, 3)) ->
         w.step(cmds)
     for s in swarms:
         s.sync()
+    ticks.append(json.dumps(w.results(), sort_keys=True).encode())
     return ticks, fws
 
 
@@ -63,7 +72,7 @@ def _run(settings, batch: int | None, kill: tuple[int, int] | None = (40, 3)) ->
 def test_batched_step_matches_firmware_at_every_batch_size(collision: str) -> None:
     s = replace_firmware(make_settings(robots=7, arena=2.0, duration=25.0, seed=5), rw_collision=collision)
     ref_ticks, ref_fws = _run(s, None)
-    for batch in (1, 3, 7):
+    for batch in (1, 3, 7, "arrays"):
         ticks, fws = _run(s, batch)
         for k, (a, b) in enumerate(zip(ref_ticks, ticks)):
             assert a == b, f"batch {batch}: tick {k} differs"

@@ -317,8 +317,8 @@ class Arena:
                 x, y = acc.get(rid, (0.0, 0.0))
                 acc[rid] = (x + sign * n.x, y + sign * n.y)
 
-    def set_command(self, rid: int, vx: float, vy: float) -> None:
-        """Commanded velocity of one robot, clamped to v_max; non-finite becomes 0."""
+    def _clamp(self, vx: float, vy: float) -> tuple[float, float, float]:
+        """(vx, vy, |v|^2) clamped to v_max; non-finite becomes 0."""
         s2 = vx * vx + vy * vy
         vm = self._v_max
         if not s2 <= vm * vm:  # also true for NaN
@@ -329,6 +329,11 @@ class Arena:
             else:
                 vx = vy = 0.0
                 s2 = 0.0
+        return vx, vy, s2
+
+    def set_command(self, rid: int, vx: float, vy: float) -> None:
+        """Commanded velocity of one robot, clamped to v_max; non-finite becomes 0."""
+        vx, vy, s2 = self._clamp(vx, vy)
         if self._last[rid] == (vx, vy):
             return
         self._last[rid] = (vx, vy)
@@ -336,6 +341,30 @@ class Arena:
         # Feed-forward: the friction limit along the commanded direction.
         k = self.friction_limit / math.sqrt(s2) if s2 > 0.0 else 0.0
         self._ff[rid] = (vx * k, vy * k)
+
+    def set_commands(self, rids: np.ndarray, v: np.ndarray) -> None:
+        """set_command for the robots rids (distinct) at once, v (len(rids), 2): the same
+        floats (the clamp, sqrt and the divisions are IEEE operations either way)."""
+        vx, vy = v[:, 0], v[:, 1]
+        s2 = vx * vx + vy * vy
+        vm = self._v_max
+        over = ~(s2 <= vm * vm)
+        if over.any():  # rare: the firmware clamps already
+            v, s2 = v.copy(), s2.copy()
+            for k in over.nonzero()[0].tolist():
+                x, y, s2[k] = self._clamp(float(v[k, 0]), float(v[k, 1]))
+                v[k] = (x, y)
+        changed = (self.cmd[rids] != v).any(axis=1)
+        if not changed.any():
+            return
+        rids, v, s2 = rids[changed], v[changed], s2[changed]
+        self.cmd[rids] = v
+        root = np.sqrt(s2)
+        k = np.divide(self.friction_limit, root, out=np.zeros_like(root), where=s2 > 0.0)
+        self._ff[rids] = v * k[:, None]
+        last = self._last
+        for rid, xy in zip(rids.tolist(), v.tolist()):
+            last[rid] = (xy[0], xy[1])
 
     def teleport(self, pos: np.ndarray, vel: np.ndarray | None = None) -> None:
         """Put the robots at pos (n, 2) with velocities vel (default 0): for tests and scripts."""

@@ -3,9 +3,11 @@
 One tick, lockstep:
 
     frames()        TickFrames of tick k: sensing at tick-k positions, packets sent at k-1
-    step(commands)  tick-k commands: cmd_vel applied; tx gated by tick-k range, counted and
-                    queued for tick k+1; metrics recorded with tick-k ground truth and the
-                    commands' telemetry; physics and carriers advance -> tick k+1
+                    (frames_batch(): the same as one FrameBatch of arrays, protocol/batches.py)
+    step(commands)  tick-k commands (Commands by id, or one CommandBatch): cmd_vel applied;
+                    tx gated by tick-k range, counted and queued for tick k+1; metrics
+                    recorded with tick-k ground truth and the commands' telemetry; physics
+                    and carriers advance -> tick k+1
 
 Rules:
 1. Deterministic: randomness only from three Generators spawned from SeedSequence(seed)
@@ -25,16 +27,14 @@ from typing import Any
 
 import numpy as np
 
+from dsa.protocol.batches import CommandBatch, FrameBatch
 from dsa.protocol.errors import SettingsError
-from dsa.protocol.frames import Command, ObjectKind, Sighting, TickFrame
+from dsa.protocol.frames import Command, TickFrame
 from dsa.world.arena import Arena, Carriers
 from dsa.world.metrics import Metrics
 from dsa.world.radio import make_radio
 from dsa.world.sensors import Sensors
 from dsa.world.world_params import WorldParams
-
-_ROBOT = ObjectKind.ROBOT
-_CARRIER = ObjectKind.CARRIER
 
 
 class World:
@@ -64,7 +64,10 @@ class World:
         self._tick = 0
         self._dt = params.dt
         self._hz = params.physics_hz
-        self._frames: dict[int, TickFrame] | None = None
+        self._frames: list[TickFrame] | None = None
+        self._batch: FrameBatch | None = None
+        self._n_alive = n
+        self._all_ids = np.arange(n, dtype=np.int64)
         self._sense()
 
     # --- clock and ids ----------------------------------------------------------------
@@ -92,50 +95,72 @@ class World:
     def _sense(self) -> None:
         a = self._arena
         self._s = self._sensors.sense(a.pos, a.vel_sensed, self._carriers.pos)
-        self._frames = None
+        self._frames = self._batch = None
 
     def frames(self) -> list[TickFrame]:
         """What every live robot senses at the current tick, by robot id (cached per tick)."""
         if self._frames is None:
-            self._frames = self._build_frames()
-        alive = self._alive_list
-        return [f for rid, f in self._frames.items() if alive[rid]]
+            self._frames = self.frames_batch().frames()
+        if self._n_alive == len(self._frames):
+            return list(self._frames)
+        alive = self._alive_list  # a robot that died since the frames were built gets none
+        return [f for f in self._frames if alive[f.robot_id]]
 
-    def _build_frames(self) -> dict[int, TickFrame]:
+    def frames_batch(self) -> FrameBatch:
+        """The same frames as one FrameBatch (protocol/batches.py), for batched robots: the
+        robots alive when this tick's frames were first asked for (cached)."""
+        if self._batch is None:
+            self._batch = self._build_batch()
+        return self._batch
+
+    def _build_batch(self) -> FrameBatch:
         s = self._s
-        tick, t, dt = self._tick, self._tick / self._hz, self._dt
-        vs = s.v_sense.tolist()
-        v_pairs = list(zip(vs[0::2], vs[1::2]))
-        rs = s.r_start.tolist()
-        robots = [Sighting(_ROBOT, j, (z.real, z.imag)) for j, z in zip(s.r_tgt.tolist(), s.r_rel.tolist())]
-        has_carriers = len(s.c_id) > 0
-        if has_carriers:
-            cs = s.c_start.tolist()
-            carriers = [Sighting(_CARRIER, j, (z.real, z.imag)) for j, z in zip(s.c_id.tolist(), s.c_rel.tolist())]
-        take = self._radio.take
-        contact = self._arena.contacts.get
-        alive = self._alive_list
-        out: dict[int, TickFrame] = {}
-        for rid in self._ids:
-            if not alive[rid]:
-                continue
-            a, b = rs[rid], rs[rid + 1]
-            sights = tuple(robots[a:b]) if a != b else ()
-            if has_carriers and cs[rid] != cs[rid + 1]:
-                sights += tuple(carriers[cs[rid]:cs[rid + 1]])
-            out[rid] = TickFrame(rid, tick, t, dt, v_pairs[rid], sights, take(rid), contact(rid))
-        return out
+        n = self._n
+        v = s.v_sense.reshape(n, 2)
+        r_rel = s.r_rel.view(np.float64).reshape(-1, 2)
+        c_rel = s.c_rel.view(np.float64).reshape(-1, 2)
+        contacts = self._arena.contacts
+        if self._n_alive == n:  # every robot: the sensors' arrays as they are (row = robot id)
+            ids = self._all_ids
+            rx = self._radio.take_all(self._ids)
+            return FrameBatch(self._tick, self._tick / self._hz, self._dt, ids, v, s.r_start, s.r_tgt, r_rel,
+                              s.c_start, s.c_id, c_rel, rx, dict(contacts))
+        live = self._alive.nonzero()[0]
+        rs, rt, rr = _rows_of(live, s.r_start, s.r_tgt, r_rel)
+        cs, ct, cr = _rows_of(live, s.c_start, s.c_id, c_rel)
+        row = {rid: i for i, rid in enumerate(live.tolist())}
+        rx = {row[rid]: pk for rid, pk in self._radio.take_all(list(row)).items()}
+        contact = {row[rid]: c for rid, c in contacts.items() if rid in row}
+        return FrameBatch(self._tick, self._tick / self._hz, self._dt, live.astype(np.int64), v[live],
+                          rs, rt, rr, cs, ct, cr, rx, contact)
 
-    def step(self, commands: Mapping[int, Command]) -> None:
-        """Apply the tick-k commands, count and queue their tx, record metrics, advance to k+1."""
+    def step(self, commands: Mapping[int, Command] | CommandBatch) -> None:
+        """Apply the tick-k commands, count and queue their tx, record metrics, advance to k+1.
+
+        ``commands``: the Commands by robot id, or the same as one CommandBatch
+        (protocol/batches.py), which the world takes in with array operations."""
+        tick = self._tick
+        if self._radio_model:
+            self._radio.begin(tick, self._arena.pos_c)
+        if isinstance(commands, CommandBatch):
+            self._take_batch(commands)
+        else:
+            self._take_commands(commands)
+        self._metrics.record(tick, self._arena.pos, self._arena.pos_c, self._alive, self._radio, self._carriers.pos)
+        self._radio.advance()
+        self._arena.step()
+        self._carriers.step(self._dt)
+        self._tick = tick + 1
+        self._sense()
+
+    def _take_commands(self, commands: Mapping[int, Command]) -> None:
+        """Rule 2, one Command at a time (by robot id: the radio queues in that order)."""
         tick = self._tick
         alive = self._alive_list
         link = self._s.link
         radio, metrics, arena = self._radio, self._metrics, self._arena
         commanded = metrics.commanded
         n = self._n
-        if self._radio_model:
-            radio.begin(tick, arena.pos_c)
         all_joined = metrics.all_joined()  # then commanded[rid], a numpy read per robot, is True
         for rid in sorted(commands):
             c = commands[rid]
@@ -153,12 +178,39 @@ class World:
                 radio.send(rid, c.tx, link, alive)
             if c.telemetry is not None:
                 metrics.telemetry_in(rid, c.telemetry)
-        metrics.record(tick, arena.pos, arena.pos_c, self._alive, radio, self._carriers.pos)
-        radio.advance()
-        arena.step()
-        self._carriers.step(self._dt)
-        self._tick = tick + 1
-        self._sense()
+
+    def _take_batch(self, cb: CommandBatch) -> None:
+        """Rule 2 for a CommandBatch: the same effects as its Commands one by one."""
+        tick, n = self._tick, self._n
+        if cb.tick != tick:
+            raise ValueError(f"command batch for tick {cb.tick} at tick {tick}")
+        ids = cb.ids
+        if not len(ids):
+            return
+        if ids.dtype.kind not in "iu" or ids.ndim != 1 or cb.cmd_vel.shape != (len(ids), 2):
+            raise ValueError("a command batch needs (n,) integer ids and (n, 2) velocities")
+        bad = ids[(ids < 0) | (ids >= n)]
+        if len(bad):
+            raise ValueError(f"command for unknown robot {int(bad[0])!r}")
+        if len(ids) > 1 and not (ids[1:] > ids[:-1]).all():
+            raise ValueError("a command batch's robot ids must be ascending, each once")
+        alive = self._alive_list
+        live = self._alive[ids]
+        every = bool(live.all())
+        rows = slice(None) if every else live.nonzero()[0]
+        metrics, radio = self._metrics, self._radio
+        if not metrics.all_joined():
+            metrics.joined_many(ids[rows])
+        self._arena.set_commands(ids[rows], cb.cmd_vel[rows])
+        if cb.tx:
+            link = self._s.link
+            idl = ids.tolist()
+            for i in sorted(cb.tx):
+                rid = idl[i]
+                if alive[rid] and cb.tx[i]:
+                    radio.send(rid, cb.tx[i], link, alive)
+        if cb.telemetry is not None:
+            metrics.telemetry_batch(ids, cb.telemetry, None if every else live)
 
     def mark_dead(self, robot_id: int) -> None:
         """Robot stops for good: commanded 0, stays an obstacle, no more frames or packets."""
@@ -168,6 +220,7 @@ class World:
             return
         self._alive[robot_id] = False
         self._alive_list[robot_id] = False
+        self._n_alive -= 1
         self._arena.set_command(robot_id, 0.0, 0.0)
         self._metrics.alive_changed(self._alive)
         self._radio.kill(robot_id)
@@ -184,7 +237,8 @@ class World:
         self._alive[robot_id] = True
         self._alive_list[robot_id] = True
         self._metrics.alive_changed(self._alive)  # the radio gates by `alive` at send time
-        self._frames = None
+        self._n_alive += 1
+        self._frames = self._batch = None
 
     def stream(self, timeseries: Any = None, robots: Any = None) -> None:
         """Stream the metrics_hz rows (timeseries, robots) to sinks with ``write(rows)``
@@ -268,3 +322,14 @@ class World:
 
     def __repr__(self) -> str:
         return f"World(n_robots={self._n}, seed={self.seed}, tick={self._tick})"
+
+
+def _rows_of(rows: np.ndarray, start: np.ndarray, ids: np.ndarray, rel: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR lists (start, ids, rel) of the robots `rows` only, in their order."""
+    a, b = start[rows], start[rows + 1]
+    lengths = b - a
+    out_start = np.zeros(len(rows) + 1, np.int64)
+    np.cumsum(lengths, out=out_start[1:])
+    take = np.repeat(a - out_start[:-1], lengths) + np.arange(out_start[-1])
+    return out_start, ids[take].astype(np.int64), rel[take]

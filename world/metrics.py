@@ -87,6 +87,7 @@ from typing import Any
 
 import numpy as np
 
+from dsa.protocol.batches import TelemetryBatch
 from dsa.protocol.frames import Telemetry
 from dsa.world.convergence import (
     MIN_ROBOTS_FOR_R_ERROR,
@@ -96,6 +97,7 @@ from dsa.world.convergence import (
     t_conv_of,
     t_settle_of,
 )
+from dsa.world.last_telemetry import LastTelemetry
 from dsa.world.metrics_rows import ROBOT_COLUMNS, TIMESERIES_COLUMNS, RowSink, write_csv
 from dsa.world.radio import TYPE_NAMES, Radio
 from dsa.world.shape_metrics import (
@@ -151,21 +153,18 @@ class Metrics:
         self.threshold = p.conv_threshold_m
         self.p_robot = np.full((n, 2), np.nan)
         self._p_c = self.p_robot.view(np.complex128)[:, 0]  # same memory, as x + iy
-        self._p_x: list[float] = [math.nan] * n
-        self._p_y: list[float] = [math.nan] * n
-        """Every robot's last p_robot as the telemetry gave it: copied into p_robot by two
-        numpy calls per tick (record, from flat lists of floats: numpy's fastest
+        self.last = LastTelemetry(n)
+        """Every robot's last telemetry (world/last_telemetry.py). Its p_robot is copied into
+        p_robot by two numpy calls per tick (record, from flat lists of floats: numpy's fastest
         conversion), not one indexed store per robot."""
         self._p_new = False
-        self.known = np.zeros(n, dtype=bool)
+        self.known = self.last.known
         self.commanded = np.zeros(n, dtype=bool)
         """Robots that have sent a command: they take part (alive from then on, until they die)."""
         self._n_commanded = 0
         self._every_id = np.arange(n)
-        self._n_known = 0
         self._all_alive = True
         self._all_use = False
-        self.telemetry: list[Telemetry | None] = [None] * n
         self.r_error = array("d")
         self._r_min = math.inf
         self.robot_ticks = 0
@@ -208,25 +207,34 @@ class Metrics:
         """Has every robot sent a command (so `commanded` is all True)?"""
         return self._n_commanded == self.n
 
+    def joined_many(self, rids: np.ndarray) -> None:
+        """Robots rids (distinct) commanded this tick: those new take part from this tick on."""
+        new = ~self.commanded[rids]
+        if new.any():
+            self.commanded[rids] = True
+            self._n_commanded += int(np.count_nonzero(new))
+
     def telemetry_in(self, rid: int, tel: Telemetry) -> None:
-        if self.telemetry[rid] is None:
-            self.known[rid] = True
-            self._n_known += 1
-            self._all_use = self._all_alive and self._n_known == self.n
-        self.telemetry[rid] = tel
-        self._p_x[rid], self._p_y[rid] = tel.p_robot
+        if self.last.put(rid, tel):
+            self._all_use = self._all_alive and self.last.n_known == self.n
+        self._p_new = True
+
+    def telemetry_batch(self, ids: np.ndarray, tb: TelemetryBatch, live: np.ndarray | None = None) -> None:
+        """The telemetry of a CommandBatch of robots `ids` (only its `live` rows, when given)."""
+        self.last.put_batch(ids, tb, live)
+        self._all_use = self._all_alive and self.last.n_known == self.n
         self._p_new = True
 
     def _sync_p_robot(self) -> None:
         """p_robot (n, 2) from the telemetry of this tick (the same float64 numbers)."""
         if self._p_new:
-            self.p_robot[:, 0] = self._p_x
-            self.p_robot[:, 1] = self._p_y
+            self.p_robot[:, 0] = self.last.p_x
+            self.p_robot[:, 1] = self.last.p_y
             self._p_new = False
 
     def alive_changed(self, alive: np.ndarray) -> None:
         self._all_alive = bool(alive.all())
-        self._all_use = self._all_alive and self._n_known == self.n
+        self._all_use = self._all_alive and self.last.n_known == self.n
 
     def record(self, tick: int, gt: np.ndarray, gz: np.ndarray, alive: np.ndarray, radio: Radio,
                carriers: np.ndarray) -> None:
@@ -273,12 +281,7 @@ class Metrics:
             self._sample(tick, r, gt, alive, radio, carriers)
 
     def _ops(self) -> tuple[int, int]:
-        flops = damp = 0
-        for tel in self.telemetry:
-            if tel is not None:
-                flops += tel.flops
-                damp += tel.damping_ops
-        return flops, damp
+        return sum(self.last.flops), sum(self.last.damping_ops)
 
     def s_error_now(self, gt: np.ndarray, alive: np.ndarray, carriers: np.ndarray) -> tuple[float, float]:
         """(s_error [m], coverage) from the live robots' last telemetry; (nan, 0) without entries."""
@@ -286,17 +289,15 @@ class Metrics:
         if m == 0:
             return math.nan, 0.0
         rows: list[tuple[float, float, float, float, int]] = []
-        n_live = 0
+        n_live = int(np.count_nonzero(alive))
         gtl = gt.tolist()
-        for rid, tel in enumerate(self.telemetry):
+        last = self.last
+        for rid, table in last.sorted_carriers():
             if not alive[rid]:
                 continue
-            n_live += 1
-            if tel is None or not tel.carriers:
-                continue
-            px, py = tel.p_robot
+            px, py = last.p_x[rid], last.p_y[rid]
             rows.extend((est.mean[0] - px, est.mean[1] - py, gtl[rid][0], gtl[rid][1], est.id)
-                        for est in tel.carriers if 0 <= est.id < m)
+                        for est in table if 0 <= est.id < m)
         if not rows or n_live == 0:
             return math.nan, 0.0
         a = np.array(rows)
@@ -310,16 +311,10 @@ class Metrics:
         t = tick / self.hz
         per = self._per_robot_second(tick + 1)  # counters include this tick's traffic and computation
         by_type = [b * per for b in radio.delivered_by_type()]
-        flops = damp = 0
-        conv_flags = [0.0] * self.n
-        for rid, tel in enumerate(self.telemetry):
-            if tel is not None:
-                flops += tel.flops
-                damp += tel.damping_ops
-                if tel.converged:
-                    conv_flags[rid] = 1.0
-                if tel.suspicion:
-                    self._named(rid, t, tel.suspicion)
+        flops, damp = self._ops()
+        conv_flags = [1.0 if c else 0.0 for c in self.last.converged]
+        for rid, suspicion in self.last.sorted_suspicion():
+            self._named(rid, t, suspicion)
         conv_alive: list[float] | np.ndarray  # the flags as they are, or the live robots' (indexed)
         if self._all_alive:  # the common case, without the indexing
             ids, n_alive = self._every_id, self.n
@@ -383,8 +378,9 @@ class Metrics:
                     first[peer] = t
 
     def _origins(self, gt: np.ndarray) -> list[list[float] | None]:
-        return [None if tel is None else [float(gt[i, 0] - tel.p_robot[0]), float(gt[i, 1] - tel.p_robot[1])]
-                for i, tel in enumerate(self.telemetry)]
+        last = self.last
+        return [[float(gt[i, 0] - last.p_x[i]), float(gt[i, 1] - last.p_y[i])] if known else None
+                for i, known in enumerate(last.known.tolist())]
 
     def _adversary_summary(self, gt: np.ndarray, alive: np.ndarray) -> dict[str, Any]:
         origins = self._origins(gt)
@@ -395,9 +391,9 @@ class Metrics:
             "suspicion": {
                 "named_first_s": {str(r): {str(p): t for p, t in sorted(d.items())}
                                   for r, d in sorted(self.named_first.items())},
-                "named_final": {str(r): [p for p, s in tel.suspicion if s >= 1.0]
-                                for r, tel in enumerate(self.telemetry)
-                                if tel is not None and any(s >= 1.0 for _, s in tel.suspicion)},
+                "named_final": {str(r): [p for p, s in suspicion if s >= 1.0]
+                                for r, suspicion in self.last.sorted_suspicion()
+                                if any(s >= 1.0 for _, s in suspicion)},
             },
         }
         if self._honest is not None:
@@ -466,9 +462,8 @@ class Metrics:
             "radio": radio.stats(),
             "flops_per_s_per_robot": float(flops * per),
             "damping_ops_per_s_per_robot": float(damp * per),
-            "proxy_after_conv_fraction": proxy_after_conv_fraction(
-                (tel.t_met_half if tel is not None else None for tel in self.telemetry), p.beta, self.t_conv),
-            "protocol_errors": sum(tel.protocol_errors for tel in self.telemetry if tel is not None),
+            "proxy_after_conv_fraction": proxy_after_conv_fraction(self.last.t_met_half, p.beta, self.t_conv),
+            "protocol_errors": sum(self.last.protocol_errors),
             "s_error_m": _f(s_now) if self.n_carriers else None,
             "s_error_mean_m": float(np.mean(s_warm)) if s_warm else None,
             "s_error_mean_all_m": float(np.mean(s_vals)) if s_vals else None,

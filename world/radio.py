@@ -154,6 +154,17 @@ class Radio:
         box.clear()
         return out
 
+    def take_all(self, dsts: list[int]) -> dict[int, tuple[Packet, ...]]:
+        """take() for each of dsts: robot -> its packets, for those with any."""
+        inbox = self._inbox
+        out = {}
+        for d in dsts:
+            box = inbox[d]
+            if box:
+                out[d] = tuple(pk for pk, _ in box)
+                box.clear()
+        return out
+
     def kill(self, dst: int) -> None:
         """dst died: its undelivered packets become drops of their senders."""
         for box in (self._inbox[dst], self._queued[dst]):

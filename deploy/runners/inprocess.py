@@ -29,6 +29,7 @@ from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
 from dsa.agent.swarm import Swarm
 from dsa.protocol import gcpolicy
+from dsa.protocol.batches import CommandBatch
 from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command
 from dsa.settings import RunSettings
@@ -112,14 +113,15 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
             t0 = time.perf_counter()
             c0 = time.process_time()
             for k in range(settings.n_ticks):
-                if swarm is not None:
-                    commands = swarm.step(world.frames())
+                commands: Mapping[int, Command] | CommandBatch
+                if swarm is not None:  # as arrays both ways (protocol/batches.py)
+                    commands = swarm.step_batch(world.frames_batch())
                 elif watch is None:
                     commands = {f.robot_id: fws[f.robot_id].step(f) for f in world.frames()}
                 else:
                     commands = _watched_steps(watch, fws, world, plugin_timeout or 0.0)
                 if on_tick is not None:
-                    on_tick(world, commands)
+                    on_tick(world, commands.commands() if isinstance(commands, CommandBatch) else commands)
                 try:
                     world.step(commands)
                 except PluginError as exc:  # a world-side plugin (a metric, a radio model, a shape)

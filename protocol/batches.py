@@ -1,0 +1,214 @@
+"""One tick of many robots as arrays: FrameBatch (world to robots) and CommandBatch (back).
+
+The frames of protocol/frames.py are one robot's tick; a process that holds many robots
+(the in-process runner, a batching agent process) would otherwise build and read a thousand
+small objects a tick on each side. A batch carries the same fields as columns over the
+robots, so the world builds them with a few array operations and the batched firmware
+(agent/swarm.py) reads them the same way (docs/decisions.md#d103).
+
+Rules:
+1. A batch holds exactly what its frames hold: `FrameBatch.frames()` and
+   `CommandBatch.commands()` give the TickFrames and Commands field for field (the same
+   floats, ints and packets), and `from_frames` / `from_commands` invert them. So either form
+   may cross an interface and the results are the same bits (tests/test_batches.py).
+2. Robots are rows, in ascending robot id. Rare, ragged parts (the radio's packets, a
+   contact, a robot's carrier table or suspicion list) are dicts keyed by row, holding the
+   frames' own tuples; everything every robot has every tick is an array.
+3. A frame's sightings are its robots, then its carriers, each in the world's order; a
+   batch keeps the two kinds in two CSR lists (`*_start[i]:*_start[i+1]` are row i's).
+4. Telemetry's `t_met_half` None is NaN in a batch (a real t_met_half is a finite time).
+5. Batches are values made for one tick: nobody mutates one after building it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+
+_ROBOT, _CARRIER = ObjectKind.ROBOT, ObjectKind.CARRIER
+_EMPTY: tuple = ()
+
+
+def _csr(lists: Sequence[Sequence[tuple[int, float, float]]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(start (n+1,), id (m,), rel (m, 2)) from one list of (id, x, y) per row."""
+    start = np.zeros(len(lists) + 1, np.int64)
+    np.cumsum([len(x) for x in lists], out=start[1:])
+    flat = [s for row in lists for s in row]
+    ids = np.array([s[0] for s in flat], np.int64)
+    rel = np.array([s[1:] for s in flat], float).reshape(-1, 2)
+    return start, ids, rel
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class FrameBatch:
+    """The TickFrames of one tick for the robots `ids` (rows), as columns."""
+
+    tick: int
+    t: float
+    dt: float
+    ids: np.ndarray
+    """(n,) int64 robot ids, ascending."""
+    v_sense: np.ndarray
+    """(n, 2) float64 sensed velocities [m/s]."""
+    robot_start: np.ndarray
+    """(n+1,) int64: row i's robot sightings are robot_id/robot_rel[robot_start[i]:robot_start[i+1]]."""
+    robot_id: np.ndarray
+    """(k,) int64 sighted robot ids."""
+    robot_rel: np.ndarray
+    """(k, 2) float64 noisy relative positions [m]."""
+    carrier_start: np.ndarray
+    carrier_id: np.ndarray
+    carrier_rel: np.ndarray
+    rx: Mapping[int, tuple[Packet, ...]] = field(default_factory=dict)
+    """Row -> its packets of this tick (rows with none are absent)."""
+    contact: Mapping[int, tuple[float, float]] = field(default_factory=dict)
+    """Row -> the unit normal of a contact that began this tick."""
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def frames(self) -> list[TickFrame]:
+        """The TickFrames, by row (rule 1)."""
+        tick, t, dt = self.tick, self.t, self.dt
+        vs = self.v_sense.tolist()
+        rs = self.robot_start.tolist()
+        robots = [Sighting(_ROBOT, j, (x, y)) for j, (x, y) in zip(self.robot_id.tolist(), self.robot_rel.tolist())]
+        has_carriers = len(self.carrier_id) > 0
+        cs: list[int] = []
+        carriers: list[Sighting] = []
+        if has_carriers:
+            cs = self.carrier_start.tolist()
+            carriers = [Sighting(_CARRIER, j, (x, y))
+                        for j, (x, y) in zip(self.carrier_id.tolist(), self.carrier_rel.tolist())]
+        rx, contact = self.rx.get, self.contact.get
+        out = []
+        for i, rid in enumerate(self.ids.tolist()):
+            a, b = rs[i], rs[i + 1]
+            sights = tuple(robots[a:b]) if a != b else _EMPTY
+            if has_carriers and cs[i] != cs[i + 1]:
+                sights += tuple(carriers[cs[i]:cs[i + 1]])
+            v = vs[i]
+            out.append(TickFrame(rid, tick, t, dt, (v[0], v[1]), sights, rx(i, _EMPTY), contact(i)))
+        return out
+
+    @classmethod
+    def from_frames(cls, frames: Sequence[TickFrame]) -> FrameBatch:
+        """The batch of frames of one tick (ascending robot ids; ValueError otherwise)."""
+        if not frames:
+            raise ValueError("a FrameBatch needs at least one frame")
+        f0 = frames[0]
+        ids = np.fromiter((f.robot_id for f in frames), np.int64, len(frames))
+        if len(ids) > 1 and not (ids[1:] > ids[:-1]).all():
+            raise ValueError("frames of a batch must come in ascending robot id, each once")
+        if any(f.tick != f0.tick or f.t != f0.t or f.dt != f0.dt for f in frames):
+            raise ValueError("frames of a batch must be of one tick (tick, t and dt)")
+        robots: list[list[tuple[int, float, float]]] = []
+        carriers: list[list[tuple[int, float, float]]] = []
+        rx: dict[int, tuple[Packet, ...]] = {}
+        contact: dict[int, tuple[float, float]] = {}
+        for i, f in enumerate(frames):
+            r: list[tuple[int, float, float]] = []
+            c: list[tuple[int, float, float]] = []
+            for s in f.sightings:
+                (r if s.kind == _ROBOT else c).append((s.id, s.rel[0], s.rel[1]))
+            robots.append(r)
+            carriers.append(c)
+            if f.rx:
+                rx[i] = f.rx
+            if f.contact is not None:
+                contact[i] = f.contact
+        v = np.array([f.v_sense for f in frames], float).reshape(-1, 2)
+        return cls(f0.tick, f0.t, f0.dt, ids, v, *_csr(robots), *_csr(carriers), rx, contact)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class TelemetryBatch:
+    """The Telemetry of the rows `rows` of a CommandBatch (those that reported), as columns."""
+
+    rows: np.ndarray
+    """(r,) int64 rows of the CommandBatch that carry telemetry, ascending."""
+    p_robot: np.ndarray
+    """(r, 2) float64."""
+    sigma: np.ndarray
+    converged: np.ndarray
+    """(r,) bool."""
+    n_met: np.ndarray
+    t_met_half: np.ndarray
+    """(r,) float64, NaN for None (rule 4)."""
+    flops: np.ndarray
+    damping_ops: np.ndarray
+    n_variables: np.ndarray
+    n_factors: np.ndarray
+    state: Sequence[str]
+    protocol_errors: np.ndarray
+    carriers: Mapping[int, tuple[CarrierEstimate, ...]] = field(default_factory=dict)
+    """Row (of the CommandBatch) -> its carrier table, where not empty."""
+    suspicion: Mapping[int, tuple[tuple[int, float], ...]] = field(default_factory=dict)
+    """Row -> its suspicion list, where not empty."""
+
+    def telemetry(self) -> list[Telemetry]:
+        """The Telemetry of each reporting row, in the order of `rows`."""
+        car, sus = self.carriers.get, self.suspicion.get
+        return [Telemetry((px, py), sg, c, nm, None if tm != tm else tm, fl, dmp, nv, nf, s, pe,
+                          car(r, _EMPTY), sus(r, _EMPTY))
+                for r, (px, py), sg, c, nm, tm, fl, dmp, nv, nf, s, pe in zip(
+                    self.rows.tolist(), self.p_robot.tolist(), self.sigma.tolist(), self.converged.tolist(),
+                    self.n_met.tolist(), self.t_met_half.tolist(), self.flops.tolist(), self.damping_ops.tolist(),
+                    self.n_variables.tolist(), self.n_factors.tolist(), self.state, self.protocol_errors.tolist())]
+
+    @classmethod
+    def from_telemetry(cls, rows: Sequence[int], tels: Sequence[Telemetry]) -> TelemetryBatch:
+        i64 = np.int64
+        return cls(
+            np.array(rows, i64), np.array([t.p_robot for t in tels], float).reshape(-1, 2),
+            np.array([t.sigma for t in tels], float), np.array([t.converged for t in tels], bool),
+            np.array([t.n_met for t in tels], i64),
+            np.array([np.nan if t.t_met_half is None else t.t_met_half for t in tels], float),
+            np.array([t.flops for t in tels], i64), np.array([t.damping_ops for t in tels], i64),
+            np.array([t.n_variables for t in tels], i64), np.array([t.n_factors for t in tels], i64),
+            tuple(t.state for t in tels), np.array([t.protocol_errors for t in tels], i64),
+            {r: t.carriers for r, t in zip(rows, tels) if t.carriers},
+            {r: t.suspicion for r, t in zip(rows, tels) if t.suspicion})
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CommandBatch:
+    """The Commands of one tick for the robots `ids` (rows), as columns."""
+
+    tick: int
+    ids: np.ndarray
+    """(n,) int64 robot ids, ascending."""
+    cmd_vel: np.ndarray
+    """(n, 2) float64 commanded velocities [m/s]."""
+    tx: Mapping[int, tuple[Packet, ...]] = field(default_factory=dict)
+    """Row -> its packets to send (rows that send none are absent)."""
+    telemetry: TelemetryBatch | None = None
+    """The rows' Telemetry (None: no row reported)."""
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def commands(self) -> dict[int, Command]:
+        """The Commands, by robot id (rule 1)."""
+        tick, tx = self.tick, self.tx.get
+        tel: list[Telemetry | None] = [None] * len(self.ids)
+        if self.telemetry is not None:
+            for r, t in zip(self.telemetry.rows.tolist(), self.telemetry.telemetry()):
+                tel[r] = t
+        return {rid: Command(rid, tick, (x, y), tx(i, _EMPTY), tel[i])
+                for i, (rid, (x, y)) in enumerate(zip(self.ids.tolist(), self.cmd_vel.tolist()))}
+
+    @classmethod
+    def from_commands(cls, tick: int, commands: Mapping[int, Command]) -> CommandBatch:
+        """The batch of one tick's Commands (their ticks are the caller's to check)."""
+        rids = sorted(commands)
+        cmds = [commands[r] for r in rids]
+        tx = {i: c.tx for i, c in enumerate(cmds) if c.tx}
+        rows = [i for i, c in enumerate(cmds) if c.telemetry is not None]
+        tb = TelemetryBatch.from_telemetry(rows, [cmds[i].telemetry for i in rows]) if rows else None  # type: ignore[misc]
+        v = np.array([c.cmd_vel for c in cmds], float).reshape(-1, 2)
+        return cls(tick, np.array(rids, np.int64), v, tx, tb)
