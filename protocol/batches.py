@@ -33,14 +33,14 @@ _ROBOT, _CARRIER = ObjectKind.ROBOT, ObjectKind.CARRIER
 _EMPTY: tuple = ()
 
 
-def _csr(lists: Sequence[Sequence[tuple[int, float, float]]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(start (n+1,), id (m,), rel (m, 2)) from one list of (id, x, y) per row."""
-    start = np.zeros(len(lists) + 1, np.int64)
-    np.cumsum([len(x) for x in lists], out=start[1:])
-    flat = [s for row in lists for s in row]
-    ids = np.array([s[0] for s in flat], np.int64)
-    rel = np.array([s[1:] for s in flat], float).reshape(-1, 2)
-    return start, ids, rel
+def _csr(counts: list[int], flat: list[tuple[int, float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(start (n+1,), id (m,), rel (m, 2)) from each row's count and all rows' (id, x, y) in order."""
+    start = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    if not flat:
+        return start, np.zeros(0, np.int64), np.zeros((0, 2))
+    a = np.array(flat, float)
+    return start, a[:, 0].astype(np.int64), a[:, 1:]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -106,23 +106,24 @@ class FrameBatch:
             raise ValueError("frames of a batch must come in ascending robot id, each once")
         if any(f.tick != f0.tick or f.t != f0.t or f.dt != f0.dt for f in frames):
             raise ValueError("frames of a batch must be of one tick (tick, t and dt)")
-        robots: list[list[tuple[int, float, float]]] = []
-        carriers: list[list[tuple[int, float, float]]] = []
+        n = len(frames)
+        robots: list[tuple[int, float, float]] = []  # every frame's, in order; n_robots[i] of row i
+        carriers: list[tuple[int, float, float]] = []
+        n_robots, n_carriers = [0] * n, [0] * n
         rx: dict[int, tuple[Packet, ...]] = {}
         contact: dict[int, tuple[float, float]] = {}
         for i, f in enumerate(frames):
-            r: list[tuple[int, float, float]] = []
-            c: list[tuple[int, float, float]] = []
-            for s in f.sightings:
-                (r if s.kind == _ROBOT else c).append((s.id, s.rel[0], s.rel[1]))
-            robots.append(r)
-            carriers.append(c)
+            if f.sightings:
+                r0, c0 = len(robots), len(carriers)
+                for sg in f.sightings:
+                    (robots if sg.kind == _ROBOT else carriers).append((sg.id, sg.rel[0], sg.rel[1]))
+                n_robots[i], n_carriers[i] = len(robots) - r0, len(carriers) - c0
             if f.rx:
                 rx[i] = f.rx
             if f.contact is not None:
                 contact[i] = f.contact
         v = np.array([f.v_sense for f in frames], float).reshape(-1, 2)
-        return cls(f0.tick, f0.t, f0.dt, ids, v, *_csr(robots), *_csr(carriers), rx, contact)
+        return cls(f0.tick, f0.t, f0.dt, ids, v, *_csr(n_robots, robots), *_csr(n_carriers, carriers), rx, contact)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
