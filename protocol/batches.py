@@ -43,6 +43,25 @@ def _csr(counts: list[int], flat: list[tuple[int, float, float]]) -> tuple[np.nd
     return start, a[:, 0].astype(np.int64), a[:, 1:]
 
 
+def _take_csr(rows: np.ndarray, start: np.ndarray, ids: np.ndarray, rel: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR lists (start, ids, rel) of the rows `rows` only, in their order."""
+    a, b = start[rows], start[rows + 1]
+    lengths = b - a
+    out = np.zeros(len(rows) + 1, np.int64)
+    np.cumsum(lengths, out=out[1:])
+    take = np.repeat(a - out[:-1], lengths) + np.arange(out[-1])
+    return out, ids[take].astype(np.int64), rel[take]
+
+
+def _remap(d: Mapping[int, object], rows: np.ndarray) -> dict:
+    """A by-row dict for the rows `rows` (ascending), keyed by their new positions."""
+    if not d:
+        return {}
+    new = {r: i for i, r in enumerate(rows.tolist())}
+    return {new[r]: v for r, v in sorted(d.items()) if r in new}
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class FrameBatch:
     """The TickFrames of one tick for the robots `ids` (rows), as columns."""
@@ -94,6 +113,14 @@ class FrameBatch:
             v = vs[i]
             out.append(TickFrame(rid, tick, t, dt, (v[0], v[1]), sights, rx(i, _EMPTY), contact(i)))
         return out
+
+    def take(self, rows: np.ndarray) -> FrameBatch:
+        """The batch of the rows `rows` (ascending) only: a host's share of the world's."""
+        rows = np.asarray(rows, np.int64)
+        return FrameBatch(self.tick, self.t, self.dt, self.ids[rows], self.v_sense[rows],
+                          *_take_csr(rows, self.robot_start, self.robot_id, self.robot_rel),
+                          *_take_csr(rows, self.carrier_start, self.carrier_id, self.carrier_rel),
+                          _remap(self.rx, rows), _remap(self.contact, rows))
 
     @classmethod
     def from_frames(cls, frames: Sequence[TickFrame]) -> FrameBatch:
@@ -161,6 +188,33 @@ class TelemetryBatch:
                     self.n_met.tolist(), self.t_met_half.tolist(), self.flops.tolist(), self.damping_ops.tolist(),
                     self.n_variables.tolist(), self.n_factors.tolist(), self.state, self.protocol_errors.tolist())]
 
+    _COLUMNS = ("p_robot", "sigma", "converged", "n_met", "t_met_half", "flops", "damping_ops", "n_variables",
+                "n_factors", "protocol_errors")
+
+    def select(self, keep: np.ndarray, rows: np.ndarray) -> TelemetryBatch:
+        """The entries `keep` (a mask over these rows), given the new row numbers `rows`."""
+        at = dict(zip(self.rows[keep].tolist(), rows.tolist()))
+        state = [s for s, k in zip(self.state, keep.tolist()) if k]
+        return self._with(rows, [getattr(self, c)[keep] for c in self._COLUMNS], state,
+                          {at[r]: v for r, v in self.carriers.items() if r in at},
+                          {at[r]: v for r, v in self.suspicion.items() if r in at})
+
+    @classmethod
+    def concat(cls, parts: Sequence[tuple[int, TelemetryBatch]]) -> TelemetryBatch:
+        """One batch of (row offset, batch) parts, in their order."""
+        cols = [np.concatenate([getattr(tb, c) for _, tb in parts]) for c in cls._COLUMNS]
+        rows = np.concatenate([tb.rows + off for off, tb in parts])
+        state = [s for _, tb in parts for s in tb.state]
+        carriers = {r + off: v for off, tb in parts for r, v in tb.carriers.items()}
+        suspicion = {r + off: v for off, tb in parts for r, v in tb.suspicion.items()}
+        return cls._with(rows, cols, state, carriers, suspicion)
+
+    @classmethod
+    def _with(cls, rows: np.ndarray, cols: list[np.ndarray], state: Sequence[str], carriers: dict,
+              suspicion: dict) -> TelemetryBatch:
+        p, sg, cv, nm, tm, fl, dp, nv, nf, pe = cols
+        return cls(rows, p.reshape(-1, 2), sg, cv, nm, tm, fl, dp, nv, nf, tuple(state), pe, carriers, suspicion)
+
     @classmethod
     def from_telemetry(cls, rows: Sequence[int], tels: Sequence[Telemetry]) -> TelemetryBatch:
         i64 = np.int64
@@ -203,6 +257,32 @@ class CommandBatch:
         return {rid: Command(rid, tick, (x, y), tx(i, _EMPTY), tel[i])
                 for i, (rid, (x, y)) in enumerate(zip(self.ids.tolist(), self.cmd_vel.tolist()))}
 
+    def take(self, rows: np.ndarray) -> CommandBatch:
+        """The batch of the rows `rows` (ascending) only."""
+        rows = np.asarray(rows, np.int64)
+        tb = self.telemetry
+        if tb is not None:
+            at = np.full(len(self.ids), -1, np.int64)
+            at[rows] = np.arange(len(rows))
+            new = at[tb.rows]
+            keep = new >= 0
+            tb = tb.select(keep, new[keep]) if keep.any() else None
+        return CommandBatch(self.tick, self.ids[rows], self.cmd_vel[rows], _remap(self.tx, rows), tb)
+
+    @classmethod
+    def concat(cls, parts: Sequence[CommandBatch]) -> CommandBatch:
+        """One batch of batches of one tick whose ids follow each other (ValueError otherwise)."""
+        if not parts or any(p.tick != parts[0].tick for p in parts):
+            raise ValueError("concat needs batches of one tick")
+        ids = np.concatenate([p.ids for p in parts])
+        if len(ids) > 1 and not (ids[1:] > ids[:-1]).all():
+            raise ValueError("the batches' robot ids must follow each other, ascending")
+        offsets = np.cumsum([0] + [len(p.ids) for p in parts[:-1]]).tolist()
+        tx = {off + r: v for off, p in zip(offsets, parts) for r, v in p.tx.items()}
+        tels = [(off, p.telemetry) for off, p in zip(offsets, parts) if p.telemetry is not None]
+        return cls(parts[0].tick, ids, np.concatenate([p.cmd_vel for p in parts]).reshape(-1, 2), tx,
+                   TelemetryBatch.concat(tels) if tels else None)
+
     @classmethod
     def from_commands(cls, tick: int, commands: Mapping[int, Command]) -> CommandBatch:
         """The batch of one tick's Commands (their ticks are the caller's to check)."""
@@ -213,3 +293,23 @@ class CommandBatch:
         tb = TelemetryBatch.from_telemetry(rows, [cmds[i].telemetry for i in rows]) if rows else None  # type: ignore[misc]
         v = np.array([c.cmd_vel for c in cmds], float).reshape(-1, 2)
         return cls(tick, np.array(rids, np.int64), v, tx, tb)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CommandRow:
+    """Row `row` of a CommandBatch: one robot's command, left in its batch (the world's tick
+    coordinator files commands one robot at a time; `command()` makes the Command itself)."""
+
+    batch: CommandBatch
+    row: int
+
+    @property
+    def tick(self) -> int:
+        return self.batch.tick
+
+    @property
+    def robot_id(self) -> int:
+        return int(self.batch.ids[self.row])
+
+    def command(self) -> Command:
+        return self.batch.take(np.array([self.row])).commands()[self.robot_id]

@@ -12,12 +12,20 @@ import msgspec
 import pytest
 
 from dsa.agent.firmware import Firmware
+from dsa.protocol.batches import FrameBatch
 from dsa.settings import make_settings, replace_firmware
 from dsa.shells.agent_process import AgentNode, AgentOptions
 from dsa.shells.batch_host import BatchHost
 from dsa.world.core import World
 
 ENC = msgspec.msgpack.Encoder()
+
+
+def _swarm_step(host: BatchHost, frames) -> list:
+    """The host's batched step on these frames, as the world's column message would bring
+    them (a FrameBatch); its Commands, in row order."""
+    cb = host._step_swarm(host.swarm, FrameBatch.from_frames(frames))
+    return [] if cb is None else list(cb.commands().values())
 
 
 def _host(settings, ids, adversary: dict[int, str] | None = None, params=None) -> BatchHost:
@@ -55,7 +63,7 @@ def test_the_hosts_swarm_gives_firmware_steps_bits(collision):
         frames = world.frames()
         cmds = {}
         for h in hosts:
-            for c in h._step_swarm(h.swarm, [f for f in frames if f.robot_id in h.nodes]):
+            for c in _swarm_step(h, [f for f in frames if f.robot_id in h.nodes]):
                 cmds[c.robot_id] = c
         assert ENC.encode(dict(sorted(cmds.items()))) == ENC.encode(ref_cmds)
         exchanged += sum(len(c.tx) for c in cmds.values())
@@ -70,15 +78,20 @@ def test_the_host_drops_what_each_robot_would_drop_and_a_failure_stops_all():
     host = _host(s, [0, 1])
     world = World(s.world, s.seed, s.n_ticks)
     frames = world.frames()  # robots 0-3: 2 and 3 are not this host's
-    assert [c.robot_id for c in host._step_swarm(host.swarm, frames)] == [0, 1]
+    assert [c.robot_id for c in _swarm_step(host, frames)] == [0, 1]
     assert host.garbage == 2
-    assert host._step_swarm(host.swarm, frames[:2]) == []  # the same tick again: old for each robot
+    assert _swarm_step(host, frames[:2]) == []  # the same tick again: old for each robot
     assert [host.nodes[i].stats.garbage for i in (0, 1)] == [1, 1]
     world.step({})
     nxt = world.frames()
     host.nodes[1].error = RuntimeError("failed before")
-    assert [c.robot_id for c in host._step_swarm(host.swarm, nxt[:2])] == [0]
+    assert [c.robot_id for c in _swarm_step(host, nxt[:2])] == [0]
     host.nodes[1].error = None
-    broken = msgspec.structs.replace(nxt[0], tick=nxt[0].tick + 1, v_sense=("fast", 1.0))  # a firmware bug's stand-in
-    assert host._step_swarm(host.swarm, [broken]) == []
+
+    def bug(fb):  # a firmware bug's stand-in
+        raise ValueError("a bug")
+
+    host.swarm.step_batch = bug
+    later = msgspec.structs.replace(nxt[0], tick=nxt[0].tick + 1)
+    assert _swarm_step(host, [later]) == []
     assert all(isinstance(host.nodes[i].error, ValueError) for i in (0, 1))

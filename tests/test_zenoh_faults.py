@@ -10,8 +10,10 @@ import time
 import numpy as np
 import pytest
 
+from dsa.protocol import columncodec as cc
 from dsa.protocol import framecodec as fc
 from dsa.protocol import keys, seal
+from dsa.protocol.batches import CommandBatch
 from dsa.protocol.frames import Command, ObjectKind, Sighting, TickFrame
 from dsa.shells import session as zs
 from tests.zenoh_helpers import comparable, endpoint, read_csv, sim_json, wait_for
@@ -149,7 +151,7 @@ def _garbage_samples(swarm: str) -> list[tuple[str, bytes]]:
         (keys.control(swarm), junk(10)), (keys.control(swarm), fc.encode_tick(TickFrame(0, 0, 0.0, 0.0, (0.0, 0.0)))),
         (keys.alive(swarm, 3), junk(8)), (keys.config(swarm), junk(8)), (f"{p}/foo/bar", junk(100)),
         (keys.world_alive(swarm), junk(3)), (keys.host_tick(swarm, 0), junk(30)),
-        (keys.host_cmd(swarm, 0), fc.encode_command_batch([Command(0, 0, (0.0, 0.0))])),
+        (keys.host_cmd(swarm, 0), cc.encode_commands(CommandBatch.from_commands(0, {0: Command(0, 0, (0.0, 0.0))}))),
         (keys.host_cmd(swarm, 0), junk(30)),
     ]
 

@@ -67,15 +67,18 @@ def test_batched_hosts_equal_the_in_process_batched_step(tmp_path):
 @E2E
 def test_lockstep_run_with_a_lossy_radio_liars_and_the_defence_equals_sim_bit_for_bit(tmp_path):
     """The radio model lives in the world core and adversaries are firmware: both paths get
-    them, and every random draw (radio, adversary) stays bit-identical over Zenoh."""
+    them, and every random draw (radio, adversary) stays bit-identical over Zenoh. The agents
+    are batching hosts that step robot by robot (an adversary keeps them off the batched
+    step): their telemetry, the defence's suspicion lists included, travels as columns."""
     args = ["--robots", "6", "--duration", "12", "--seed", "4", "--radio-loss", "0.15", "--radio-burst-fraction",
             "0.1", "--radio-latency", "0.05", "--radio-jitter", "0.05", "--radio-duplicate", "0.05",
             "--radio-edge-loss", "0.5", "--radio-budget", "400", "--adversary", "1:spoof", "--adversary", "4:noisy",
             "--defence", "robust"]
-    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", "3")
+    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", "3", "--batch")
     sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
     r, s = json.loads(run.stdout), json.loads(sim.stdout)
     assert r["backend"] == "zenoh" and s["backend"] == "inprocess"
+    assert r["zenoh"]["batching_hosts"] == 2
     assert comparable(r) == comparable(s)
     drops = s["radio"]["dropped_packets_by_cause"]
     assert all(drops[c] > 0 for c in ("loss", "burst", "edge", "budget")) and s["radio"]["duplicated_packets"] > 0

@@ -1,14 +1,16 @@
 """The robots of one agent process in one message each way per tick (`dsa agent --batch`).
 
 The world sends all their frames in one message (``htick/<first>``) and gets all their
-commands back in one (``hcmd/<first>``). Each robot keeps its own session, Firmware and
+commands back in one (``hcmd/<first>``), both as columns (protocol/columncodec.py: a
+FrameBatch in, a CommandBatch out). Each robot keeps its own session, Firmware and
 liveliness token (deploy/shells/agent_process.py); the host rides on the first robot's
 session. Needs a contiguous id range.
 
 Rules:
 1. Where the batched step applies (agent/swarm.py `Swarm.supports`: DSA-RW, honest robots,
    no carriers, no defence), the host steps its robots in one `Swarm.step`, the call the
-   in-process runner makes for a whole swarm; the robots' Firmware objects are the Swarm's.
+   in-process runner makes for a whole swarm (`Swarm.step_batch`, arrays in and out); the
+   robots' Firmware objects are the Swarm's.
    Elsewhere it steps each robot's Firmware in turn (the reference). Both give the same bits
    (tests/test_zenoh_run.py: a batched `dsa run` equals `dsa sim`).
 2. Validation is each robot's, as without the host: a frame for a robot it does not hold, an
@@ -27,10 +29,13 @@ import time
 from collections.abc import Sequence
 from typing import Any, Protocol
 
+import numpy as np
+
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.swarm import Swarm
-from dsa.protocol import framecodec, keys
+from dsa.protocol import columncodec, keys
+from dsa.protocol.batches import CommandBatch, FrameBatch
 from dsa.protocol.frames import Command, TickFrame
 from dsa.protocol.wire import ProtocolError
 from dsa.shells import session as zs
@@ -123,70 +128,73 @@ class BatchHost:
         try:
             if self._seal is not None:
                 tick, _, data = self._seal.open(self._tick_key, data)
-            frames = framecodec.decode_tick_batch(data)
-            if tick is not None and any(f.tick != tick for f in frames):
+            fb = columncodec.decode_frames(data)
+            if tick is not None and len(fb) and fb.tick != tick:
                 raise ProtocolError("sealed tick differs from the frames' tick")
         except ProtocolError:
             self.garbage += 1
             return
-        if tick is None and frames:
-            tick = frames[0].tick
+        if not len(fb):
+            return
         assert self._pub is not None  # batches arrive only once declare() subscribed
-        if tick is not None and tick == self._last_tick and self._last_out is not None:
+        if fb.tick == self._last_tick and self._last_out is not None:
             self._pub.put(self._last_out)  # rule 3: the world resent the batch, ours was lost
             return
         c0 = time.thread_time()
-        cmds = self._step(frames) if self.swarm is None else self._step_swarm(self.swarm, frames)
+        cb = self._step(fb) if self.swarm is None else self._step_swarm(self.swarm, fb)
         self.cpu_step_s += time.thread_time() - c0
-        if not cmds:
+        if cb is None or not len(cb):
             return
         garbage = self.garbage + sum(n.stats.garbage for n in self.nodes.values())
         try:
-            out = framecodec.encode_command_batch(cmds, garbage)
+            out = columncodec.encode_commands(cb, garbage)
         except ProtocolError as exc:
-            self.nodes[cmds[0].robot_id]._fail(frames[0], exc)
+            self.nodes[int(cb.ids[0])]._fail(fb.take(np.zeros(1, np.int64)).frames()[0], exc)
             return
         if self._seal is not None:
-            out = self._seal.seal(self._cmd_key, cmds[0].tick, out, self._sender)
-        self._last_tick, self._last_out = cmds[0].tick, out
+            out = self._seal.seal(self._cmd_key, cb.tick, out, self._sender)
+        self._last_tick, self._last_out = cb.tick, out
         self.batches += 1
         self._pub.put(out)
 
-    def _step(self, frames: Sequence[TickFrame]) -> list[Command]:
+    def _step(self, fb: FrameBatch) -> CommandBatch | None:
         """Each robot's Firmware.step in turn (the reference path)."""
-        cmds = []
-        for f in frames:
+        cmds: dict[int, Command] = {}
+        for f in fb.frames():
             node = self.nodes.get(f.robot_id)
             cmd = node.step(f) if node is not None else None
             if cmd is None:
                 self.garbage += node is None
                 continue
-            cmds.append(cmd)
-        return cmds
+            cmds[f.robot_id] = cmd
+        return CommandBatch.from_commands(fb.tick, cmds) if cmds else None
 
-    def _step_swarm(self, sw: Swarm, frames: Sequence[TickFrame]) -> list[Command]:
-        """Rule 2's checks per robot, then one Swarm.step over the frames that pass them."""
-        ok: list[TickFrame] = []
-        for f in frames:
-            node = self.nodes.get(f.robot_id)
+    def _step_swarm(self, sw: Swarm, fb: FrameBatch) -> CommandBatch | None:
+        """Rule 2's checks per robot, then one Swarm.step_batch over the rows that pass them."""
+        ok: list[int] = []
+        nodes = self.nodes
+        for i, rid in enumerate(fb.ids.tolist()):
+            node = nodes.get(rid)
             if node is None:
                 self.garbage += 1
-            elif f.tick <= node.last_tick or node.error is not None or (ok and f.tick != ok[0].tick):
+            elif fb.tick <= node.last_tick or node.error is not None:
                 node.stats.garbage += 1
             else:
-                node.last_tick = f.tick
-                ok.append(f)
+                node.last_tick = fb.tick
+                ok.append(i)
         if not ok:
-            return []
+            return None
+        mine = fb if len(ok) == len(fb) else fb.take(np.array(ok, np.int64))
         try:
-            by_id = sw.step(ok)
+            cb = sw.step_batch(mine)
         except Exception as exc:  # noqa: BLE001 -- rule 4: a firmware bug stops the host's robots
-            for node in self.nodes.values():
-                node._fail(ok[0], exc)
-            return []
-        for f in ok:
-            self.nodes[f.robot_id].stats.frames += 1
-        return [by_id[f.robot_id] for f in ok]
+            first = mine.take(np.zeros(1, np.int64)).frames()[0]
+            for node in nodes.values():
+                node._fail(first, exc)
+            return None
+        for rid in mine.ids.tolist():
+            nodes[rid].stats.frames += 1
+        return cb
 
     def close(self) -> None:
         """Release the host's keys; the robots' Firmware objects get the Swarm's state back

@@ -5,7 +5,7 @@ Rules:
    metrics. When the world steps, and with which commands, world/coordinator.py decides
    (TickCoordinator: lockstep, bit-identical to ``dsa sim``, or realtime; the join; frozen,
    dead and restarted robots; impostors: its Rules, and docs/design.md section 9). This shell
-   is its thin driver: it moves TickFrames and Commands and carries out its decisions.
+   is its thin driver: it moves the frames and commands and carries out its decisions.
 2. Nothing a peer sends can crash or hang the world. Every sample is validated: one that is
    not on a command key, does not verify (protocol/seal.py), does not decode or does not match
    its key and seal is garbage, counted and dropped here; the coordinator sees only commands
@@ -19,14 +19,14 @@ Rules:
    agents join, for ``on_wait``) and feeds a Timer when nothing came; a sample that only counts
    (garbage) and came after the deadline stands for one, so a flood cannot hold a deadline
    back. Decisions are carried out in order: Start (require_all, on_start, Started), SendFrame
-   (publish world.frames(), keeping the bytes), Resend (those bytes again), Step (merge the
+   (publish the frames, a host's as columns, keeping the bytes), Resend (them again), Step (merge the
    commands, on_tick, World.step, Stepped), MarkDead and Revive (the World), Refuse
    (``refused/<id>``), Finish (leave the loop).
 5. One world per swarm on a router: at start the world looks for another world's token in
    its namespace and refuses to start if there is one.
 
 Zenoh accounting: the world counts every frame it publishes and every sample it receives,
-with their serialized (msgpack, protocol/framecodec.py) sizes, and reports them beside the naive
+with their serialized (msgpack: protocol/framecodec.py, protocol/columncodec.py) sizes, beside the naive
 protocol's figure. Zenoh's own framing (a few bytes per message, batched) and TCP/IP headers are
 not included; the seal's 34 bytes per message are. Samples still queued when the run finishes
 are not counted.
@@ -37,18 +37,20 @@ from __future__ import annotations
 import contextlib
 import queue
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import msgspec
 
-from dsa.protocol import framecodec, gcpolicy, keys
+from dsa.protocol import columncodec, framecodec, gcpolicy, keys
 from dsa.protocol import seal as sealing
+from dsa.protocol.batches import CommandBatch, CommandRow
 from dsa.protocol.errors import SettingsError
 from dsa.protocol.frames import Command
 from dsa.protocol.wire import ProtocolError
 from dsa.shells import session as zs
+from dsa.shells.host_columns import as_commands, host_frames, step_input
 from dsa.shells.server_settings import ServerSettings
 from dsa.shells.world_security import SecurityMonitor
 from dsa.world import coordinator as co
@@ -302,16 +304,18 @@ class WorldServer:
             return None
         try:
             if batch:
-                cmds, agent_garbage = framecodec.decode_command_batch(payload)
+                cb, agent_garbage = columncodec.decode_commands(payload)
             else:
                 cmd, agent_garbage = framecodec.decode_command_report(payload)
-                cmds = (cmd,)
         except ProtocolError:
             return None
-        if (not batch and cmd.robot_id != slot) or (sealed_tick is not None and any(cm.tick != sealed_tick for cm in cmds)):
-            return None
         if batch:
-            return co.BatchArrived(slot, tuple((cm.robot_id, cm.tick, cm) for cm in cmds), sender, t, agent_garbage)
+            if sealed_tick is not None and cb.tick != sealed_tick:
+                return None
+            return co.BatchArrived(slot, tuple((rid, cb.tick, CommandRow(cb, i)) for i, rid in enumerate(cb.ids.tolist())),
+                                   sender, t, agent_garbage)
+        if cmd.robot_id != slot or (sealed_tick is not None and cmd.tick != sealed_tick):
+            return None
         return co.CommandArrived(slot, cmd.tick, sender, t, cmd, agent_garbage)
 
     def _on_live(self, sample: zs.Sample) -> None:
@@ -438,20 +442,15 @@ class WorldServer:
         """Tick ``dec.tick`` opens: each frame to its robot, alone on tick/<id> or in its host's batch."""
         c = self.c
         pubs, tick_keys, enc, seal = self._pubs, self._tick_keys, framecodec.encode_tick, self._seal
-        to = set(dec.robots)
-        host_of = {r: h for h, rs in dec.batches.items() for r in rs}
+        hosted = {r for rs in dec.batches.values() for r in rs}
+        to = set(dec.robots) - hosted
         sent: dict[int, bytes] = {}
         sent_host: dict[int, tuple[Any, bytes]] = {}
         self._sent, self._sent_host = sent, sent_host
-        batches: dict[int, list] = {}
         n = nbytes = 0
-        for f in self.world.frames():
+        for f in self.world.frames() if to else ():
             rid = f.robot_id
             if rid not in to:
-                continue
-            h = host_of.get(rid)
-            if h is not None:
-                batches.setdefault(h, []).append(f)
                 continue
             data = enc(f)
             if seal is not None:
@@ -460,15 +459,15 @@ class WorldServer:
             sent[rid] = data
             n += 1
             nbytes += len(data)
-        for h, fs in batches.items():
+        for h, fb in host_frames(self.world, dec.batches).items():  # as columns (deploy/shells/host_columns.py)
             pub = self._host_pubs.get(h)
             if pub is None:
                 assert self.session is not None  # frames are published while the session is open
                 pub = self._host_pubs[h] = self.session.declare_publisher(
                     keys.host_tick(self.swarm, h), express=False, congestion_control=zs.CongestionControl.DROP)
-            data = framecodec.encode_tick_batch(fs)
+            data = columncodec.encode_frames(fb)
             if seal is not None:
-                data = seal.seal(keys.host_tick(self.swarm, h), fs[0].tick, data)
+                data = seal.seal(keys.host_tick(self.swarm, h), fb.tick, data)
             pub.put(data)
             sent_host[h] = (pub, data)
             n += 1
@@ -493,17 +492,18 @@ class WorldServer:
         stamped with this tick (a duplicated command is applied twice: its tx go twice)."""
         k = dec.tick
         w = self.world
+        commands: Mapping[int, Command] | CommandBatch
         if self.coord.lockstep:
-            commands = {rid: cs[0] for rid, cs in dec.commands.items()}
+            commands = step_input(dec.commands)  # one CommandBatch if all came from hosts
         else:
             commands = {}
-            for rid, cs in dec.commands.items():
+            for rid, cs in as_commands(dec.commands).items():
                 newest = cs[-1]
                 if newest.tick != k or len(cs) > 1:
                     newest = msgspec.structs.replace(newest, tick=k, tx=tuple(p for cm in cs for p in cm.tx))
                 commands[rid] = newest
         if self._on_tick is not None:
-            self._on_tick(w, commands)
+            self._on_tick(w, commands.commands() if isinstance(commands, CommandBatch) else dict(commands))
         w.step(commands)
         now = time.monotonic()
         self.coord.handle(co.Stepped(k, now))

@@ -1,0 +1,185 @@
+"""The column messages of a batching host (protocol/columncodec.py): exact, strict, checked.
+
+A batch encoded as columns and decoded holds the frames and commands framecodec's object
+messages carry for the same robots (rule 1); whatever is not a well-formed message raises
+FrameError and nothing else (rule 2), including the ways a column can lie about itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dsa.protocol import columncodec as cc
+from dsa.protocol import framecodec as fc
+from dsa.protocol.batches import CommandBatch, CommandRow, FrameBatch
+from dsa.protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from dsa.protocol.wire import GbpRequest, ProtocolError, encode
+
+REQ = encode(GbpRequest(0, 0, 0, (1, 2)))
+_finite = st.floats(-1e6, 1e6, allow_nan=False)
+_ids = st.integers(0, 65535)
+
+
+@st.composite
+def _frames(draw: st.DrawFn) -> list[TickFrame]:
+    rids = sorted(draw(st.sets(_ids, min_size=1, max_size=6)))
+    tick, t = draw(st.integers(0, 10**6)), draw(st.floats(0.0, 1e6))
+    out = []
+    for rid in rids:
+        robots = [Sighting(ObjectKind.ROBOT, j, (draw(_finite), draw(_finite))) for j in draw(st.lists(_ids, max_size=4))]
+        carriers = [Sighting(ObjectKind.CARRIER, j, (draw(_finite), draw(_finite)))
+                    for j in draw(st.lists(_ids, max_size=2))]
+        rx = tuple(Packet(j, rid, draw(st.binary(max_size=40))) for j in draw(st.lists(_ids, max_size=2)))
+        contact = draw(st.none() | st.tuples(_finite, _finite))
+        out.append(TickFrame(rid, tick, t, 1 / 60, (draw(_finite), draw(_finite)), tuple(robots + carriers), rx,
+                             contact))
+    return out
+
+
+@st.composite
+def _commands(draw: st.DrawFn) -> dict[int, Command]:
+    out = {}
+    for rid in draw(st.sets(_ids, min_size=1, max_size=6)):
+        x, y = draw(_finite), draw(_finite)
+        tel = None
+        if draw(st.booleans()):
+            rich = draw(st.booleans())
+            tel = Telemetry((x, draw(st.floats())), draw(st.floats()), draw(st.booleans()), draw(st.integers(0, 999)),
+                            draw(st.none() | st.floats(0.0, 1e6)), draw(st.integers(0, 2**62)), 7, 4, 5,
+                            draw(st.sampled_from(["walk", "converged", "seek"])), draw(st.integers(0, 9)),
+                            (CarrierEstimate(1, (x, y), 0.1, 3.0),) if rich else (), ((9, 1.5),) if rich else ())
+        tx = tuple(Packet(rid, j, REQ) for j in draw(st.lists(_ids, max_size=2)))
+        out[rid] = Command(rid, 4, (x, y), tx, tel)
+    return out
+
+
+@settings(max_examples=80, deadline=None)
+@given(_frames())
+def test_frame_columns_carry_the_frames_of_framecodec(frames: list[TickFrame]) -> None:
+    got = cc.decode_frames(cc.encode_frames(FrameBatch.from_frames(frames))).frames()
+    assert got == list(fc.decode_tick_batch(fc.encode_tick_batch(frames))) == frames
+
+
+@settings(max_examples=80, deadline=None)
+@given(_commands(), st.integers(0, 10**9))
+def test_command_columns_carry_the_commands_of_framecodec(cmds: dict[int, Command], garbage: int) -> None:
+    cb, g = cc.decode_commands(cc.encode_commands(CommandBatch.from_commands(4, cmds), garbage))
+    back = cb.commands()
+    objects, g2 = fc.decode_command_batch(fc.encode_command_batch([cmds[r] for r in sorted(cmds)], garbage))
+    assert g == g2 == garbage
+    assert msgspec.msgpack.encode(back) == msgspec.msgpack.encode({c.robot_id: c for c in objects})
+    assert list(back) == sorted(cmds)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_commands(), st.data())
+def test_take_concat_and_rows_keep_each_robots_command(cmds: dict[int, Command], data: st.DataObject) -> None:
+    cb = CommandBatch.from_commands(4, cmds)
+    n = len(cb.ids)
+    cut = data.draw(st.integers(0, n))
+    parts = [p for p in (cb.take(np.arange(cut)), cb.take(np.arange(cut, n))) if len(p.ids)]
+    enc = msgspec.msgpack.encode
+    assert enc(CommandBatch.concat(parts).commands()) == enc(cb.commands())
+    keep = sorted(data.draw(st.sets(st.integers(0, n - 1), min_size=1)))
+    sub = cb.take(np.array(keep)).commands()
+    ids = cb.ids.tolist()
+    assert enc(sub) == enc({ids[i]: cmds[ids[i]] for i in keep})
+    assert all(enc(CommandRow(cb, i).command()) == enc(cmds[ids[i]]) for i in range(n))
+
+
+def test_frame_take_keeps_each_robots_frame() -> None:
+    frames = [TickFrame(r, 3, 0.05, 1 / 60, (0.1 * r, 0.0),
+                        tuple(Sighting(ObjectKind(k >= 3), k, (float(k), -1.0)) for k in range(r)),
+                        (Packet(0, r, REQ),) if r % 2 else (), (1.0, 0.0) if r == 2 else None) for r in range(6)]
+    fb = FrameBatch.from_frames(frames)
+    assert fb.take(np.array([1, 2, 5])).frames() == [frames[1], frames[2], frames[5]]
+
+
+def _valid_frames() -> list:
+    fb = FrameBatch.from_frames([TickFrame(1, 0, 0.0, 0.1, (0.0, 0.0), (Sighting(ObjectKind.ROBOT, 2, (1.0, 0.0)),)),
+                                 TickFrame(2, 0, 0.0, 0.1, (0.5, 0.0))])
+    return msgspec.msgpack.decode(cc.encode_frames(fb))
+
+
+def _valid_commands() -> list:
+    cmds = {1: Command(1, 0, (0.1, 0.0), (), Telemetry((0.0, 0.0), 0.1, False, 1, None, 3, 0, 1, 1, "walk")),
+            2: Command(2, 0, (0.1, 0.0))}
+    return msgspec.msgpack.decode(cc.encode_commands(CommandBatch.from_commands(0, cmds)))
+
+
+def _u2(*v: int) -> bytes:
+    return np.array(v, "<u2").tobytes()
+
+
+def _f8(*v: float) -> bytes:
+    return np.array(v, "<f8").tobytes()
+
+
+FRAME_LIES = {
+    "ids not ascending": (6, _u2(2, 1)),
+    "a ragged id column": (6, b"\x01"),
+    "v_sense too short": (7, _f8(0.0, 0.0, 0.5)),
+    "a NaN velocity": (7, _f8(0.0, math.nan, 0.5, 0.0)),
+    "offsets past the end": (8, np.array([0, 1, 2], "<u4").tobytes()),
+    "offsets going back": (8, np.array([0, 2, 1], "<u4").tobytes()),
+    "an infinite position": (10, _f8(math.inf, 0.0)),
+    "rx row out of range": (14, [[5, []]]),
+    "rx rows twice": (14, [[0, []], [0, []]]),
+    "a bad packet": (14, [[0, [[70000, 1, b""]]]]),
+    "a negative tick": (3, -1),
+}
+COMMAND_LIES = {
+    "ids not ascending": (4, _u2(2, 1)),
+    "a NaN command": (5, _f8(0.1, 0.0, math.nan, 0.0)),
+    "telemetry row out of range": (7, np.array([5], "<u4").tobytes()),
+    "a flag of 2": (10, b"\x02"),
+    "states for no rows": (17, ["walk", "walk"]),
+    "carriers of a silent row": (19, [[1, [[1, [0.0, 0.0], 0.1, 1.0]]]]),
+    "a tx row out of range": (6, [[9, []]]),
+    "negative garbage": (21, -1),
+}
+
+
+@pytest.mark.parametrize("lie", sorted(FRAME_LIES))
+def test_a_frame_column_that_lies_is_refused(lie: str) -> None:
+    msg = _valid_frames()
+    k, v = FRAME_LIES[lie]
+    msg[k] = v
+    with pytest.raises(fc.FrameError):
+        cc.decode_frames(msgspec.msgpack.encode(msg))
+
+
+@pytest.mark.parametrize("lie", sorted(COMMAND_LIES))
+def test_a_command_column_that_lies_is_refused(lie: str) -> None:
+    msg = _valid_commands()
+    k, v = COMMAND_LIES[lie]
+    msg[k] = v
+    with pytest.raises(fc.FrameError):
+        cc.decode_commands(msgspec.msgpack.encode(msg))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=300))
+def test_bytes_that_are_no_message_raise_only_frame_error(data: bytes) -> None:
+    for decode in (cc.decode_frames, cc.decode_commands):
+        with pytest.raises(ProtocolError):
+            decode(data)
+
+
+def test_the_encoders_refuse_what_the_decoders_would() -> None:
+    bad = CommandBatch(0, np.array([0]), np.array([[math.nan, 0.0]]))
+    with pytest.raises(fc.FrameError, match="non-finite"):
+        cc.encode_commands(bad)
+    with pytest.raises(fc.FrameError, match="65535"):
+        cc.encode_commands(CommandBatch(0, np.array([70000]), np.zeros((1, 2))))
+    assert cc.decode_frames(_frame_bytes()).frames()[0].robot_id == 1
+
+
+def _frame_bytes() -> bytes:
+    return msgspec.msgpack.encode(_valid_frames())

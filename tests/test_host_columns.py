@@ -1,0 +1,60 @@
+"""The world's side of the batching hosts' columns (deploy/shells/host_columns.py), without
+Zenoh: a host's share of the FrameBatch is its robots' frames, and a tick of hosts' rows
+steps the world as the Commands they stand for would. Over Zenoh: tests/test_zenoh_run.py."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import msgspec
+
+from dsa.agent.swarm import Swarm
+from dsa.protocol.batches import CommandRow
+from dsa.settings import make_settings
+from dsa.shells.host_columns import as_commands, host_frames, step_input
+from dsa.world.core import World
+
+ENC = msgspec.msgpack.Encoder()
+HOSTS = {0: (0, 1, 2, 3), 4: (4, 5, 6), 7: (7, 8, 9)}
+
+
+def _digest(w: World) -> str:
+    return hashlib.sha256(json.dumps(w.results(), sort_keys=True).encode()).hexdigest()
+
+
+def test_hosts_rows_step_the_world_as_their_commands() -> None:
+    s = make_settings(robots=10, arena=2.5, duration=12.0, seed=6)
+    ref, w = World(s.world, s.seed, s.n_ticks), World(s.world, s.seed, s.n_ticks)
+    ref_sw = Swarm(list(range(10)), s.seed, s.firmware)
+    hosts = {h: Swarm(list(rs), s.seed, s.firmware) for h, rs in HOSTS.items()}
+    for k in range(s.n_ticks):
+        if k == 200:
+            ref.mark_dead(5)
+            w.mark_dead(5)
+        ref_cmds = ref_sw.step(ref.frames())
+        shares = host_frames(w, HOSTS)
+        assert [f for h in sorted(shares) for f in shares[h].frames()] == w.frames()
+        filed = {}
+        for h, fb in shares.items():
+            cb = hosts[h].step_batch(fb)
+            filed.update({rid: (CommandRow(cb, i),) for i, rid in enumerate(cb.ids.tolist())})
+        made = as_commands(filed)
+        assert ENC.encode({r: made[r][0] for r in sorted(made)}) == ENC.encode(ref_cmds)
+        step = step_input(dict(sorted(filed.items(), reverse=True)))  # any filing order
+        assert not isinstance(step, dict)  # all rows: one CommandBatch
+        ref.step(ref_cmds)
+        w.step(step)
+    assert _digest(w) == _digest(ref)
+
+
+def test_a_lone_agents_command_among_rows_makes_commands() -> None:
+    s = make_settings(robots=4, arena=2.0, duration=1.0, seed=2)
+    w = World(s.world, s.seed, s.n_ticks)
+    sw = Swarm([0, 1, 2], s.seed, s.firmware)
+    cb = sw.step_batch(host_frames(w, {0: (0, 1, 2)})[0])
+    lone = Swarm([3], s.seed, s.firmware).step([f for f in w.frames() if f.robot_id == 3])[3]
+    filed = {0: (CommandRow(cb, 0),), 1: (CommandRow(cb, 1),), 2: (CommandRow(cb, 2),), 3: (lone,)}
+    step = step_input(filed)
+    assert isinstance(step, dict) and sorted(step) == [0, 1, 2, 3] and step[3] is lone
+    assert ENC.encode([step[r] for r in (0, 1, 2)]) == ENC.encode(list(cb.commands().values()))
