@@ -75,7 +75,7 @@ def simulate(settings: RunSettings, *, progress: Progress = False, on_tick: OnTi
 
 
 def launch(settings: RunSettings, server: ServerSettings | None = None, options: LaunchOptions | None = None, *,
-           progress: bool | Callable[[Any], None] = False, on_tick: Callable[[Any, dict], None] | None = None,
+           progress: bool | Callable[[Any], None] = False, on_tick: Callable[[Any, Mapping], None] | None = None,
            prepare: Callable[[World], None] | None = None, note: Callable[[str], None] | None = None,
            on_fleet: Callable[[AgentFleet], None] | None = None, **kw: Any) -> Result:
     """Run the swarm as one process per robot over Zenoh, as `dsa run` does (deploy/runners/launch.py):

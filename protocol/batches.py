@@ -22,8 +22,9 @@ Rules:
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -295,10 +296,10 @@ class CommandBatch:
         return cls(tick, np.array(rids, np.int64), v, tx, tb)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class CommandRow:
+class CommandRow(NamedTuple):
     """Row `row` of a CommandBatch: one robot's command, left in its batch (the world's tick
-    coordinator files commands one robot at a time; `command()` makes the Command itself)."""
+    coordinator files commands one robot at a time; `command()` makes the Command itself).
+    A NamedTuple: a host's 500 of them are made every tick, and a tuple is the cheapest."""
 
     batch: CommandBatch
     row: int
@@ -313,3 +314,32 @@ class CommandRow:
 
     def command(self) -> Command:
         return self.batch.take(np.array([self.row])).commands()[self.robot_id]
+
+
+class CommandsView(Mapping[int, Command]):
+    """A CommandBatch as the Mapping robot id -> Command that a tick's observers take (views,
+    a launcher's watch): its length, its ids and `in` need only the ids; the Commands are made
+    at the first look at one."""
+
+    __slots__ = ("_batch", "_ids", "_made")
+
+    def __init__(self, batch: CommandBatch) -> None:
+        self._batch = batch
+        self._ids: frozenset[int] | None = None
+        self._made: dict[int, Command] | None = None
+
+    def __len__(self) -> int:
+        return len(self._batch.ids)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._batch.ids.tolist())
+
+    def __contains__(self, rid: object) -> bool:
+        if self._ids is None:
+            self._ids = frozenset(self._batch.ids.tolist())
+        return rid in self._ids
+
+    def __getitem__(self, rid: int) -> Command:
+        if self._made is None:
+            self._made = self._batch.commands()
+        return self._made[rid]

@@ -20,7 +20,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dsa.protocol.batches import CommandBatch, FrameBatch
+from dsa.protocol.batches import CommandBatch, CommandsView, FrameBatch
 from dsa.protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
 from dsa.protocol.wire import GbpRequest, encode
 from dsa.world.arena import Arena
@@ -179,3 +179,11 @@ def test_commands_to_a_batch_and_back_are_the_same_commands(spec: dict) -> None:
     back = CommandBatch.from_commands(4, cmds).commands()
     assert list(back) == sorted(cmds)
     assert back == cmds
+
+
+def test_a_commands_view_is_the_batchs_commands_made_on_demand() -> None:
+    cmds = {r: Command(r, 2, (0.1 * r, 0.0), (Packet(r, 0, REQ),) if r == 3 else ()) for r in (1, 3, 8)}
+    view = CommandsView(CommandBatch.from_commands(2, cmds))
+    assert len(view) == 3 and 3 in view and 4 not in view and list(view) == [1, 3, 8]
+    assert view._made is None  # nothing made for len, in and iteration
+    assert dict(view) == cmds

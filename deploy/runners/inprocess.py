@@ -29,7 +29,7 @@ from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
 from dsa.agent.swarm import Swarm
 from dsa.protocol import gcpolicy
-from dsa.protocol.batches import CommandBatch
+from dsa.protocol.batches import CommandBatch, CommandsView
 from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command
 from dsa.settings import RunSettings
@@ -121,7 +121,7 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
                 else:
                     commands = _watched_steps(watch, fws, world, plugin_timeout or 0.0)
                 if on_tick is not None:
-                    on_tick(world, commands.commands() if isinstance(commands, CommandBatch) else commands)
+                    on_tick(world, CommandsView(commands) if isinstance(commands, CommandBatch) else commands)
                 try:
                     world.step(commands)
                 except PluginError as exc:  # a world-side plugin (a metric, a radio model, a shape)

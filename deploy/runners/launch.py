@@ -37,7 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -396,7 +396,7 @@ class _Launch:
         self.next_note = 0.0
 
     def serve(self, on_fleet: Callable[[AgentFleet], None] | None,
-              on_tick: Callable[[Any, dict], None] | None) -> dict[str, Any]:
+              on_tick: Callable[[Any, Mapping], None] | None) -> dict[str, Any]:
         """Spawn the agents, then open the world's session and run it; returns the world's report.
 
         Why this order: a process must not fork once a Zenoh session is open (rule 1). The
@@ -417,7 +417,7 @@ class _Launch:
         self.fleet.check_plugins()  # one that failed too near the end to be seen during the run (rule 5)
         return report
 
-    def watching(self, on_tick: Callable[[Any, dict], None] | None) -> Callable[[Any, dict], None]:
+    def watching(self, on_tick: Callable[[Any, Mapping], None] | None) -> Callable[[Any, Mapping], None]:
         """The caller's on_tick, after a look at the fleet whenever a robot's command is missing
         (at most every WATCH_EVERY_S): an agent that exited on a PluginError stops the run with
         it (rule 5). In lockstep, the tick a robot first goes missing waits up to EXIT_WAIT_S
@@ -429,7 +429,7 @@ class _Launch:
         state: dict[str, Any] = {"next": 0.0, "prev": {}}
         host = {rid: p for ids, p in zip(self.fleet.groups, self.fleet.procs) for rid in ids}
 
-        def on_tick_watched(world: Any, commands: dict) -> None:
+        def on_tick_watched(world: Any, commands: Mapping) -> None:
             if len(commands) < n:
                 prev = state["prev"]
                 if lockstep and len(commands) < len(prev):
@@ -507,7 +507,7 @@ class _Launch:
 
 def launch(settings: RunSettings, server: ServerSettings, opts: LaunchOptions = LaunchOptions(),
            progress: Callable[[Any], None] | None = None,
-           on_tick: Callable[[Any, dict], None] | None = None,
+           on_tick: Callable[[Any, Mapping], None] | None = None,
            on_fleet: Callable[[AgentFleet], None] | None = None,
            announce: bool = True, prepare: Callable[[World], None] | None = None,
            note: Callable[[str], None] | None = None) -> tuple[RunResult, dict[str, Any]]:

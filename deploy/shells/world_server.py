@@ -45,7 +45,7 @@ import msgspec
 
 from dsa.protocol import columncodec, framecodec, gcpolicy, keys
 from dsa.protocol import seal as sealing
-from dsa.protocol.batches import CommandBatch, CommandRow
+from dsa.protocol.batches import CommandBatch, CommandRow, CommandsView
 from dsa.protocol.errors import SettingsError
 from dsa.protocol.frames import Command
 from dsa.protocol.wire import ProtocolError
@@ -142,7 +142,7 @@ class WorldServer:
         """The open tick's frames as published: alone, per robot; in batches, per host (for Resend)."""
         self._sent_host: dict[int, tuple[Any, bytes]] = {}
         self._progress_cb: Callable[[Progress], None] | None = None
-        self._on_tick: Callable[[Any, dict[int, Command]], None] | None = None
+        self._on_tick: Callable[[Any, Mapping[int, Command]], None] | None = None
         self._on_start: Callable[[WorldServer], None] | None = None
         self._next_progress = 0.0
         self._gc: contextlib.ExitStack | None = None
@@ -343,7 +343,7 @@ class WorldServer:
     # --- the world loop ------------------------------------------------------------------
 
     def run(self, progress: Callable[[Progress], None] | None = None,
-            on_tick: Callable[[Any, dict[int, Command]], None] | None = None,
+            on_tick: Callable[[Any, Mapping[int, Command]], None] | None = None,
             on_wait: Callable[[WorldServer], None] | None = None,
             on_start: Callable[[WorldServer], None] | None = None,
             on_finish: Callable[[WorldServer], None] | None = None) -> dict[str, Any]:
@@ -503,7 +503,7 @@ class WorldServer:
                     newest = msgspec.structs.replace(newest, tick=k, tx=tuple(p for cm in cs for p in cm.tx))
                 commands[rid] = newest
         if self._on_tick is not None:
-            self._on_tick(w, commands.commands() if isinstance(commands, CommandBatch) else dict(commands))
+            self._on_tick(w, CommandsView(commands) if isinstance(commands, CommandBatch) else commands)
         w.step(commands)
         now = time.monotonic()
         self.coord.handle(co.Stepped(k, now))
