@@ -17,7 +17,9 @@ Rules:
 3. A frame's sightings are its robots, then its carriers, each in the world's order; a
    batch keeps the two kinds in two CSR lists (`*_start[i]:*_start[i+1]` are row i's).
 4. Telemetry's `t_met_half` None is NaN in a batch (a real t_met_half is a finite time).
-5. Batches are values made for one tick: nobody mutates one after building it.
+5. Batches are values made for one tick: nobody mutates one after building it (they are not
+   frozen only because a frozen dataclass costs a Python call per field to build, and the
+   world builds one every tick).
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ def _remap(d: Mapping[int, object], rows: np.ndarray) -> dict:
     return {new[r]: v for r, v in sorted(d.items()) if r in new}
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)
 class FrameBatch:
     """The TickFrames of one tick for the robots `ids` (rows), as columns."""
 
@@ -94,7 +96,8 @@ class FrameBatch:
     def frames(self) -> list[TickFrame]:
         """The TickFrames, by row (rule 1)."""
         tick, t, dt = self.tick, self.t, self.dt
-        vs = self.v_sense.tolist()
+        flat = self.v_sense.ravel().tolist()
+        vs = list(zip(flat[0::2], flat[1::2]))
         rs = self.robot_start.tolist()
         robots = [Sighting(_ROBOT, j, (x, y)) for j, (x, y) in zip(self.robot_id.tolist(), self.robot_rel.tolist())]
         has_carriers = len(self.carrier_id) > 0
@@ -111,8 +114,7 @@ class FrameBatch:
             sights = tuple(robots[a:b]) if a != b else _EMPTY
             if has_carriers and cs[i] != cs[i + 1]:
                 sights += tuple(carriers[cs[i]:cs[i + 1]])
-            v = vs[i]
-            out.append(TickFrame(rid, tick, t, dt, (v[0], v[1]), sights, rx(i, _EMPTY), contact(i)))
+            out.append(TickFrame(rid, tick, t, dt, vs[i], sights, rx(i, _EMPTY), contact(i)))
         return out
 
     def take(self, rows: np.ndarray) -> FrameBatch:
@@ -154,7 +156,7 @@ class FrameBatch:
         return cls(f0.tick, f0.t, f0.dt, ids, v, *_csr(n_robots, robots), *_csr(n_carriers, carriers), rx, contact)
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)
 class TelemetryBatch:
     """The Telemetry of the rows `rows` of a CommandBatch (those that reported), as columns."""
 
@@ -231,7 +233,7 @@ class TelemetryBatch:
             {r: t.suspicion for r, t in zip(rows, tels) if t.suspicion})
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(slots=True, eq=False)
 class CommandBatch:
     """The Commands of one tick for the robots `ids` (rows), as columns."""
 

@@ -158,6 +158,16 @@ def _limit(data: object) -> bytes:
     return bytes(data)
 
 
+def kind_of(data: bytes) -> int | None:
+    """The message kind from a message's first bytes, to tell the two forms of a host's
+    batch apart before decoding one (None: not a framecodec or column message's start)."""
+    if len(data) >= 3 and 0x90 <= data[0] <= 0x9F:  # fixarray: the object messages
+        return data[2]
+    if len(data) >= 5 and data[0] == 0xDC:  # array16: the column messages
+        return data[4]
+    return None
+
+
 # --- frames ---------------------------------------------------------------------------------
 
 

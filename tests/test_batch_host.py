@@ -12,6 +12,7 @@ import msgspec
 import pytest
 
 from dsa.agent.firmware import Firmware
+from dsa.protocol import columncodec, framecodec
 from dsa.protocol.batches import FrameBatch
 from dsa.settings import make_settings, replace_firmware
 from dsa.shells.agent_process import AgentNode, AgentOptions
@@ -95,3 +96,54 @@ def test_the_host_drops_what_each_robot_would_drop_and_a_failure_stops_all():
     later = msgspec.structs.replace(nxt[0], tick=nxt[0].tick + 1)
     assert _swarm_step(host, [later]) == []
     assert all(isinstance(host.nodes[i].error, ValueError) for i in (0, 1))
+
+
+class _Payload:
+    def __init__(self, data: bytes) -> None:
+        self._data = data
+
+    def to_bytes(self) -> bytes:
+        return self._data
+
+
+class _Sample:
+    def __init__(self, data: bytes) -> None:
+        self.payload = _Payload(data)
+
+
+class _Pub:
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+
+    def put(self, data: bytes) -> None:
+        self.sent.append(data)
+
+
+@pytest.mark.parametrize("adversary", [None, {1: "spoof"}])
+def test_a_host_answers_in_the_form_it_was_sent(adversary):
+    """Columns in, columns out; framecodec's lists in, lists out: the same Commands either way,
+    on the batched step and robot by robot (an adversary keeps the host off the batched step)."""
+    s = make_settings(robots=3, arena=1.5, duration=2.0, seed=4)
+    worlds = {form: World(s.world, s.seed, s.n_ticks) for form in ("columns", "lists")}
+    hosts = {form: _host(s, range(3), adversary=adversary) for form in worlds}
+    for h in hosts.values():
+        h._seal, h._pub = None, _Pub()
+        assert (h.swarm is None) == (adversary is not None)
+    for _ in range(s.n_ticks):
+        got = {}
+        for form, w in worlds.items():
+            h = hosts[form]
+            data = (columncodec.encode_frames(w.frames_batch()) if form == "columns"
+                    else framecodec.encode_tick_batch(w.frames()))
+            h._handle_batch(_Sample(data))
+            out = h._pub.sent[-1]
+            if form == "columns":
+                assert columncodec.kind_of(out) == columncodec.KIND_COMMAND_COLUMNS
+                cb, _ = columncodec.decode_commands(out)
+                got[form] = cb.commands()
+            else:
+                assert columncodec.kind_of(out) == framecodec.KIND_COMMAND_BATCH
+                got[form] = {c.robot_id: c for c in framecodec.decode_command_batch(out)[0]}
+            w.step(got[form])
+        assert ENC.encode(got["columns"]) == ENC.encode(got["lists"])
+    assert all(h.batches == s.n_ticks and h.garbage == 0 for h in hosts.values())

@@ -58,3 +58,25 @@ def test_a_lone_agents_command_among_rows_makes_commands() -> None:
     step = step_input(filed)
     assert isinstance(step, dict) and sorted(step) == [0, 1, 2, 3] and step[3] is lone
     assert ENC.encode([step[r] for r in (0, 1, 2)]) == ENC.encode(list(cb.commands().values()))
+
+
+def test_large_hosts_get_columns_and_small_ones_lists() -> None:
+    from dsa.protocol import columncodec, framecodec
+    from dsa.shells.host_columns import COLUMNS_FROM, host_commands, host_messages
+
+    n = COLUMNS_FROM + 3
+    s = make_settings(robots=n, arena=20.0, duration=1.0, seed=1)
+    w = World(s.world, s.seed, s.n_ticks)
+    msgs = host_messages(w, {0: tuple(range(COLUMNS_FROM)), COLUMNS_FROM: tuple(range(COLUMNS_FROM, n))})
+    big, small = msgs[0][1], msgs[COLUMNS_FROM][1]
+    assert columncodec.kind_of(big) == columncodec.KIND_FRAME_COLUMNS
+    assert columncodec.kind_of(small) == framecodec.KIND_TICK_BATCH
+    frames = w.frames()
+    assert columncodec.decode_frames(big).frames() == frames[:COLUMNS_FROM]
+    assert list(framecodec.decode_tick_batch(small)) == frames[COLUMNS_FROM:]
+    sw = Swarm(list(range(COLUMNS_FROM)), s.seed, s.firmware)
+    cb = sw.step_batch(columncodec.decode_frames(big))
+    rows, g = host_commands(columncodec.encode_commands(cb, 4))
+    assert g == 4 and [r for r, _, _ in rows] == list(range(COLUMNS_FROM)) and type(rows[0][2]) is CommandRow
+    objs, g = host_commands(framecodec.encode_command_batch(list(cb.commands().values()), 2))
+    assert g == 2 and ENC.encode([c for _, _, c in objs]) == ENC.encode(list(cb.commands().values()))

@@ -46,14 +46,16 @@ def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispa
 
 @E2E
 def test_batched_hosts_equal_the_in_process_batched_step(tmp_path):
-    """Batch sizes K and N: two agent processes of 12 robots, each one Swarm.step a tick, against
-    `dsa sim` stepping all 24 in one Swarm.step (deploy/runners/inprocess.py BATCHED_FROM)."""
+    """Batch sizes K and N: two agent processes of 200 robots, each one Swarm.step a tick and its
+    frames and commands as columns, against `dsa sim` stepping all 400 in one Swarm.step
+    (deploy/runners/inprocess.py BATCHED_FROM, deploy/shells/host_columns.py COLUMNS_FROM)."""
     from dsa.runners.inprocess import BATCHED_FROM
+    from dsa.shells.host_columns import COLUMNS_FROM
 
-    assert BATCHED_FROM <= 24  # else this compares against the per-robot path
-    args = ["--robots", "24", "--arena", "4", "--duration", "8", "--seed", "5"]
+    assert BATCHED_FROM <= 400 and COLUMNS_FROM <= 200  # else this compares other paths
+    args = ["--robots", "400", "--arena", "31.6", "--duration", "3", "--seed", "5"]
     logs = tmp_path / "agents"
-    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", "12", "--batch",
+    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", "200", "--batch",
               "--agent-logs", str(logs))
     sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
     r, s = json.loads(run.stdout), json.loads(sim.stdout)
@@ -61,7 +63,8 @@ def test_batched_hosts_equal_the_in_process_batched_step(tmp_path):
     for name in ("robots.csv", "timeseries.csv"):
         assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
     lines = [ln for f in sorted(logs.iterdir()) for ln in f.read_text().splitlines() if "batches" in ln]
-    assert len(lines) == 2 and all("480 batches" in ln and "(one Swarm.step)" in ln for ln in lines), lines
+    assert len(lines) == 2 and all("180 batches" in ln and "(one Swarm.step)" in ln for ln in lines), lines
+    assert s["packets_delivered"] > 100  # the robots met and exchanged
 
 
 @E2E

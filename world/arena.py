@@ -333,7 +333,9 @@ class Arena:
 
     def set_command(self, rid: int, vx: float, vy: float) -> None:
         """Commanded velocity of one robot, clamped to v_max; non-finite becomes 0."""
-        vx, vy, s2 = self._clamp(vx, vy)
+        s2 = vx * vx + vy * vy
+        if not s2 <= self._v_max * self._v_max:  # also true for NaN
+            vx, vy, s2 = self._clamp(vx, vy)
         if self._last[rid] == (vx, vy):
             return
         self._last[rid] = (vx, vy)

@@ -124,7 +124,7 @@ class World:
             ids = self._all_ids
             rx = self._radio.take_all(self._ids)
             return FrameBatch(self._tick, self._tick / self._hz, self._dt, ids, v, s.r_start, s.r_tgt, r_rel,
-                              s.c_start, s.c_id, c_rel, rx, dict(contacts))
+                              s.c_start, s.c_id, c_rel, rx, contacts)  # the arena replaces, never edits, it
         live = self._alive.nonzero()[0]
         rs, rt, rr = _rows_of(live, s.r_start, s.r_tgt, r_rel)
         cs, ct, cr = _rows_of(live, s.c_start, s.c_id, c_rel)

@@ -7,7 +7,8 @@ the same values: a Python list takes one robot's store in a few nanoseconds and 
 swarm's as one slice assignment from an array's `tolist()`, where a numpy column would make
 the per-robot form pay a numpy store per field.
 
-Rule: a robot is `known` from its first telemetry; before it, its counters are 0, its flag
+Rules: readers of anything but p_robot call `settle()` first. A robot is `known` from its
+first telemetry; before it, its counters are 0, its flag
 False, its t_met_half None and its p_robot NaN (so it stays out of r_error).
 """
 
@@ -41,32 +42,46 @@ class LastTelemetry:
         """Robot -> its carrier table, where not empty."""
         self.suspicion: dict[int, tuple[tuple[int, float], ...]] = {}
         """Robot -> its suspicion list, where not empty."""
+        self._pending: dict[int, Telemetry] = {}
+        """Robot -> its latest Telemetry from `put`, not yet stored field by field."""
 
     def put(self, rid: int, tel: Telemetry) -> bool:
-        """Robot rid's telemetry of this tick; True if it is the robot's first."""
-        first = not self.known[rid]
+        """Robot rid's telemetry of this tick; True if it is the robot's first. Its p_robot is
+        stored now (r_error reads it every tick), the rest when a reader asks (`settle`): the
+        metrics read them at metrics_hz, and a robot's telemetry of the ticks between is
+        replaced unread."""
+        first = self.n_known < self.n and not self.known[rid]  # a numpy read only until all are known
         if first:
             self.known[rid] = True
             self.n_known += 1
         self.p_x[rid], self.p_y[rid] = tel.p_robot
-        self.flops[rid] = tel.flops
-        self.damping_ops[rid] = tel.damping_ops
-        self.converged[rid] = tel.converged
-        self.t_met_half[rid] = tel.t_met_half
-        self.protocol_errors[rid] = tel.protocol_errors
-        if tel.carriers:
-            self.carriers[rid] = tel.carriers
-        elif self.carriers:
-            self.carriers.pop(rid, None)
-        if tel.suspicion:
-            self.suspicion[rid] = tel.suspicion
-        elif self.suspicion:
-            self.suspicion.pop(rid, None)
+        self._pending[rid] = tel
         return first
+
+    def settle(self) -> None:
+        """Store the fields of the telemetry `put` since the last call (readers call it first)."""
+        if not self._pending:
+            return
+        for rid, tel in self._pending.items():
+            self.flops[rid] = tel.flops
+            self.damping_ops[rid] = tel.damping_ops
+            self.converged[rid] = tel.converged
+            self.t_met_half[rid] = tel.t_met_half
+            self.protocol_errors[rid] = tel.protocol_errors
+            if tel.carriers:
+                self.carriers[rid] = tel.carriers
+            elif self.carriers:
+                self.carriers.pop(rid, None)
+            if tel.suspicion:
+                self.suspicion[rid] = tel.suspicion
+            elif self.suspicion:
+                self.suspicion.pop(rid, None)
+        self._pending.clear()
 
     def put_batch(self, ids: np.ndarray, tb: TelemetryBatch, live: np.ndarray | None = None) -> None:
         """The telemetry of the rows `tb.rows` of a batch of robots `ids` (only the rows
         `live[row]` is True of, when given): the same stores as `put`, row by row."""
+        self.settle()  # older telemetry first
         rows = tb.rows
         keep = slice(None) if live is None else live[rows]
         rids = ids[rows][keep]
@@ -96,10 +111,12 @@ class LastTelemetry:
 
     def sorted_carriers(self) -> Iterator[tuple[int, tuple[CarrierEstimate, ...]]]:
         """(robot, carrier table) by robot id."""
+        self.settle()
         return iter(sorted(self.carriers.items()))
 
     def sorted_suspicion(self) -> Iterator[tuple[int, tuple[tuple[int, float], ...]]]:
         """(robot, suspicion list) by robot id."""
+        self.settle()
         return iter(sorted(self.suspicion.items()))
 
 

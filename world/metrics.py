@@ -281,6 +281,7 @@ class Metrics:
             self._sample(tick, r, gt, alive, radio, carriers)
 
     def _ops(self) -> tuple[int, int]:
+        self.last.settle()
         return sum(self.last.flops), sum(self.last.damping_ops)
 
     def s_error_now(self, gt: np.ndarray, alive: np.ndarray, carriers: np.ndarray) -> tuple[float, float]:
@@ -311,7 +312,7 @@ class Metrics:
         t = tick / self.hz
         per = self._per_robot_second(tick + 1)  # counters include this tick's traffic and computation
         by_type = [b * per for b in radio.delivered_by_type()]
-        flops, damp = self._ops()
+        flops, damp = self._ops()  # settles self.last
         conv_flags = [1.0 if c else 0.0 for c in self.last.converged]
         for rid, suspicion in self.last.sorted_suspicion():
             self._named(rid, t, suspicion)
@@ -462,7 +463,7 @@ class Metrics:
             "radio": radio.stats(),
             "flops_per_s_per_robot": float(flops * per),
             "damping_ops_per_s_per_robot": float(damp * per),
-            "proxy_after_conv_fraction": proxy_after_conv_fraction(self.last.t_met_half, p.beta, self.t_conv),
+            "proxy_after_conv_fraction": proxy_after_conv_fraction(self.last.t_met_half, p.beta, self.t_conv),  # settled
             "protocol_errors": sum(self.last.protocol_errors),
             "s_error_m": _f(s_now) if self.n_carriers else None,
             "s_error_mean_m": float(np.mean(s_warm)) if s_warm else None,

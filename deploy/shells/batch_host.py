@@ -1,8 +1,10 @@
 """The robots of one agent process in one message each way per tick (`dsa agent --batch`).
 
 The world sends all their frames in one message (``htick/<first>``) and gets all their
-commands back in one (``hcmd/<first>``), both as columns (protocol/columncodec.py: a
-FrameBatch in, a CommandBatch out). Each robot keeps its own session, Firmware and
+commands back in one (``hcmd/<first>``): as columns for a host of many robots
+(protocol/columncodec.py: a FrameBatch in, a CommandBatch out), as framecodec's lists of
+frames and Commands for a small one (the world decides: deploy/shells/host_columns.py); the
+host answers in the form it was sent. Each robot keeps its own session, Firmware and
 liveliness token (deploy/shells/agent_process.py); the host rides on the first robot's
 session. Needs a contiguous id range.
 
@@ -34,7 +36,7 @@ import numpy as np
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.swarm import Swarm
-from dsa.protocol import columncodec, keys
+from dsa.protocol import columncodec, framecodec, keys
 from dsa.protocol.batches import CommandBatch, FrameBatch
 from dsa.protocol.frames import Command, TickFrame
 from dsa.protocol.wire import ProtocolError
@@ -122,52 +124,78 @@ class BatchHost:
             self.cpu_batch_s += time.thread_time() - c0
 
     def _handle_batch(self, sample: zs.Sample) -> None:
-        """One batch (rules 2-3), under the host's lock."""
+        """One batch (rules 2-3), under the host's lock; answered in the form it came in."""
         data = zs.payload_bytes(sample)
         tick = None
         try:
             if self._seal is not None:
                 tick, _, data = self._seal.open(self._tick_key, data)
-            fb = columncodec.decode_frames(data)
-            if tick is not None and len(fb) and fb.tick != tick:
+            columns = columncodec.kind_of(data) == columncodec.KIND_FRAME_COLUMNS
+            if columns:
+                fb: FrameBatch | None = columncodec.decode_frames(data)
+                frames: Sequence[TickFrame] = ()
+            else:
+                frames = framecodec.decode_tick_batch(data)
+                fb = None
+            ticks = {fb.tick} if fb is not None and len(fb) else {f.tick for f in frames}
+            if tick is not None and ticks - {tick}:
                 raise ProtocolError("sealed tick differs from the frames' tick")
         except ProtocolError:
             self.garbage += 1
             return
-        if not len(fb):
+        if not ticks:
             return
+        tick = min(ticks)
         assert self._pub is not None  # batches arrive only once declare() subscribed
-        if fb.tick == self._last_tick and self._last_out is not None:
+        if tick == self._last_tick and self._last_out is not None:
             self._pub.put(self._last_out)  # rule 3: the world resent the batch, ours was lost
             return
         c0 = time.thread_time()
-        cb = self._step(fb) if self.swarm is None else self._step_swarm(self.swarm, fb)
+        cb, cmds = self._answer(fb, frames)
         self.cpu_step_s += time.thread_time() - c0
-        if cb is None or not len(cb):
+        if not cmds and cb is None:
             return
         garbage = self.garbage + sum(n.stats.garbage for n in self.nodes.values())
         try:
-            out = columncodec.encode_commands(cb, garbage)
+            if columns:
+                out = columncodec.encode_commands(cb if cb is not None else CommandBatch.from_commands(tick, cmds),
+                                                  garbage)
+            else:
+                made = cmds if cb is None else cb.commands()
+                out = framecodec.encode_command_batch(list(made.values()), garbage)
         except ProtocolError as exc:
-            self.nodes[int(cb.ids[0])]._fail(fb.take(np.zeros(1, np.int64)).frames()[0], exc)
+            first = frames[0] if frames else fb.take(np.zeros(1, np.int64)).frames()[0]  # type: ignore[union-attr]
+            self.nodes[first.robot_id]._fail(first, exc)
             return
         if self._seal is not None:
-            out = self._seal.seal(self._cmd_key, cb.tick, out, self._sender)
-        self._last_tick, self._last_out = cb.tick, out
+            out = self._seal.seal(self._cmd_key, tick, out, self._sender)
+        self._last_tick, self._last_out = tick, out
         self.batches += 1
         self._pub.put(out)
 
-    def _step(self, fb: FrameBatch) -> CommandBatch | None:
+    def _answer(self, fb: FrameBatch | None, frames: Sequence[TickFrame]) -> tuple[CommandBatch | None,
+                                                                                  dict[int, Command]]:
+        """The batch's commands: one CommandBatch from the batched step, or each robot's Command."""
+        if self.swarm is None:
+            return None, self._step(fb.frames() if fb is not None else frames)
+        if fb is None:
+            if any(f.tick != frames[0].tick for f in frames):
+                self.garbage += 1  # one batch, one tick
+                return None, {}
+            fb = FrameBatch.from_frames(frames)
+        return self._step_swarm(self.swarm, fb), {}
+
+    def _step(self, frames: Sequence[TickFrame]) -> dict[int, Command]:
         """Each robot's Firmware.step in turn (the reference path)."""
         cmds: dict[int, Command] = {}
-        for f in fb.frames():
+        for f in frames:
             node = self.nodes.get(f.robot_id)
             cmd = node.step(f) if node is not None else None
             if cmd is None:
                 self.garbage += node is None
                 continue
             cmds[f.robot_id] = cmd
-        return CommandBatch.from_commands(fb.tick, cmds) if cmds else None
+        return cmds
 
     def _step_swarm(self, sw: Swarm, fb: FrameBatch) -> CommandBatch | None:
         """Rule 2's checks per robot, then one Swarm.step_batch over the rows that pass them."""

@@ -1,7 +1,9 @@
-"""The world's side of the batching hosts' column messages (protocol/columncodec.py).
+"""The world's side of the batching hosts' messages: columns for a large host, frames for a small one.
 
-A host's frames go out as its share of the tick's FrameBatch, and its commands come back
-as one CommandBatch; the tick coordinator files them one robot at a time as CommandRows
+A host of COLUMNS_FROM robots or more gets its frames as its share of the tick's FrameBatch
+(protocol/columncodec.py) and answers with one CommandBatch; a smaller host gets and sends
+framecodec's lists of frames and Commands, whose fixed cost a tick is lower. A host answers in
+the form it was sent. The tick coordinator files a CommandBatch one robot at a time as CommandRows
 (a row of its host's batch, not yet a Command). At the step, a tick whose commands are all
 hosts' rows goes to the world as one CommandBatch, the hosts' batches joined in id order;
 any other tick (a lone agent's Command among them, realtime's merging, a view that reads
@@ -15,8 +17,42 @@ from typing import Any
 
 import numpy as np
 
+from dsa.protocol import columncodec, framecodec
 from dsa.protocol.batches import CommandBatch, CommandRow, FrameBatch
 from dsa.protocol.frames import Command
+
+COLUMNS_FROM = 200
+"""Hosts of this many robots or more get columns. Timing each side's work for two hosts of K
+robots on one world (600 to 3000 ticks, 2026-12-24 23:35 UTC): the world's share per tick was
+0.90 ms in columns against 0.47 ms in frames at K = 50, about even at 150 and 250, and 4.0
+against 4.2-6.7 ms at 500, where the hosts' own work is 3.5 against 5.7-9.4 ms
+(docs/decisions.md#d104)."""
+
+
+def host_messages(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int, tuple[int, bytes]]:
+    """Host -> (tick, its message of this tick's frames) for the hosts `batches` (host -> its
+    robots that are sent a frame): columns from COLUMNS_FROM robots, a framecodec list below."""
+    big = {h: rs for h, rs in batches.items() if len(rs) >= COLUMNS_FROM}
+    out = {h: (fb.tick, columncodec.encode_frames(fb)) for h, fb in host_frames(world, big).items()}
+    small = {r: h for h, rs in batches.items() if len(rs) < COLUMNS_FROM for r in rs}
+    if small:
+        lists: dict[int, list] = {}
+        for f in world.frames():
+            h = small.get(f.robot_id)
+            if h is not None:
+                lists.setdefault(h, []).append(f)
+        out.update((h, (fs[0].tick, framecodec.encode_tick_batch(fs))) for h, fs in lists.items())
+    return out
+
+
+def host_commands(payload: bytes) -> tuple[tuple[tuple[int, int, Any], ...], int]:
+    """((robot, tick, command) for each of a host's commands, its garbage count), from either
+    form (a CommandRow for each row of columns); ProtocolError if it is neither."""
+    if columncodec.kind_of(payload) == columncodec.KIND_COMMAND_COLUMNS:
+        cb, garbage = columncodec.decode_commands(payload)
+        return tuple((rid, cb.tick, CommandRow(cb, i)) for i, rid in enumerate(cb.ids.tolist())), garbage
+    cmds, garbage = framecodec.decode_command_batch(payload)
+    return tuple((c.robot_id, c.tick, c) for c in cmds), garbage
 
 
 def host_frames(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int, FrameBatch]:

@@ -19,7 +19,7 @@ Rules:
    agents join, for ``on_wait``) and feeds a Timer when nothing came; a sample that only counts
    (garbage) and came after the deadline stands for one, so a flood cannot hold a deadline
    back. Decisions are carried out in order: Start (require_all, on_start, Started), SendFrame
-   (publish the frames, a host's as columns, keeping the bytes), Resend (them again), Step (merge the
+   (publish the frames, a large host's as columns, keeping the bytes), Resend (them again), Step (merge the
    commands, on_tick, World.step, Stepped), MarkDead and Revive (the World), Refuse
    (``refused/<id>``), Finish (leave the loop).
 5. One world per swarm on a router: at start the world looks for another world's token in
@@ -43,14 +43,14 @@ from typing import Any
 
 import msgspec
 
-from dsa.protocol import columncodec, framecodec, gcpolicy, keys
+from dsa.protocol import framecodec, gcpolicy, keys
 from dsa.protocol import seal as sealing
-from dsa.protocol.batches import CommandBatch, CommandRow, CommandsView
+from dsa.protocol.batches import CommandBatch, CommandsView
 from dsa.protocol.errors import SettingsError
 from dsa.protocol.frames import Command
 from dsa.protocol.wire import ProtocolError
 from dsa.shells import session as zs
-from dsa.shells.host_columns import as_commands, host_frames, step_input
+from dsa.shells.host_columns import as_commands, host_commands, host_messages, step_input
 from dsa.shells.server_settings import ServerSettings
 from dsa.shells.world_security import SecurityMonitor
 from dsa.world import coordinator as co
@@ -304,16 +304,15 @@ class WorldServer:
             return None
         try:
             if batch:
-                cb, agent_garbage = columncodec.decode_commands(payload)
+                cmds, agent_garbage = host_commands(payload)  # either form (deploy/shells/host_columns.py)
             else:
                 cmd, agent_garbage = framecodec.decode_command_report(payload)
         except ProtocolError:
             return None
         if batch:
-            if sealed_tick is not None and cb.tick != sealed_tick:
+            if sealed_tick is not None and any(tick != sealed_tick for _, tick, _ in cmds):
                 return None
-            return co.BatchArrived(slot, tuple((rid, cb.tick, CommandRow(cb, i)) for i, rid in enumerate(cb.ids.tolist())),
-                                   sender, t, agent_garbage)
+            return co.BatchArrived(slot, cmds, sender, t, agent_garbage)
         if cmd.robot_id != slot or (sealed_tick is not None and cmd.tick != sealed_tick):
             return None
         return co.CommandArrived(slot, cmd.tick, sender, t, cmd, agent_garbage)
@@ -459,15 +458,14 @@ class WorldServer:
             sent[rid] = data
             n += 1
             nbytes += len(data)
-        for h, fb in host_frames(self.world, dec.batches).items():  # as columns (deploy/shells/host_columns.py)
+        for h, (tick, data) in host_messages(self.world, dec.batches).items():  # deploy/shells/host_columns.py
             pub = self._host_pubs.get(h)
             if pub is None:
                 assert self.session is not None  # frames are published while the session is open
                 pub = self._host_pubs[h] = self.session.declare_publisher(
                     keys.host_tick(self.swarm, h), express=False, congestion_control=zs.CongestionControl.DROP)
-            data = columncodec.encode_frames(fb)
             if seal is not None:
-                data = seal.seal(keys.host_tick(self.swarm, h), fb.tick, data)
+                data = seal.seal(keys.host_tick(self.swarm, h), tick, data)
             pub.put(data)
             sent_host[h] = (pub, data)
             n += 1
