@@ -43,6 +43,10 @@ from .gaussian import F32
 from .graph_arrays import GraphBatch
 
 _EMPTY: tuple = ()
+BATCHED_FROM = 20
+"""Swarms of this many robots or more take the batched step, in-process and in a batching agent
+process (same results either way): below it the batched step's fixed cost a tick makes it as
+dear as the robots' own steps or dearer (docs/decisions.md#d102)."""
 BATCHED_COLLISIONS = ("contact", "push")
 """The random walk's collision readings the batched step implements ('reflect' judges the
 sensed velocity over several ticks: per robot)."""

@@ -22,6 +22,12 @@ from dsa.world.core import World
 ENC = msgspec.msgpack.Encoder()
 
 
+@pytest.fixture(autouse=True)
+def _small_swarms(monkeypatch):
+    """These hosts of a few robots take the batched step too (it starts at BATCHED_FROM)."""
+    monkeypatch.setattr("dsa.shells.batch_host.BATCHED_FROM", 1)
+
+
 def _swarm_step(host: BatchHost, frames) -> list:
     """The host's batched step on these frames, as the world's column message would bring
     them (a FrameBatch); its Commands, in row order."""
@@ -48,6 +54,9 @@ def test_the_host_steps_in_one_swarm_only_where_the_batched_step_applies():
     assert host.swarm is not None
     assert all(host.nodes[i].firmware is host.swarm.firmware[i] for i in range(4))
     assert _host(s, range(4), adversary={2: "spoof"}).swarm is None
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr("dsa.shells.batch_host.BATCHED_FROM", 5)
+        assert _host(s, range(4)).swarm is None  # under BATCHED_FROM robots: each its own step
     assert _host(s, range(4), params=dataclasses.replace(s.firmware, defence="robust")).swarm is None
     assert _host(s, range(4), params=dataclasses.replace(s.firmware, rw_collision="reflect")).swarm is None
 

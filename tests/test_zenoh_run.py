@@ -48,8 +48,8 @@ def test_lockstep_run_equals_sim_bit_for_bit(tmp_path, per_process, batch, dispa
 def test_batched_hosts_equal_the_in_process_batched_step(tmp_path):
     """Batch sizes K and N: two agent processes of 200 robots, each one Swarm.step a tick and its
     frames and commands as columns, against `dsa sim` stepping all 400 in one Swarm.step
-    (deploy/runners/inprocess.py BATCHED_FROM, deploy/shells/host_columns.py COLUMNS_FROM)."""
-    from dsa.runners.inprocess import BATCHED_FROM
+    (agent/swarm.py BATCHED_FROM, deploy/shells/host_columns.py COLUMNS_FROM)."""
+    from dsa.agent.swarm import BATCHED_FROM
     from dsa.shells.host_columns import COLUMNS_FROM
 
     assert BATCHED_FROM <= 400 and COLUMNS_FROM <= 200  # else this compares other paths

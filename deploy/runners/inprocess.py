@@ -27,7 +27,7 @@ from typing import Any
 from dsa.agent import graph_arrays
 from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
-from dsa.agent.swarm import Swarm
+from dsa.agent.swarm import BATCHED_FROM, Swarm
 from dsa.protocol import gcpolicy
 from dsa.protocol.batches import CommandBatch, CommandsView
 from dsa.protocol.errors import PluginError
@@ -75,11 +75,6 @@ class _StepTimeout(BaseException):
     """Raised in the main thread by the watch's signal, inside the late step: a BaseException,
     so that no plugin's ``except Exception`` swallows it."""
 
-
-BATCHED_FROM = 20
-"""Swarms of this many robots or more take the batched step (same results either way): below
-it the batched step's fixed cost per tick makes it as dear as the robots' own steps or dearer,
-from 20 on it is cheaper (docs/decisions.md#d102)."""
 
 _WAKE = signal.SIGUSR1
 """The signal the watch sends the main thread to interrupt a late step (a stuck sleep too)."""

@@ -10,10 +10,10 @@ session. Needs a contiguous id range.
 
 Rules:
 1. Where the batched step applies (agent/swarm.py `Swarm.supports`: DSA-RW, honest robots,
-   no carriers, no defence), the host steps its robots in one `Swarm.step`, the call the
-   in-process runner makes for a whole swarm (`Swarm.step_batch`, arrays in and out); the
-   robots' Firmware objects are the Swarm's.
-   Elsewhere it steps each robot's Firmware in turn (the reference). Both give the same bits
+   no carriers, no defence; and `BATCHED_FROM` robots or more, as in-process), the host steps
+   its robots in one `Swarm.step_batch`, the call the in-process runner makes for a whole
+   swarm (arrays in and out); the robots' Firmware objects are the Swarm's. Elsewhere it
+   steps each robot's Firmware in turn (the reference). Both give the same bits
    (tests/test_zenoh_run.py: a batched `dsa run` equals `dsa sim`).
 2. Validation is each robot's, as without the host: a frame for a robot it does not hold, an
    old tick, or one for a robot that has failed is counted as garbage and dropped. A batch
@@ -35,7 +35,7 @@ import numpy as np
 
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
-from dsa.agent.swarm import Swarm
+from dsa.agent.swarm import BATCHED_FROM, Swarm
 from dsa.protocol import columncodec, framecodec, keys
 from dsa.protocol.batches import CommandBatch, FrameBatch
 from dsa.protocol.frames import Command, TickFrame
@@ -109,7 +109,7 @@ class BatchHost:
         p, seed = nodes[0].params, nodes[0].seed
         if p is None or any(n.params != p or n.seed != seed or n.adversary is not None for n in nodes):
             return None
-        if not Swarm.supports(p, {}):
+        if len(nodes) < BATCHED_FROM or not Swarm.supports(p, {}):
             return None
         sw = Swarm(list(self.nodes), seed, p)
         for n in nodes:

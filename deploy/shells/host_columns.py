@@ -93,7 +93,10 @@ def step_input(commands: Mapping[int, tuple[Any, ...]]) -> Mapping[int, Command]
     """Lockstep's one command per robot, as the world takes it: one CommandBatch when every
     command is a host's row, else the Commands by robot id."""
     first = {rid: cs[0] for rid, cs in commands.items()}
-    if not first or any(type(c) is not CommandRow for c in first.values()):
+    rows = sum(type(c) is CommandRow for c in first.values())
+    if rows == 0:
+        return first
+    if rows < len(first):
         return {rid: cs[0] for rid, cs in as_commands(commands).items()}
     parts: dict[int, tuple[CommandBatch, list[int]]] = {}
     for rid in sorted(first):
