@@ -33,7 +33,7 @@ def host_messages(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int,
     """Host -> (tick, its message of this tick's frames) for the hosts `batches` (host -> its
     robots that are sent a frame): columns from COLUMNS_FROM robots, a framecodec list below."""
     big = {h: rs for h, rs in batches.items() if len(rs) >= COLUMNS_FROM}
-    out = {h: (fb.tick, columncodec.encode_frames(fb)) for h, fb in host_frames(world, big).items()}
+    out = {h: (fb.tick, columncodec.encode_frames(fb)) for h, fb in host_frames(world, big).items()} if big else {}
     small = {r: h for h, rs in batches.items() if len(rs) < COLUMNS_FROM for r in rs}
     if small:
         lists: dict[int, list] = {}
