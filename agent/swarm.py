@@ -172,7 +172,7 @@ class Swarm:
         for fw, s in zip(fws, states):
             fw.behaviour.state = s
         st = bt.st[rows]
-        tel = TelemetryBatch(self._all_rows(n), p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
+        tel = TelemetryBatch(self._every_row[:n], p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
                              st[:, K.FLOPS], st[:, K.DAMP], st[:, K.NVAR], st[:, K.NFAC], states,
                              self.protocol_errors[rows])
         return CommandBatch(tick, fb.ids, cmd_vel, {i: tuple(pk) for i, pk in tx.items() if pk}, tel)
@@ -211,11 +211,6 @@ class Swarm:
             return self._every_row
         row = self.row
         return np.fromiter((row[i] for i in ids.tolist()), np.int64, len(ids))
-
-    def _all_rows(self, n: int) -> np.ndarray:
-        if len(self._every_row) != n:
-            return np.arange(n, dtype=np.int64)
-        return self._every_row
 
     def _sense(self, fb: FrameBatch, rl: list[int], fws: list[Firmware], t: float) -> dict[int, list[int]]:
         """Step 2 of Firmware.step: every row's robots in view, by row (for the rows that see

@@ -37,26 +37,18 @@ import numpy as np
 from msgspec import Meta
 
 from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
-from dsa.protocol.framecodec import MAX_MESSAGE_BYTES, SCHEMA, VERSION, FrameError
+from dsa.protocol.framecodec import MAX_MESSAGE_BYTES, SCHEMA, VERSION, FrameError, _Envelope
 from dsa.protocol.frames import MAX_ITEMS, CarrierEstimate, Count, Finite, Id, Packet, Text, Time, Vec2
 
 KIND_FRAME_COLUMNS = 7
 KIND_COMMAND_COLUMNS = 8
 
-_Version = Annotated[int, Meta(ge=VERSION, le=VERSION)]
-_Schema = Annotated[int, Meta(ge=SCHEMA, le=SCHEMA)]
 _Row = Annotated[int, Meta(ge=0, lt=MAX_ITEMS)]
 _Packets = Annotated[tuple[Packet, ...], Meta(max_length=MAX_ITEMS)]
 _Many = Meta(max_length=MAX_ITEMS)
 
 
-class _Columns(msgspec.Struct, array_like=True, forbid_unknown_fields=True, frozen=True, gc=False):
-    version: _Version
-    kind: int
-    schema: _Schema
-
-
-class _FrameColumns(_Columns, frozen=True):
+class _FrameColumns(_Envelope, frozen=True):
     kind: Annotated[int, Meta(ge=KIND_FRAME_COLUMNS, le=KIND_FRAME_COLUMNS)]
     tick: Count
     t: Time
@@ -73,7 +65,7 @@ class _FrameColumns(_Columns, frozen=True):
     contact: Annotated[tuple[tuple[_Row, Vec2], ...], _Many]
 
 
-class _CommandColumns(_Columns, frozen=True):
+class _CommandColumns(_Envelope, frozen=True):
     kind: Annotated[int, Meta(ge=KIND_COMMAND_COLUMNS, le=KIND_COMMAND_COLUMNS)]
     tick: Count
     ids: bytes
@@ -150,6 +142,13 @@ def _rows(pairs: tuple, n: int, what: str) -> dict:
     return dict(pairs)
 
 
+def _encoded(msg: list, what: str) -> bytes:
+    try:
+        return _ENCODE(msg)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise FrameError(f"cannot encode a {what}: {exc}"[:200]) from None
+
+
 def _limit(data: object) -> bytes:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise FrameError(f"payload must be bytes, not {type(data).__name__}")
@@ -177,10 +176,7 @@ def encode_frames(fb: FrameBatch) -> bytes:
            _bin(fb.robot_start, _U4), _ids_bin(fb.robot_id), _bin(fb.robot_rel, _F8),
            _bin(fb.carrier_start, _U4), _ids_bin(fb.carrier_id), _bin(fb.carrier_rel, _F8),
            sorted(fb.rx.items()), sorted(fb.contact.items())]
-    try:
-        data = _ENCODE(msg)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise FrameError(f"cannot encode a frame batch: {exc}"[:200]) from None
+    data = _encoded(msg, "frame batch")
     decode_frames(data)
     return data
 
@@ -217,10 +213,7 @@ def encode_commands(cb: CommandBatch, garbage: int = 0) -> bytes:
            _bin(tb.converged, _U1), _bin(tb.n_met, _I8), _bin(tb.t_met_half, _F8), _bin(tb.flops, _I8),
            _bin(tb.damping_ops, _I8), _bin(tb.n_variables, _I8), _bin(tb.n_factors, _I8), list(tb.state),
            _bin(tb.protocol_errors, _I8), sorted(tb.carriers.items()), sorted(tb.suspicion.items()), garbage]
-    try:
-        data = _ENCODE(msg)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise FrameError(f"cannot encode a command batch: {exc}"[:200]) from None
+    data = _encoded(msg, "command batch")
     decode_commands(data)
     return data
 

@@ -146,22 +146,15 @@ COMMAND_LIES = {
 }
 
 
-@pytest.mark.parametrize("lie", sorted(FRAME_LIES))
-def test_a_frame_column_that_lies_is_refused(lie: str) -> None:
-    msg = _valid_frames()
-    k, v = FRAME_LIES[lie]
-    msg[k] = v
-    with pytest.raises(fc.FrameError):
-        cc.decode_frames(msgspec.msgpack.encode(msg))
+LIES = [("frames", k) for k in sorted(FRAME_LIES)] + [("commands", k) for k in sorted(COMMAND_LIES)]
 
 
-@pytest.mark.parametrize("lie", sorted(COMMAND_LIES))
-def test_a_command_column_that_lies_is_refused(lie: str) -> None:
-    msg = _valid_commands()
-    k, v = COMMAND_LIES[lie]
+@pytest.mark.parametrize("kind,lie", LIES)
+def test_a_column_that_lies_is_refused(kind: str, lie: str) -> None:
+    msg, (k, v) = (_valid_frames(), FRAME_LIES[lie]) if kind == "frames" else (_valid_commands(), COMMAND_LIES[lie])
     msg[k] = v
     with pytest.raises(fc.FrameError):
-        cc.decode_commands(msgspec.msgpack.encode(msg))
+        (cc.decode_frames if kind == "frames" else cc.decode_commands)(msgspec.msgpack.encode(msg))
 
 
 @settings(max_examples=200, deadline=None)

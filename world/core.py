@@ -119,20 +119,11 @@ class World:
         v = s.v_sense.reshape(n, 2)
         r_rel = s.r_rel.view(np.float64).reshape(-1, 2)
         c_rel = s.c_rel.view(np.float64).reshape(-1, 2)
-        contacts = self._arena.contacts
-        if self._n_alive == n:  # every robot: the sensors' arrays as they are (row = robot id)
-            ids = self._all_ids
-            rx = self._radio.take_all(self._ids)
-            return FrameBatch(self._tick, self._tick / self._hz, self._dt, ids, v, s.r_start, s.r_tgt, r_rel,
-                              s.c_start, s.c_id, c_rel, rx, contacts)  # the arena replaces, never edits, it
-        live = self._alive.nonzero()[0]
-        rs, rt, rr = _rows_of(live, s.r_start, s.r_tgt, r_rel)
-        cs, ct, cr = _rows_of(live, s.c_start, s.c_id, c_rel)
-        row = {rid: i for i, rid in enumerate(live.tolist())}
-        rx = {row[rid]: pk for rid, pk in self._radio.take_all(list(row)).items()}
-        contact = {row[rid]: c for rid, c in contacts.items() if rid in row}
-        return FrameBatch(self._tick, self._tick / self._hz, self._dt, live.astype(np.int64), v[live],
-                          rs, rt, rr, cs, ct, cr, rx, contact)
+        every = self._n_alive == n
+        rx = self._radio.take_all(self._ids if every else self.alive_ids)  # by robot id = row of all
+        fb = FrameBatch(self._tick, self._tick / self._hz, self._dt, self._all_ids, v, s.r_start, s.r_tgt, r_rel,
+                        s.c_start, s.c_id, c_rel, rx, self._arena.contacts)  # the arena replaces, never edits, it
+        return fb if every else fb.take(self._alive.nonzero()[0])  # the live robots' rows only
 
     def step(self, commands: Mapping[int, Command] | CommandBatch) -> None:
         """Apply the tick-k commands, count and queue their tx, record metrics, advance to k+1.
@@ -323,13 +314,3 @@ class World:
     def __repr__(self) -> str:
         return f"World(n_robots={self._n}, seed={self.seed}, tick={self._tick})"
 
-
-def _rows_of(rows: np.ndarray, start: np.ndarray, ids: np.ndarray, rel: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The CSR lists (start, ids, rel) of the robots `rows` only, in their order."""
-    a, b = start[rows], start[rows + 1]
-    lengths = b - a
-    out_start = np.zeros(len(rows) + 1, np.int64)
-    np.cumsum(lengths, out=out_start[1:])
-    take = np.repeat(a - out_start[:-1], lengths) + np.arange(out_start[-1])
-    return out_start, ids[take].astype(np.int64), rel[take]
