@@ -7,7 +7,7 @@ variables. Sending (b) is what *delivers* them: the responder records each as th
 last delivered, which its factor subtracts from the requester's belief next time.
 
 The graph does the work (`answer_flat`, `apply_flat`: agent/graph_arrays.py over arrays,
-agent/factor_graph.py in the reference); this module is the exchange's vocabulary. The
+tests/reference/factor_graph.py in the reference); this module is the exchange's vocabulary. The
 firmware works on *flat* responses (ts | invalid flag, eta_x, eta_y, lam, ...: the
 wire items unpacked by one struct call, protocol.wire.decode_response_flat); the
 dataclass forms (GbpResponse of WireItems) are thin wrappers for tests and tools.
@@ -23,7 +23,7 @@ from dsa.protocol.wire import GbpRequest, GbpResponse
 
 class ExchangeGraph(Protocol):
     """What the exchange needs of a local graph: agent/graph_arrays.RowGraph (the firmware's)
-    and agent/factor_graph.LocalGraph (the reference, and the defence's base) both have it."""
+    and the reference LocalGraph of tests/reference/ both have it."""
 
     def outward_timesteps(self, peer: int) -> tuple[int, ...]: ...
     def answer_flat(self, src: int, timesteps: tuple[int, ...]) -> tuple[int, list]: ...

@@ -36,7 +36,6 @@ from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, ZERO32, sqrt32
 from .graph_arrays import RowGraph
 from .knowledge import KnowledgeTable
-from .robust import make_graph
 
 _ROBOT = ObjectKind.ROBOT
 _CARRIER = ObjectKind.CARRIER
@@ -57,8 +56,8 @@ class Firmware:
         self.rng = np.random.default_rng([int(seed), int(robot_id)])
         self._draws = BoundedDraws(self.rng)
         """self.rng.integers(n), bit for bit, cheaper (agent/draws.py)."""
-        # the paper's graph over arrays (a row of a Swarm's batch, or a batch of one) unless a defence is set
-        self.graph = graph if graph is not None else make_graph(self.p)
+        # the graph over arrays: a row of a Swarm's batch, or a batch of one (with the defence if set)
+        self.graph = graph if graph is not None else RowGraph.alone(self.p)
         self._robust = self.p.defence != "none"
         self.knowledge = KnowledgeTable(self.p.n_carriers)
         try:
@@ -180,9 +179,8 @@ class Firmware:
         mu = self._mu
         p_robot = (float(mu[0] + self.odom_x), float(mu[1] + self.odom_y))
         converged = self.t_met_half is not None and (t - self.t_start) > p.beta * self.t_met_half
-        if self._robust:
-            # g is a RobustGraph whenever _robust (make_graph): its detector judges peers from then on
-            g.judging = converged  # type: ignore[union-attr]
+        if self._robust:  # the defence's detector judges peers from then on (agent/robust.py rule 3)
+            g.judging = converged
         senses = Senses(t, p_robot, converged, frame.v_sense, tuple(rels) if robots else _EMPTY,
                         carriers_in_view, self.knowledge, frame.contact)
         try:
@@ -205,7 +203,7 @@ class Firmware:
         tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.flops,
                         g.damping_ops, g.n_variables, g.n_factors, self.behaviour.state,
                         self.protocol_errors, self.knowledge.estimates() if self._has_carriers else (),
-                        g.suspicion_report() if self._robust else ())  # type: ignore[union-attr]  # RobustGraph if _robust
+                        g.suspicion_report() if self._robust else ())
         return Command(self.id, frame.tick, (vx, vy), tuple(tx) if tx else _EMPTY, tel)
 
     # --- helpers --------------------------------------------------------------------------

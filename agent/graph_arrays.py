@@ -5,8 +5,9 @@ padded factor and remote-message slots that grow when a robot needs more) and th
 parameters the kernels read. `RowGraph` is robot b's graph with the interface the firmware
 and the exchange use; a lone robot is a batch of one.
 
-The arithmetic is agent/graph_kernels.py's; agent/factor_graph.LocalGraph is the reference
-it matches bit for bit (tests/test_graph_arrays.py).
+The arithmetic is agent/graph_kernels.py's and agent/exchange_kernels.py's, with the defence
+of agent/robust.py when the parameters set it; the object graph under tests/reference/ is the
+reference they match bit for bit (tests/test_graph_arrays.py).
 """
 
 from __future__ import annotations
@@ -15,10 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import exchange_kernels as X
 from . import graph_kernels as K
 from . import jit
+from . import robust as R
 from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, Gaussian
+from .robust import IMPOSSIBLE_MARGIN, REPORT_FLOOR
 
 _FACTORS0 = 16
 """Initial factor slots per robot: a window of 10 variables holds 10 odometry and prior
@@ -49,6 +53,8 @@ class GraphBatch:
     rem_msg: np.ndarray = field(init=False)
     prm64: np.ndarray = field(init=False)
     prm32: np.ndarray = field(init=False)
+    sus_score: np.ndarray = field(init=False)
+    sus_tests: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         jit.compile_kernels()  # once per process: the compiled kernels wherever a graph is (agent/jit.py)
@@ -62,14 +68,14 @@ class GraphBatch:
         self.rem_n = np.zeros((n, slots), np.int64)
         self.rem_peer = np.zeros((n, slots, _REMOTE0), np.int64)
         self.rem_msg = np.zeros((n, slots, _REMOTE0, 3), F32)
-        prm64 = np.zeros(6, np.float64)
+        prm64 = np.zeros(K.PRM64_SIZE, np.float64)
         prm64[K.P_EPS] = p.lambda_epsilon
         prm64[K.P_REL] = p.lambda_relative_epsilon
         prm64[K.P_WINDOW] = p.n_window
         prm64[K.P_FIRST_AT_CREATION] = p.first_message == "creation"
         prm64[K.P_MARGINAL] = p.reanchor == "marginal"
         prm64[K.P_HAS_STANDIN] = p.sigma_standin is not None
-        prm32 = np.zeros(5, F32)
+        prm32 = np.zeros(K.PRM32_SIZE, F32)
         prm32[K.P32_DAMP] = F32(p.r_damp)
         prm32[K.P32_KEEP] = F32(1.0) - F32(p.r_damp)
         if p.sigma_standin is not None:
@@ -77,7 +83,24 @@ class GraphBatch:
             prm32[K.P32_STANDIN] = F32(1.0) / (s * s)
         prm32[K.P32_SIGMA_POSITION] = F32(p.sigma_position)
         prm32[K.P32_SIGMA_PRIOR] = F32(p.sigma_prior)
+        self.robust = p.defence == "robust"
+        if self.robust:  # agent/robust.py: the bounds in float32, the detector's thresholds
+            one = F32(1.0)
+            s, r = F32(p.sigma_position), F32(p.sigma_remote_min)
+            prm32[K.P32_LAM_OBS] = one / (s * s)
+            prm32[K.P32_LAM_REMOTE] = one / (r * r)
+            prm32[K.P32_K] = F32(p.robust_k)
+            prm64[K.P_ROBUST] = 1.0
+            prm64[K.P_IMPOSSIBLE] = float(prm32[K.P32_LAM_OBS]) * IMPOSSIBLE_MARGIN
+            prm64[K.P_K2] = float(p.robust_k) ** 2
+            prm64[K.P_GATE] = p.suspicion_gate
+            prm64[K.P_MEMORY] = p.suspicion_memory
+            prm64[K.P_ALARM] = p.suspicion_alarm
+            prm64[K.P_MIN_TESTS] = p.suspicion_min_tests
         self.prm64, self.prm32 = prm64, prm32
+        peers = p.n_robots if self.robust else 0  # the detector's columns: peer ids, grown on demand
+        self.sus_score = np.zeros((n, peers), F32)
+        self.sus_tests = np.zeros((n, peers), np.int64)
 
     # --- room (graph_kernels rule 4) ------------------------------------------------------
 
@@ -95,12 +118,19 @@ class GraphBatch:
             self.rem_peer = _grow(self.rem_peer, 2, size)
             self.rem_msg = _grow(self.rem_msg, 2, size)
 
+    def ensure_peer(self, peer: int) -> None:
+        """Room in the detector's columns for `peer` (ids are u16; most swarms never grow)."""
+        if self.robust and peer >= self.sus_tests.shape[1]:
+            size = max(peer + 1, 2 * self.sus_tests.shape[1])
+            self.sus_score = _grow(self.sus_score, 1, size)
+            self.sus_tests = _grow(self.sus_tests, 1, size)
+
     def row(self, b: int) -> RowGraph:
         return RowGraph(self, b)
 
 
 class RowGraph:
-    """Robot b's local graph in a GraphBatch: the interface of agent/factor_graph.LocalGraph
+    """Robot b's local graph in a GraphBatch: the interface of the reference LocalGraph
     that the firmware and the exchange use.
 
     The counts and the newest belief are plain attributes, refreshed after each call that
@@ -136,7 +166,7 @@ class RowGraph:
 
     def _sync(self) -> None:
         bt, b = self.batch, self.b
-        head, n_var, self.n_factors, self.flops, self.damping_ops, version = bt.st[b].tolist()
+        head, n_var, self.n_factors, self.flops, self.damping_ops, version = bt.st[b, :K.JUDGE].tolist()
         self.n_variables = n_var
         if version != self._version:
             self._version = version
@@ -160,7 +190,7 @@ class RowGraph:
 
     def outward_timesteps(self, peer: int) -> tuple[int, ...]:
         bt = self.batch
-        return tuple(K.outward_timesteps(bt.st, bt.fac_i, self.b, peer).tolist())
+        return tuple(X.outward_timesteps(bt.st, bt.fac_i, self.b, peer).tolist())
 
     # --- building the graph -----------------------------------------------------------
 
@@ -181,6 +211,7 @@ class RowGraph:
     def add_observation(self, peer: int, z: tuple[float, float]) -> int:
         bt = self.batch
         bt.ensure_factors(self.b, 1)
+        bt.ensure_peer(peer)
         k = K.add_observation(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32,
                               self.b, peer, float(z[0]), float(z[1]))
         self._sync()
@@ -192,7 +223,7 @@ class RowGraph:
         """Fire the k-th factor in creation order (the firmware's random pick)."""
         bt = self.batch
         K.fire(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
-               self.b, k)
+               bt.sus_score, bt.sus_tests, self.b, k)
         self._sync()
 
     def answer_flat(self, src: int, timesteps: tuple[int, ...]) -> tuple[int, list]:
@@ -201,7 +232,7 @@ class RowGraph:
         n_max = len(timesteps) + int(bt.st[b, K.NFAC])
         out_ts = np.empty(n_max, np.int64)
         out_val = np.empty((n_max, 3), F32)
-        n = K.answer(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, b, src,
+        n = X.answer(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, b, src,
                      np.asarray(timesteps, np.int64), out_ts, out_val)
         # marking messages delivered changes no count and no belief: nothing to _sync
         flat: list = []
@@ -214,16 +245,56 @@ class RowGraph:
         bt, b = self.batch, self.b
         items = np.asarray(flat, np.float64).reshape(-1, 4)
         bt.ensure_remote(b, items.shape[0] - n_beliefs)
+        bt.ensure_peer(peer)
         # contiguous arrays of fixed dtypes: one compiled signature per kernel, whatever the input
-        K.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
-                bt.prm64, bt.prm32, int(b), int(peer), int(n_beliefs), items[:, 0].astype(np.int64),
+        X.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
+                bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, int(b), int(peer), int(n_beliefs), items[:, 0].astype(np.int64),
                 np.ascontiguousarray(items[:, 1:]), bool(eager))
         self._sync()
+
+    # --- the defence's detector (agent/robust.py rule 3) -----------------------------------
+
+    @property
+    def judging(self) -> bool:
+        """The detector scores peers only while this is set: the firmware sets it to its proxy
+        `converged` flag every tick."""
+        return bool(self.batch.st[self.b, K.JUDGE])
+
+    @judging.setter
+    def judging(self, on: bool) -> None:
+        self.batch.st[self.b, K.JUDGE] = on
+
+    @property
+    def suspects(self) -> dict[int, tuple[float, int]]:
+        """peer -> (score in 0..1, tests) for every peer tested so far."""
+        bt, b = self.batch, self.b
+        return {int(p): (float(bt.sus_score[b, p]), int(bt.sus_tests[b, p]))
+                for p in np.flatnonzero(bt.sus_tests[b])}
+
+    def named(self, peer: int) -> bool:
+        """True while peer is suspected (its answers are not used)."""
+        bt = self.batch
+        return peer < bt.sus_tests.shape[1] and bool(R.named(bt.sus_score, bt.sus_tests, self.b, peer,
+                                                              int(bt.prm64[K.P_MIN_TESTS]), bt.prm64[K.P_ALARM]))
+
+    def suspicion_report(self) -> tuple[tuple[int, float], ...]:
+        """(peer, score / alarm) for the peers at REPORT_FLOOR or above, by id (Telemetry)."""
+        bt, b = self.batch, self.b
+        tested = np.flatnonzero(bt.sus_tests[b])
+        if not len(tested):
+            return ()
+        alarm, min_tests = float(bt.prm64[K.P_ALARM]), int(bt.prm64[K.P_MIN_TESTS])
+        out = []
+        for peer, score, n in zip(tested.tolist(), bt.sus_score[b, tested].tolist(), bt.sus_tests[b, tested].tolist()):
+            x = score / alarm
+            if x >= REPORT_FLOOR:
+                out.append((peer, x if n >= min_tests else min(x, 0.99)))
+        return tuple(out)
 
     # --- export --------------------------------------------------------------------------
 
     def export(self) -> dict:
-        """The graph as plain JSON-able data, in agent/factor_graph.LocalGraph.export's form."""
+        """The graph as plain JSON-able data, in the reference LocalGraph's export form."""
         self._sync()
         bt, b = self.batch, self.b
 
@@ -280,11 +351,15 @@ def warm() -> bool:
     g.add_variable(1, (0.1, 0.0), 0.05)
     g.add_variable(2, (0.1, 0.0), 0.05)  # prunes: the window of 2 is full
     g.fire_at(0)
-    K.fire_each(g.batch.var_ts, g.batch.var_bel, g.batch.st, g.batch.fac_i, g.batch.fac_f, g.batch.rem_n,
-                g.batch.rem_msg, g.batch.prm64, g.batch.prm32, np.zeros(1, np.int64), np.zeros(1, np.int64))
+    bt = g.batch
+    K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
+                bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), np.zeros(1, np.int64))
     g.refresh()
     g.answer_flat(1, g.outward_timesteps(1))
     g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)
     g.has_variable(2)
     g.has_outward(1, 2)
+    d = RowGraph.alone(FirmwareParams(n_window=2, defence="robust"))  # the detector's own kernel
+    d.add_first_variable(0)
+    d.named(1)
     return compiled

@@ -1,8 +1,20 @@
-"""The GBP arithmetic of agent/factor_graph.py over arrays: every robot of a batch in one layout.
+"""A robot's local factor graph and its GBP arithmetic, over arrays: every robot of a batch in one layout.
+
+Names follow GTSAM: the anchor is a PriorFactor; odometry and observations are
+BetweenFactors with measurement model h(x_a, x_b) = x_b - x_a. A robot's graph is its own
+fragment of the swarm's graph: an *outward-facing* observation factor links one of our
+variables to a variable that lives on another robot, identified by (robot id, timestep).
+The GBP (docs/design.md section 3): belief(x) is the sum of every factor-to-variable message
+into x, the local factors' and the ones other robots' outward factors sent us; a
+variable-to-factor message is never stored but computed as belief minus the message the
+factor last delivered (the paper's shortcut); factor-to-variable messages are damped,
+new = (1 - d) computed + d previous, except a factor's first; a belief or message that is not
+finite or whose precision is below the guard is never used; at most n_window variables, and
+pruning re-anchors the new oldest (docs/decisions.md).
 
 The state of a batch of B robots' local graphs (agent/graph_arrays.py owns the arrays):
 
-    st[b, :]           int64   HEAD, NVAR, NFAC, FLOPS, DAMP, VERSION (columns below)
+    st[b, :]           int64   HEAD, NVAR, NFAC, FLOPS, DAMP, VERSION, JUDGE (columns below)
     var_ts[b, v]       int64   timestep of variable slot v (a ring of n_window + 1 slots:
                                the window's k-th variable, oldest first, is slot (HEAD + k) % V)
     var_bel[b, v, 3]   float32 its belief (eta_x, eta_y, lam)
@@ -12,8 +24,10 @@ The state of a batch of B robots' local graphs (agent/graph_arrays.py owns the a
     rem_n[b, v]        int64   number of remote messages into variable slot v
     rem_peer[b, v, r]  int64   their senders, in insertion order (a dict's order)
     rem_msg[b, v, r, 3] float32 the messages
+    sus_score[b, p]    float32 the defence's detector (agent/robust.py): robot b's score of
+    sus_tests[b, p]    int64   peer p and its number of tests (width 0 without the defence)
 
-Rules (the same as agent/factor_graph.py, whose LocalGraph is the reference these match bit
+Rules (the object graph of tests/reference/factor_graph.py is the reference these match bit
 for bit; tests/test_graph_arrays.py replays random operations on both):
 1. Every number of a belief or message is float32, every operation one IEEE float32
    operation in the reference's order: sums run over the factors in creation order, then
@@ -26,6 +40,10 @@ for bit; tests/test_graph_arrays.py replays random operations on both):
    or a remote message); a kernel never allocates state.
 5. One robot per call (`b`): a robot's view (graph_arrays.RowGraph) calls them for its row,
    and agent/swarm.py for the rows that act this tick.
+6. The defence (prm64[P_ROBUST], agent/robust.py) changes two operations only: firing an
+   outward factor with the peer's belief (capped, tested, Huber-weighted or isolated) and
+   taking in a remote message (capped, tested, weighted or dropped), as the reference's
+   RobustGraph overrides them (tests/reference/robust_graph.py).
 """
 
 from __future__ import annotations
@@ -34,11 +52,12 @@ import math
 
 import numpy as np
 
+from . import robust as R
 from .jit import kernel
 
 # st columns
-HEAD, NVAR, NFAC, FLOPS, DAMP, VERSION = 0, 1, 2, 3, 4, 5
-ST_COLUMNS = 6
+HEAD, NVAR, NFAC, FLOPS, DAMP, VERSION, JUDGE = 0, 1, 2, 3, 4, 5, 6
+ST_COLUMNS = 7
 # fac_i columns
 KIND, A, B, PEER, TS, HAS_A, HAS_B, HAS_RBEL, HAS_RCOMP, HAS_RDEL = range(10)
 FAC_I_COLUMNS = 10
@@ -49,7 +68,11 @@ FAC_F_COLUMNS = 18
 PRIOR, ODOMETRY, OBSERVATION = 0, 1, 2
 # prm64 (float64 parameters) and prm32 (float32 parameters)
 P_EPS, P_REL, P_WINDOW, P_FIRST_AT_CREATION, P_MARGINAL, P_HAS_STANDIN = range(6)
+P_ROBUST, P_GATE, P_K2, P_ALARM, P_IMPOSSIBLE, P_MEMORY, P_MIN_TESTS = range(6, 13)
+PRM64_SIZE = 13
 P32_DAMP, P32_KEEP, P32_STANDIN, P32_SIGMA_POSITION, P32_SIGMA_PRIOR = range(5)
+P32_LAM_OBS, P32_LAM_REMOTE, P32_K = range(5, 8)
+PRM32_SIZE = 8
 
 INVALID_FLAG = 0x8000_0000
 """protocol.wire.INVALID_FLAG (agent/ may import protocol/; a literal keeps kernels standalone)."""
@@ -205,18 +228,18 @@ def _store(fac_i, fac_f, b, k, col, flag, m0, m1, m2):
 
 
 @kernel
-def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, k):
+def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, b, k):
     """Send factor k's messages to each connected variable and update their beliefs."""
     kind = fac_i[b, k, KIND]
     a = fac_i[b, k, A]
     if kind == PRIOR:
         update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, a)
         return
-    st[b, FLOPS] += OPS_BETWEEN_FACTOR
     lam_f, zx, zy = fac_f[b, k, LAMF], fac_f[b, k, ZX], fac_f[b, k, ZY]
     ma0, ma1, ma2 = fac_f[b, k, MA], fac_f[b, k, MA + 1], fac_f[b, k, MA + 2]
     has_a = fac_i[b, k, HAS_A] != 0
     if kind == ODOMETRY:
+        st[b, FLOPS] += OPS_BETWEEN_FACTOR
         v_b = fac_i[b, k, B]
         mb0, mb1, mb2 = fac_f[b, k, MB], fac_f[b, k, MB + 1], fac_f[b, k, MB + 2]
         has_b = fac_i[b, k, HAS_B] != 0
@@ -238,6 +261,22 @@ def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, k):
     # outward-facing observation factor: x_a is ours, the other end is the peer's
     ok_a, ia0, ia1, ia2 = _incoming(var_bel, prm64, b, a, has_a, ma0, ma1, ma2)
     ok_b, ib0, ib1, ib2 = _remote_incoming(var_bel, fac_i, fac_f, prm64, prm32, b, k)
+    if prm64[P_ROBUST] != 0.0 and fac_i[b, k, HAS_RBEL]:  # the defence (rule 6): not with the stand-in
+        if ok_b:
+            ib0, ib1, ib2 = R.cap(ib0, ib1, ib2, prm32[P32_LAM_REMOTE])
+        if ok_a and ok_b:
+            d2 = R.factor_d2(ia0, ia1, ia2, ib0, ib1, ib2, lam_f, zx, zy)
+            st[b, FLOPS] += R.OPS_ROBUST_FACTOR
+            if R.judge(sus_score, sus_tests, b, fac_i[b, k, PEER], not d2 <= prm64[P_GATE], False,
+                       st[b, JUDGE] != 0, int(prm64[P_MEMORY]), int(prm64[P_MIN_TESTS]), prm64[P_ALARM]):
+                if has_a:  # isolated: the factor's message leaves our belief
+                    fac_i[b, k, HAS_A] = 0
+                    update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, a)
+                return
+            weighted, w = R.huber(d2, prm64[P_K2], prm32[P32_K])
+            if weighted:
+                lam_f = lam_f * w
+    st[b, FLOPS] += OPS_BETWEEN_FACTOR
     if ok_b:
         t0, t1, t2 = _to_a(lam_f, zx, zy, ib0, ib1, ib2)
         ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, has_a, ma0, ma1, ma2)
@@ -256,10 +295,10 @@ def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, k):
 
 
 @kernel
-def fire_each(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, rows, ks):
+def fire_each(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, rows, ks):
     """`fire` for robot rows[j]'s factor ks[j], for every j: a tick's due robots in one call."""
     for j in range(len(rows)):
-        fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, rows[j], ks[j])
+        fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, rows[j], ks[j])
 
 @kernel
 def _move_factor(fac_i, fac_f, b, dst, src):
@@ -344,7 +383,8 @@ def remove_factor(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, k
 @kernel
 def _prune_oldest(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b):
     """Drop the oldest variable and every factor on it; re-anchor the new oldest
-    (agent/factor_graph.LocalGraph._prune_oldest, 'marginal' or 'belief')."""
+    ('marginal': the new oldest's anchor is the sum of the messages it received from the dropped
+    factors, so its belief is unchanged; 'belief': its whole belief, its edges' messages reset)."""
     V = var_ts.shape[1]
     old = st[b, HEAD]
     st[b, HEAD] = (old + 1) % V
@@ -436,126 +476,3 @@ def add_observation(var_ts, var_bel, st, fac_i, fac_f, prm64, prm32, b, peer, zx
     if prm64[P_FIRST_AT_CREATION]:
         _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, v, RCOMP, HAS_RCOMP)
     return k
-
-
-@kernel
-def outward_timesteps(st, fac_i, b, peer):
-    """The timesteps of the outward factors that point at `peer`, ascending."""
-    n = 0
-    for k in range(st[b, NFAC]):
-        if fac_i[b, k, KIND] == OBSERVATION and fac_i[b, k, PEER] == peer:
-            n += 1
-    out = np.empty(n, np.int64)
-    n = 0
-    for k in range(st[b, NFAC]):
-        if fac_i[b, k, KIND] == OBSERVATION and fac_i[b, k, PEER] == peer:
-            j = n  # insertion sort: a handful of timesteps, and no sort routine to compile
-            ts = fac_i[b, k, TS]
-            while j > 0 and out[j - 1] > ts:
-                out[j] = out[j - 1]
-                j -= 1
-            out[j] = ts
-            n += 1
-    return out
-
-
-@kernel
-def answer(var_ts, var_bel, st, fac_i, fac_f, b, src, timesteps, out_ts, out_val):
-    """The response to `src`'s request for `timesteps` into out_ts/out_val (room for
-    len(timesteps) + NFAC items): its beliefs of those variables (ts | INVALID_FLAG where the
-    variable is gone), then the messages of our outward factors to `src`, each marked as
-    delivered. The number of items written."""
-    n = 0
-    for i in range(timesteps.shape[0]):
-        ts = timesteps[i]
-        v = find_variable(var_ts, st, b, ts)
-        if v >= 0 and var_bel[b, v, 2] > 0:
-            out_ts[n] = ts
-            out_val[n, 0] = var_bel[b, v, 0]
-            out_val[n, 1] = var_bel[b, v, 1]
-            out_val[n, 2] = var_bel[b, v, 2]
-        else:
-            out_ts[n] = ts | INVALID_FLAG
-            for c in range(3):
-                out_val[n, c] = 0.0
-        n += 1
-    for k in range(st[b, NFAC]):
-        if fac_i[b, k, KIND] == OBSERVATION and fac_i[b, k, PEER] == src and fac_i[b, k, HAS_RCOMP]:
-            out_ts[n] = fac_i[b, k, TS]
-            for c in range(3):
-                out_val[n, c] = fac_f[b, k, RCOMP + c]
-                fac_f[b, k, RDEL + c] = fac_f[b, k, RCOMP + c]
-            fac_i[b, k, HAS_RDEL] = 1
-            n += 1
-    return n
-
-
-@kernel
-def _set_remote(var_ts, st, rem_n, rem_peer, rem_msg, prm64, b, ts, peer, valid, m0, m1, m2):
-    """Store (or, not valid, drop) peer's message into our variable of ts: its slot, or -1
-    when nothing changed (agent/factor_graph.LocalGraph.set_remote_message)."""
-    v = find_variable(var_ts, st, b, ts)
-    if v < 0:
-        return -1
-    n = rem_n[b, v]
-    at = -1
-    for r in range(n):
-        if rem_peer[b, v, r] == peer:
-            at = r
-            break
-    if not valid:
-        if at < 0:
-            return -1
-        for r in range(at, n - 1):  # a dict's pop: the later entries keep their order
-            rem_peer[b, v, r] = rem_peer[b, v, r + 1]
-            for c in range(3):
-                rem_msg[b, v, r, c] = rem_msg[b, v, r + 1, c]
-        rem_n[b, v] = n - 1
-        return v
-    if not _usable(m0, m1, m2, prm64[P_EPS], 0.0):
-        return -1
-    if at < 0:  # a new key goes last; an existing one keeps its place
-        at = n
-        rem_peer[b, v, at] = peer
-        rem_n[b, v] = n + 1
-    rem_msg[b, v, at, 0] = m0
-    rem_msg[b, v, at, 1] = m1
-    rem_msg[b, v, at, 2] = m2
-    return v
-
-
-@kernel
-def apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, b, peer,
-          n_beliefs, in_ts, in_val, eager):
-    """Store the peer's beliefs for our outward factors, fold its messages into our beliefs
-    (agent/exchange.apply_flat): in_ts[i] is ts | flag, in_val[i] the item's three floats."""
-    for i in range(n_beliefs):
-        tsf = in_ts[i]
-        k = find_outward(st, fac_i, b, peer, tsf & ~INVALID_FLAG)
-        if k < 0:
-            continue
-        if tsf & INVALID_FLAG:  # the peer's variable is gone: the factor goes too
-            remove_factor(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, k)
-            continue
-        _store(fac_i, fac_f, b, k, RBEL, HAS_RBEL, np.float32(in_val[i, 0]), np.float32(in_val[i, 1]),
-               np.float32(in_val[i, 2]))
-        if eager:
-            fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, k)
-    n_items = in_ts.shape[0]
-    touched = np.empty(n_items - n_beliefs, np.int64)
-    n_touched = 0
-    for i in range(n_beliefs, n_items):
-        tsf = in_ts[i]
-        valid = (tsf & INVALID_FLAG) == 0
-        v = _set_remote(var_ts, st, rem_n, rem_peer, rem_msg, prm64, b, tsf & ~INVALID_FLAG, peer, valid,
-                        np.float32(in_val[i, 0]), np.float32(in_val[i, 1]), np.float32(in_val[i, 2]))
-        if v >= 0:
-            seen = False
-            for j in range(n_touched):
-                if touched[j] == v:
-                    seen = True
-            if not seen:
-                touched[n_touched] = v
-                n_touched += 1
-    for j in range(n_touched):
-        update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, touched[j])

@@ -11,7 +11,7 @@ Rules:
    compiled ones. A process that never runs the firmware (the world of `dsa run`) never
    imports numba, which costs about 120 MiB of memory.
 2. `error_model="numpy"`: a float division by zero gives inf or NaN, as NumPy's float32
-   scalars do, never ZeroDivisionError; the guards of agent/factor_graph.py rule 5 catch them.
+   scalars do, never ZeroDivisionError; the guards of agent/graph_kernels.py (`_usable`) catch them.
 3. No fastmath: every operation is the IEEE single-precision one, in the order written,
    so compiled and interpreted kernels give the same bits (tests/test_graph_arrays.py).
 4. numba's own NUMBA_DISABLE_JIT=1 keeps the Python form with numba installed (to compare

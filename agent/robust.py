@@ -3,8 +3,12 @@
 The paper's GBP trusts every answer: a peer that claims a false belief at very high
 precision, or sends a message of any precision straight into our beliefs, moves our frame as
 far as it likes (docs/results.md, "Adversaries"). This module is the optional defence
-(FirmwareParams.defence = "robust"): a LocalGraph subclass, so the paper's graph
-(agent/factor_graph.py) carries none of it and the default firmware is the paper's.
+(FirmwareParams.defence = "robust"): its arithmetic as kernels (agent/jit.py) that
+agent/graph_kernels.py calls when the batch's parameters set the defence, so the default
+firmware is the paper's, and the detector's state as two arrays of the GraphBatch
+(agent/graph_arrays.py): each robot's score and number of tests, by peer id. The first form,
+a subclass of the object graph, is the reference under tests/reference/ that the arrays
+match bit for bit.
 
 Rules:
 1. Bounded precision. The variable-to-factor message from a remote belief (b - delivered) is
@@ -42,11 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import gaussian as G
-from .factor_graph import LocalGraph, ObservationFactor, Variable
-from .firmware_params import FirmwareParams
-from .gaussian import F32, Gaussian
-from .graph_arrays import RowGraph
+from .jit import kernel
 
 OPS_ROBUST_FACTOR = 21
 """Factor test: two means (4), residual (4), |r|^2 (3), innovation variance (5), d^2 (1),
@@ -61,147 +61,66 @@ REPORT_FLOOR = 0.1
 """Telemetry lists the peers whose score is at least this share of the alarm level."""
 
 
-def _cap(g: Gaussian, lam_max: np.float32) -> Gaussian:
-    """The Gaussian with its precision bounded by lam_max, mean kept."""
-    lam = g[2]
-    if lam <= lam_max:
-        return g
-    s = lam_max / lam
-    return (g[0] * s, g[1] * s, lam_max)
+@kernel
+def cap(g0, g1, g2, lam_max):
+    """The Gaussian with its precision bounded by lam_max, mean kept (rule 1)."""
+    if g2 <= lam_max:
+        return g0, g1, g2
+    s = lam_max / g2
+    return g0 * s, g1 * s, lam_max
 
 
-class RobustGraph(LocalGraph):
-    """LocalGraph with the defence of this module's rules 1-3."""
-
-    def __init__(self, params: FirmwareParams) -> None:
-        super().__init__(params)
-        one = F32(1.0)
-        s = F32(params.sigma_position)
-        self._lam_obs = one / (s * s)
-        r = F32(params.sigma_remote_min)
-        self._lam_remote_max = one / (r * r)
-        self._impossible = float(self._lam_obs) * IMPOSSIBLE_MARGIN
-        self._k = F32(params.robust_k)
-        self._k2 = float(params.robust_k) ** 2
-        self._gate = float(params.suspicion_gate)
-        self._memory = int(params.suspicion_memory)
-        self._alarm = float(params.suspicion_alarm)
-        self._min_tests = int(params.suspicion_min_tests)
-        self.suspects: dict[int, list] = {}
-        """peer -> [score (np.float32 in 0..1), tests (int)]."""
-        self.judging = False
-        """The detector scores peers only while this is set: the firmware sets it to its proxy
-        `converged` flag (rule 3)."""
-
-    # --- the detector (rule 3) -------------------------------------------------------------
-
-    def _test(self, peer: int, fail: bool, proof: bool = False) -> bool:
-        """Record one test of peer (a failed one, if `proof`, even before judging starts);
-        True if the peer is named now."""
-        if not (self.judging or proof):
-            return self.named(peer)
-        st = self.suspects.get(peer)
-        if st is None:
-            st = self.suspects[peer] = [F32(0.0), 0]
-        st[1] += 1
-        if proof:  # no honest peer sends this: named at once
-            st[0] = F32(1.0)
-            st[1] = max(st[1], self._min_tests)
-            return True
-        gain = F32(1.0 / min(st[1], self._memory))
-        st[0] = st[0] + (F32(1.0 if fail else 0.0) - st[0]) * gain
-        return st[1] >= self._min_tests and float(st[0]) >= self._alarm
-
-    def named(self, peer: int) -> bool:
-        """True while peer is suspected (its answers are not used)."""
-        st = self.suspects.get(peer)
-        return st is not None and st[1] >= self._min_tests and float(st[0]) >= self._alarm
-
-    def suspicion_report(self) -> tuple[tuple[int, float], ...]:
-        """(peer, score / alarm) for the peers at REPORT_FLOOR or above, by id (Telemetry)."""
-        out = []
-        for peer in sorted(self.suspects):
-            st = self.suspects[peer]
-            x = float(st[0]) / self._alarm
-            if x >= REPORT_FLOOR:
-                out.append((peer, x if st[1] >= self._min_tests else min(x, 0.99)))
-        return tuple(out)
-
-    def _huber(self, d2: float) -> np.float32 | None:
-        """Huber's IRLS weight k / d for d > k, else None (weight 1)."""
-        if d2 <= self._k2:
-            return None
-        return self._k / np.sqrt(F32(d2))
-
-    # --- bounded precision (rule 1) ----------------------------------------------------------
-
-    def _remote_incoming(self, f: ObservationFactor) -> Gaussian | None:
-        inc = super()._remote_incoming(f)
-        if inc is None or f.remote_belief is None:
-            return inc  # nothing, or the weak stand-in before the peer's belief arrives
-        return _cap(inc, self._lam_remote_max)
-
-    # --- robust factors and messages (rule 2) ---------------------------------------------
-
-    def fire(self, f) -> None:
-        if not isinstance(f, ObservationFactor) or f.remote_belief is None:
-            super().fire(f)
-            return
-        inc_a = self._incoming(f.a, f.msg_a)
-        inc_b = self._remote_incoming(f)
-        if inc_a is None or inc_b is None:
-            super().fire(f)
-            return
-        one = F32(1.0)
-        rx = inc_b[0] / inc_b[2] - inc_a[0] / inc_a[2] - f.zx
-        ry = inc_b[1] / inc_b[2] - inc_a[1] / inc_a[2] - f.zy
-        var = one / f.lam_f + one / inc_a[2] + one / inc_b[2]
-        d2 = float((rx * rx + ry * ry) / var)
-        self.ops.flops += OPS_ROBUST_FACTOR
-        if self._test(f.peer, not d2 <= self._gate):  # NaN fails too
-            if f.msg_a is not None:  # isolated: the factor's message leaves our belief
-                f.msg_a = None
-                self.update_belief(f.a)
-            return
-        w = self._huber(d2)
-        if w is None:
-            super().fire(f)
-            return
-        lam_f = f.lam_f
-        f.lam_f = lam_f * w
-        try:
-            super().fire(f)
-        finally:
-            f.lam_f = lam_f
-
-    def set_remote_message(self, ts: int, peer: int, msg: Gaussian | None) -> Variable | None:
-        if msg is not None:
-            v = self.variables.get(ts)
-            if v is None:
-                return None
-            impossible = not float(msg[2]) <= self._impossible
-            msg = _cap(msg, self._lam_obs)
-            old = v.remote.get(peer)
-            b = v.belief
-            cav = b if old is None else G.sub(b, old)
-            if G.is_usable(msg, self._eps) and G.is_usable(cav, self._eps, float(b[2]), self._rel):
-                one = F32(1.0)
-                rx = msg[0] / msg[2] - cav[0] / cav[2]
-                ry = msg[1] / msg[2] - cav[1] / cav[2]
-                d2 = float((rx * rx + ry * ry) / (one / msg[2] + one / cav[2]))
-                self.ops.flops += OPS_ROBUST_MESSAGE
-                if self._test(peer, impossible or not d2 <= self._gate, impossible):
-                    msg = None
-                else:
-                    w = self._huber(d2)
-                    if w is not None:
-                        msg = (msg[0] * w, msg[1] * w, msg[2] * w)
-            elif impossible and self._test(peer, True, True):
-                msg = None
-        return super().set_remote_message(ts, peer, msg)
+@kernel
+def huber(d2, k2, k):
+    """(weighted, w): Huber's IRLS weight k / d for d > k (rule 2); (False, 1) within k."""
+    if d2 <= k2:
+        return False, np.float32(1.0)
+    return True, k / np.sqrt(np.float32(d2))
 
 
-def make_graph(params: FirmwareParams) -> RowGraph | RobustGraph:
-    """The paper's graph over arrays (agent/graph_arrays.py), or the RobustGraph (still on
-    the reference LocalGraph) when params.defence is 'robust'."""
-    return RobustGraph(params) if params.defence == "robust" else RowGraph.alone(params)
+@kernel
+def factor_d2(ia0, ia1, ia2, ib0, ib1, ib2, lam_f, zx, zy):
+    """d^2 of an outward factor's residual mu_b - mu_a - z against its innovation variance
+    1/lam_f + 1/lam_a + 1/lam_b (rule 2), from its two variable-to-factor messages."""
+    one = np.float32(1.0)
+    rx = ib0 / ib2 - ia0 / ia2 - zx
+    ry = ib1 / ib2 - ia1 / ia2 - zy
+    var = one / lam_f + one / ia2 + one / ib2
+    return float((rx * rx + ry * ry) / var)
+
+
+@kernel
+def message_d2(m0, m1, m2, c0, c1, c2):
+    """d^2 of a remote message m against the cavity c (our belief without the peer's last
+    message), variance 1/lam_m + 1/lam_c (rule 2)."""
+    one = np.float32(1.0)
+    rx = m0 / m2 - c0 / c2
+    ry = m1 / m2 - c1 / c2
+    return float((rx * rx + ry * ry) / (one / m2 + one / c2))
+
+
+@kernel
+def named(score, tests, b, peer, min_tests, alarm):
+    """Whether robot b names `peer` now: its messages are dropped, its factors send nothing."""
+    n = tests[b, peer]
+    return n > 0 and n >= min_tests and float(score[b, peer]) >= alarm
+
+
+@kernel
+def judge(score, tests, b, peer, fail, proof, judging, memory, min_tests, alarm):
+    """Record one test of `peer` by robot b (rule 3): a failed one, if `proof`, even before
+    judging starts. Whether the peer is named now."""
+    if not (judging or proof):
+        return named(score, tests, b, peer, min_tests, alarm)
+    n = tests[b, peer] + 1
+    tests[b, peer] = n
+    if proof:  # no honest peer sends this: named at once
+        score[b, peer] = np.float32(1.0)
+        if n < min_tests:
+            tests[b, peer] = min_tests
+        return True
+    gain = np.float32(1.0 / min(n, memory))
+    s = score[b, peer]
+    s = s + ((np.float32(1.0) if fail else np.float32(0.0)) - s) * gain
+    score[b, peer] = s
+    return n >= min_tests and float(s) >= alarm

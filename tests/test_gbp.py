@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 
 from dsa.agent import gaussian as G
-from dsa.agent.factor_graph import (
+from dsa.agent.firmware import Firmware
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.protocol import paper
+from dsa.runners.loopback import Loopback
+from tests.reference.factor_graph import (
     LocalGraph,
     ObservationFactor,
     OdometryFactor,
     PriorFactor,
     Variable,
 )
-from dsa.agent.firmware import Firmware
-from dsa.agent.firmware_params import FirmwareParams
-from dsa.protocol import paper
-from dsa.runners.loopback import Loopback
 
 
 def test_between_factor_messages_are_the_exact_marginal_both_ways():

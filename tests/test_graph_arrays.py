@@ -2,7 +2,8 @@
 
 Random sequences of every operation the firmware makes (new variables, observations, random
 firings, answers to requests, responses with invalid flags and hostile numbers) are applied to
-both; after each one the exported graphs, as JSON (which keeps -0.0 and NaN apart), and the
+both (with the defence: the reference RobustGraph, the detector judging or not, and messages
+of impossible precision); after each one the exported graphs, as JSON (which keeps -0.0 and NaN apart), and the
 operation counts must be equal. test_python_form_matches replays in a child process with
 NUMBA_DISABLE_JIT=1: the kernels as Python must give the same bits as compiled.
 """
@@ -18,10 +19,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dsa.agent import exchange
-from dsa.agent.factor_graph import LocalGraph
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.graph_arrays import GraphBatch, RowGraph
 from dsa.protocol.wire import INVALID_FLAG
+from tests.reference.factor_graph import LocalGraph
+from tests.reference.robust_graph import RobustGraph
 
 VARIANTS = {
     "paper": {},
@@ -30,6 +32,9 @@ VARIANTS = {
     "standin": {"sigma_standin": 0.5},
     "eager": {"eager": True},
     "small-window": {"n_window": 2},
+    "robust": {"defence": "robust"},
+    "robust-eager": {"defence": "robust", "eager": True},
+    "robust-standin": {"defence": "robust", "sigma_standin": 0.5, "suspicion_min_tests": 2},
 }
 
 
@@ -39,6 +44,10 @@ def _same(ref: LocalGraph, arr: RowGraph) -> None:
     assert len(ref.factors) == arr.n_factors and len(ref.variables) == arr.n_variables
     assert tuple(ref.newest.belief) == tuple(arr.newest_belief)
     assert ref.newest.ts == arr.newest_ts
+    if isinstance(ref, RobustGraph):
+        assert ref.suspicion_report() == arr.suspicion_report()
+        assert {p: (float(sc), n) for p, (sc, n) in ref.suspects.items()} == arr.suspects
+        assert all(ref.named(p) == arr.named(p) for p in range(60))
 
 
 def _number(rng: np.random.Generator) -> float:
@@ -46,18 +55,23 @@ def _number(rng: np.random.Generator) -> float:
     u = rng.random()
     if u < 0.03:
         return float(rng.choice([math.nan, math.inf, -math.inf, 0.0, -0.0, 1e-30, 3e38]))
+    if u < 0.06:
+        return float(np.float32(rng.normal(0.0, 1e4)))  # beyond the defence's bounds on precision
     return float(np.float32(rng.normal(0.0, 30.0)))
 
 
 def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
     rng = np.random.default_rng(seed)
-    ref, arr = LocalGraph(params), RowGraph.alone(params)
+    ref = RobustGraph(params) if params.defence == "robust" else LocalGraph(params)
+    arr = RowGraph.alone(params)
     ts = int(rng.integers(0, 5))
     ref.add_first_variable(ts)
     arr.add_first_variable(ts)
     _same(ref, arr)
-    peers = range(1, 6)
+    peers = [1, 2, 3, 4, 5, 5, 40]  # 40: beyond the detector's first columns (n_robots)
     for _ in range(steps):
+        if isinstance(ref, RobustGraph) and rng.random() < 0.1:
+            ref.judging = arr.judging = bool(rng.random() < 0.7)
         op = rng.random()
         if op < 0.15:
             ts += int(rng.choice([1, 1, 1, 2]))
@@ -101,6 +115,7 @@ def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
 
 
 @pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")  # the reference's float32 scalars warn on 3e38
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")  # and on inf * 0 (the cap of an inf)
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))

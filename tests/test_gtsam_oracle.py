@@ -7,7 +7,7 @@ point (deploy/oracle.py). Whatever the firmware's live schedule (when factors fi
 new outward factor's first message goes out), loopy GBP's fixed point has GTSAM's marginal
 means; its sigmas are exact on trees and too small on loops. The negative checks break the
 message formula, the cavity and the exchange on purpose and show the check fails; they run
-on the reference LocalGraph (agent/factor_graph.py), whose methods can be patched, where the
+on the reference LocalGraph (tests/reference/factor_graph.py), whose methods can be patched, where the
 firmware's compiled array kernels cannot: the two are the same bits (tests/test_graph_arrays.py).
 """
 
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from dsa import oracle
-from dsa.agent.factor_graph import BetweenFactor, LocalGraph
 from dsa.agent.gaussian import ONE32
 from dsa.protocol import paper
 from dsa.runners.inprocess import run_inprocess
 from dsa.settings import make_settings, replace_firmware
+from tests.reference.factor_graph import BetweenFactor, LocalGraph
 
 gtsam = pytest.importorskip("gtsam", reason="the GTSAM oracle needs gtsam (pip install -e '.[test]')")
 
@@ -42,12 +42,18 @@ def swarm() -> oracle.OracleReport:
     return oracle.check_against_gtsam(result.firmware)
 
 
+class _Reference:
+    """Stands in for RowGraph in agent/firmware.py: `RowGraph.alone(params)` makes the reference graph."""
+
+    alone = LocalGraph
+
+
 @pytest.fixture(scope="module")
 def undamped_firmware() -> dict:
     """The same swarm with r_damp = 0: damping does not move a fixed point, only the way there,
     so the negative checks reach their (wrong) fixed points in a few hundred rounds."""
     with pytest.MonkeyPatch.context() as mp:  # the reference graph: its methods can be broken on purpose
-        mp.setattr("dsa.agent.firmware.make_graph", LocalGraph)
+        mp.setattr("dsa.agent.firmware.RowGraph", _Reference)
         result = run_inprocess(replace_firmware(make_settings(**SWARM), r_damp=0.0))
     assert all(type(fw.graph) is LocalGraph for fw in result.firmware.values())
     return result.firmware

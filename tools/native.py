@@ -38,16 +38,15 @@ from tools.typecheck import link_tree
 
 FIRMWARE_CORE: tuple[str, ...] = (
     "dsa.agent.firmware",
-    "dsa.agent.factor_graph",
     "dsa.agent.gaussian",
     "dsa.agent.exchange",
     "dsa.agent.behaviours",
     "dsa.agent.draws",
     "dsa.agent.knowledge",
-    "dsa.agent.robust",
     "dsa.agent.adversaries",
 )
-"""The modules `Firmware.step` reaches, and the adversaries (an interpreted class cannot
+"""The Python modules `Firmware.step` reaches (the kernel modules, graph_kernels,
+exchange_kernels and robust, are numba's to compile), and the adversaries (an interpreted class cannot
 inherit from a compiled Firmware). protocol/ stays interpreted (its frames are msgspec
 Structs, which mypyc cannot compile as native classes), and so does agent/firmware_params.py:
 FirmwareParams is read once per robot, not per tick, and its class attributes are the CLI's

@@ -1,4 +1,9 @@
-"""A robot's local factor graph: a sliding window of variables, and its factors.
+"""The reference local factor graph, one Python object per variable and factor.
+
+The firmware's graph is agent/graph_arrays.py over the kernels of agent/graph_kernels.py;
+this is the form it was first written in, kept under tests/ as the reference those arrays
+are checked against bit for bit (tests/test_graph_arrays.py): the same float32 operations in
+the same order, readable one factor at a time.
 
 Names follow GTSAM: the anchor is a PriorFactor; odometry and observations are
 BetweenFactors with measurement model h(x_a, x_b) = x_b - x_a. A robot's graph is its own
@@ -28,12 +33,11 @@ from typing import overload
 
 import numpy as np
 
+from dsa.agent import gaussian as G
+from dsa.agent.firmware_params import FirmwareParams
+from dsa.agent.gaussian import F32, ONE32, Gaussian
 from dsa.protocol import paper
 from dsa.protocol.wire import INVALID_FLAG
-
-from . import gaussian as G
-from .firmware_params import FirmwareParams
-from .gaussian import F32, ONE32, Gaussian
 
 
 @dataclass
