@@ -52,3 +52,16 @@ def test_cold_cost_times_the_same_calls_in_every_process_of_each_leg(procs: Proc
     assert 0 < run["our_calls_agent_us_per_tick"] < run["agent_cpu_us_per_tick"]
     assert r["share_of_floor"] > 0 and 0 < r["bound_share_of_floor"] < 1
     assert not children_of(p.pid)
+
+
+def test_a_run_that_is_not_identical_says_which_results_differ():
+    """The identity check of `dsa bench scale` and `dsa bench robots` ignores timing and
+    transport, and names the keys that differ (a flag alone cannot be followed up)."""
+    from dsa.bench.scale import differing_keys, identical_results
+
+    sim = {"r_error": 0.1, "t_conv": 12.0, "wall_s": 3.0, "rtf": 20.0}
+    run = {"r_error": 0.1, "t_conv": 12.0, "wall_s": 9.0, "rtf": 7.0, "zenoh": {"bytes": 1}}
+    assert identical_results(run, sim) and differing_keys(run, sim) == []
+    run2 = {**run, "t_conv": 12.5, "bandwidth": 3.0}
+    assert not identical_results(run2, sim)
+    assert differing_keys(run2, sim) == ["bandwidth", "t_conv"]

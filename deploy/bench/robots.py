@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from dsa.bench import Flags
-from dsa.bench.scale import DENSITY, cell, identical_results, render
+from dsa.bench.scale import DENSITY, cell, differing_keys, render
 
 DEFAULT_SIZES = "10,30,100,300,1000,2000"
 DEFAULT_RUN_MAX = 1000
@@ -98,8 +98,10 @@ def _case(n: int, args: Flags) -> dict[str, Any]:
             "run_wall_join_s": z["wall_join_s"],
             "run_world_peak_rss_mib": max(world_rss, z["world_peak_rss_mib"]),
             "run_agents_peak_rss_mib": sum(p["peak_rss_mib"] for p in per) if per else None,
-            "run_identical_to_sim": identical_results(r, s),
+            "run_identical_to_sim": not differing_keys(r, s),
         })
+        if not row["run_identical_to_sim"]:
+            row["run_differs_in"] = differing_keys(r, s)
         row["run_peak_rss_mib"] = row["run_world_peak_rss_mib"] + (row["run_agents_peak_rss_mib"] or 0.0)
     return row
 

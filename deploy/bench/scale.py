@@ -69,15 +69,20 @@ def _dsa(argv: list[str], timeout: float) -> dict[str, Any]:
     return _module_json("dsa.cli", [*argv, "--json", "--no-progress"], timeout)
 
 
+_MISSING = object()
 _NOT_COMPARED = {"wall_s", "rtf", "cpu_s", "rtf_cpu", "backend", "clock", "swarm", "zenoh", "faults",
                  "zenoh_bytes_per_s_per_robot", "agent_process_stats", "late_commands", "security",
                  "security_summary"}
 
 
 def identical_results(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    ka = {k: v for k, v in a.items() if k not in _NOT_COMPARED}
-    kb = {k: v for k, v in b.items() if k not in _NOT_COMPARED}
-    return ka == kb
+    return not differing_keys(a, b)
+
+
+def differing_keys(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    """The result keys (timing and transport aside) whose values differ, sorted: kept in a
+    benchmark's row beside the identity flag, so a run that is not identical says where."""
+    return sorted(k for k in set(a) | set(b) if k not in _NOT_COMPARED and a.get(k, _MISSING) != b.get(k, _MISSING))
 
 
 def bench_scale(args: Flags) -> list[dict[str, Any]]:
@@ -129,6 +134,8 @@ def bench_scale(args: Flags) -> list[dict[str, Any]]:
             row["inprocess_cpu_per_sim_s"] = s["cpu_s"] / s["simulated_s"] if s.get("cpu_s") else None
             row["ratio_vs_inprocess"] = r["rtf"] / s["rtf"] if s.get("rtf") else None
             row["identical_to_inprocess"] = identical_results(r, s) if args.clock == "lockstep" else None
+            if row["identical_to_inprocess"] is False:
+                row["differs_in"] = differing_keys(r, s)
         if not args.no_floor and args.clock == "lockstep":
             try:
                 f = _module_json("dsa.bench.floor",
