@@ -6,11 +6,11 @@ Responder: (a) its beliefs of those variables, invalid where the variable is gon
 variables. Sending (b) is what *delivers* them: the responder records each as the message
 last delivered, which its factor subtracts from the requester's belief next time.
 
-The graph does the work (`answer_flat`, `apply_flat`: agent/graph_arrays.py over arrays,
-tests/reference/factor_graph.py in the reference); this module is the exchange's vocabulary. The
-firmware works on *flat* responses (ts | invalid flag, eta_x, eta_y, lam, ...: the
-wire items unpacked by one struct call, protocol.wire.decode_response_flat); the
-dataclass forms (GbpResponse of WireItems) are thin wrappers for tests and tools.
+The graph does the work (agent/graph_arrays.py over arrays, tests/reference/factor_graph.py
+in the reference); this module is the exchange's vocabulary. The firmware answers and applies
+responses as the wire's bytes (`answer_payload`, `apply_payload`: the array graph reads and
+writes the items in place); the *flat* forms (ts | invalid flag, eta_x, eta_y, lam, ...) and
+the dataclasses (GbpResponse of WireItems) are for tests and tools.
 """
 
 from __future__ import annotations
@@ -26,7 +26,9 @@ class ExchangeGraph(Protocol):
     and the reference LocalGraph of tests/reference/ both have it."""
 
     def outward_timesteps(self, peer: int) -> tuple[int, ...]: ...
+    def answer_payload(self, me: int, src: int, seq: int, timesteps: tuple[int, ...]) -> bytes: ...
     def answer_flat(self, src: int, timesteps: tuple[int, ...]) -> tuple[int, list]: ...
+    def apply_payload(self, peer: int, n_beliefs: int, payload: bytes, eager: bool) -> None: ...
     def apply_flat(self, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None: ...
 
 
@@ -35,8 +37,8 @@ def make_request(graph: ExchangeGraph, me: int, peer: int, seq: int) -> GbpReque
 
 
 def answer_payload(graph: ExchangeGraph, me: int, req: GbpRequest) -> bytes:
-    n_beliefs, flat = graph.answer_flat(req.src, req.timesteps)
-    return wire.encode_response_flat(me, req.src, req.seq, n_beliefs, flat)
+    """The GBP_RESPONSE to req, as the wire's bytes (the firmware's path)."""
+    return graph.answer_payload(me, req.src, req.seq, req.timesteps)
 
 
 def answer_request(graph: ExchangeGraph, me: int, req: GbpRequest) -> GbpResponse:
@@ -46,9 +48,16 @@ def answer_request(graph: ExchangeGraph, me: int, req: GbpRequest) -> GbpRespons
     return resp
 
 
+def apply_payload(graph: ExchangeGraph, peer: int, n_beliefs: int, payload: bytes, eager: bool) -> None:
+    """Fold the peer's GBP_RESPONSE (its header checked: wire.response_header) into the graph:
+    the firmware's path. A function of this module, so that tools such as bench/answer_age.py
+    can wrap it."""
+    graph.apply_payload(peer, n_beliefs, payload, eager)
+
+
 def apply_flat(graph: ExchangeGraph, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
-    """Store the peer's beliefs for our outward factors, fold its messages into our beliefs
-    (a function of this module, so that tools such as bench/answer_age.py can wrap it)."""
+    """Store the peer's beliefs for our outward factors, fold its messages into our beliefs,
+    from the response's numbers (tests and tools)."""
     graph.apply_flat(peer, n_beliefs, flat, eager)
 
 

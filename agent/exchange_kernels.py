@@ -2,13 +2,21 @@
 
 The arithmetic of agent/exchange.py's two halves for robot b of a GraphBatch, on the arrays
 agent/graph_kernels.py lays out (its rules hold here: the reference's float32 operations in
-its order, room made by agent/graph_arrays.py before a call, one robot per call). Kernels
+its order, room made by agent/graph_arrays.py before a call, one robot per call).
+
+Rule 1: a response's items are read and written where the wire has them: `words`, the bytes
+after the header as little-endian u32 (protocol/wire.py: 16 bytes an item, u32 ts | flag then
+three float32), and the kernel's own float32 view of the same memory for the numbers; so an
+answer or an application is one kernel call, with no Python number per item. Both check the
+items as the wire does (`_valid`) and say so: the caller raises the wire's error. Kernels
 of that module are called through it (`GK.fire`), so the compiled forms call each other
 (agent/jit.py rule 1); with the defence set, a remote message goes through agent/robust.py's
 intake first (graph_kernels rule 6).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -66,34 +74,50 @@ def outward_timesteps(st, fac_i, b, peer):
 
 
 @kernel
-def answer(var_ts, var_bel, st, fac_i, fac_f, b, src, timesteps, out_ts, out_val):
-    """The response to `src`'s request for `timesteps` into out_ts/out_val (room for
-    len(timesteps) + NFAC items): its beliefs of those variables (ts | INVALID_FLAG where the
+def answer(var_ts, var_bel, st, fac_i, fac_f, b, src, timesteps, payload_words):
+    """The response to `src`'s request for `timesteps`, as the wire's items (rule 1), with
+    room for len(timesteps) + NFAC: its beliefs of those variables (ts | INVALID_FLAG where the
     variable is gone), then the messages of our outward factors to `src`, each marked as
-    delivered. The number of items written."""
+    delivered. (The number of items written, whether the wire can carry them.)"""
+    words = payload_words.reshape(payload_words.shape[0] // 4, 4)
+    vals = words.view(np.float32)
     n = 0
     for i in range(timesteps.shape[0]):
         ts = timesteps[i]
         v = GK.find_variable(var_ts, st, b, ts)
         if v >= 0 and var_bel[b, v, 2] > 0:
-            out_ts[n] = ts
-            out_val[n, 0] = var_bel[b, v, 0]
-            out_val[n, 1] = var_bel[b, v, 1]
-            out_val[n, 2] = var_bel[b, v, 2]
-        else:
-            out_ts[n] = ts | INVALID_FLAG
+            words[n, 0] = ts
             for c in range(3):
-                out_val[n, c] = 0.0
+                vals[n, 1 + c] = var_bel[b, v, c]
+        else:
+            words[n, 0] = ts | INVALID_FLAG
+            for c in range(3):
+                vals[n, 1 + c] = 0.0
         n += 1
     for k in range(st[b, NFAC]):
         if fac_i[b, k, KIND] == OBSERVATION and fac_i[b, k, PEER] == src and fac_i[b, k, HAS_RCOMP]:
-            out_ts[n] = fac_i[b, k, TS]
+            words[n, 0] = fac_i[b, k, TS]
             for c in range(3):
-                out_val[n, c] = fac_f[b, k, RCOMP + c]
+                vals[n, 1 + c] = fac_f[b, k, RCOMP + c]
                 fac_f[b, k, RDEL + c] = fac_f[b, k, RCOMP + c]
             fac_i[b, k, HAS_RDEL] = 1
             n += 1
-    return n
+    return n, _valid(words, vals, n)
+
+
+@kernel
+def _valid(words, vals, n):
+    """Whether the first n items pass the wire's check (protocol/wire.py `_check_items`): a
+    valid item has ts <= MAX_TIMESTEP, finite numbers and 0 < lam; an invalid one (the flag
+    set) carries zeros."""
+    for i in range(n):
+        ex, ey, lam = vals[i, 1], vals[i, 2], vals[i, 3]
+        if words[i, 0] & INVALID_FLAG:
+            if ex != 0.0 or ey != 0.0 or lam != 0.0:
+                return False
+        elif not (lam > 0.0 and math.isfinite(lam) and math.isfinite(ex) and math.isfinite(ey)):
+            return False
+    return True
 
 
 @kernel
@@ -164,28 +188,33 @@ def _robust_message(var_ts, var_bel, st, rem_n, rem_peer, rem_msg, prm64, prm32,
 
 @kernel
 def apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests, b, peer,
-          n_beliefs, in_ts, in_val, eager):
+          n_beliefs, payload_words, eager, check):
     """Store the peer's beliefs for our outward factors, fold its messages into our beliefs
-    (agent/exchange.apply_flat): in_ts[i] is ts | flag, in_val[i] the item's three floats."""
+    (agent/exchange.apply_payload): the response's items as the wire has them (rule 1). With
+    `check`, False and nothing changed when the wire would refuse them (without: numbers
+    from a test or tool, hostile ones too, meet the graph's own guards)."""
+    words = payload_words.reshape(payload_words.shape[0] // 4, 4)
+    vals = words.view(np.float32)
+    if check and not _valid(words, vals, words.shape[0]):
+        return False
     for i in range(n_beliefs):
-        tsf = in_ts[i]
+        tsf = np.int64(words[i, 0])
         k = GK.find_outward(st, fac_i, b, peer, tsf & ~INVALID_FLAG)
         if k < 0:
             continue
         if tsf & INVALID_FLAG:  # the peer's variable is gone: the factor goes too
             GK.remove_factor(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, k)
             continue
-        GK._store(fac_i, fac_f, b, k, RBEL, HAS_RBEL, np.float32(in_val[i, 0]), np.float32(in_val[i, 1]),
-               np.float32(in_val[i, 2]))
+        GK._store(fac_i, fac_f, b, k, RBEL, HAS_RBEL, vals[i, 1], vals[i, 2], vals[i, 3])
         if eager:
             GK.fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, b, k)
-    n_items = in_ts.shape[0]
+    n_items = words.shape[0]
     touched = np.empty(n_items - n_beliefs, np.int64)
     n_touched = 0
     for i in range(n_beliefs, n_items):
-        tsf = in_ts[i]
+        tsf = np.int64(words[i, 0])
         valid = (tsf & INVALID_FLAG) == 0
-        m0, m1, m2 = np.float32(in_val[i, 0]), np.float32(in_val[i, 1]), np.float32(in_val[i, 2])
+        m0, m1, m2 = vals[i, 1], vals[i, 2], vals[i, 3]
         if valid and prm64[P_ROBUST] != 0.0:
             valid, m0, m1, m2 = _robust_message(var_ts, var_bel, st, rem_n, rem_peer, rem_msg, prm64, prm32,
                                                 sus_score, sus_tests, b, tsf & ~INVALID_FLAG, peer, m0, m1, m2)
@@ -201,3 +230,4 @@ def apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, pr
                 n_touched += 1
     for j in range(n_touched):
         GK.update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, touched[j])
+    return True

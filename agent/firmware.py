@@ -254,10 +254,10 @@ class Firmware:
             if pkt.dst != me:
                 raise wire.ProtocolError(f"packet for robot {pkt.dst}")
             if wire.peek_type(pkt.payload) is wire.MessageType.GBP_RESPONSE:
-                src, dst, _, n_beliefs, flat = wire.decode_response_flat(pkt.payload)
+                src, dst, _, n_beliefs, _ = wire.response_header(pkt.payload)
                 if dst != me or src != pkt.src:
                     raise wire.ProtocolError("header ids disagree with the radio's")
-                exchange.apply_flat(self.graph, src, n_beliefs, flat, self.p.eager)
+                exchange.apply_payload(self.graph, src, n_beliefs, pkt.payload, self.p.eager)  # items checked there
                 return
             msg = wire.decode(pkt.payload)
             if msg.dst != me or msg.src != pkt.src:

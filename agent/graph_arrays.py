@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dsa.protocol import wire
+
 from . import exchange_kernels as X
 from . import graph_kernels as K
 from . import jit
@@ -226,31 +228,62 @@ class RowGraph:
                bt.sus_score, bt.sus_tests, self.b, k)
         self._sync()
 
+    def answer_payload(self, me: int, src: int, seq: int, timesteps: tuple[int, ...]) -> bytes:
+        """The GBP_RESPONSE to src's request, as the wire's bytes (agent/exchange.py): the
+        kernel writes the items in place (exchange_kernels rule 1), behind the header."""
+        n_beliefs = len(timesteps)
+        buf, n, valid = self._answer(src, timesteps)
+        if not valid:  # a belief that overflowed: the wire's own error
+            return wire.encode_response_flat(me, src, seq, n_beliefs, _flat(buf, n))
+        wire.check_header(me, src, seq, n_beliefs, n - n_beliefs)
+        wire.HEADER.pack_into(buf, 0, wire.MessageType.GBP_RESPONSE, wire.VERSION, me, src, n_beliefs,
+                              n - n_beliefs, seq)
+        return bytes(memoryview(buf)[:wire.response_size(n)])
+
     def answer_flat(self, src: int, timesteps: tuple[int, ...]) -> tuple[int, list]:
-        """(number of beliefs, flat items) answering src's request (agent/exchange.py)."""
+        """(number of beliefs, flat items) answering src's request: answer_payload's items as
+        numbers (ts | flag, eta_x, eta_y, lam, ...), for tests and tools."""
+        buf, n, _ = self._answer(src, timesteps)
+        return len(timesteps), _flat(buf, n)
+
+    def _answer(self, src: int, timesteps: tuple[int, ...]) -> tuple[bytearray, int, bool]:
         bt, b = self.batch, self.b
         n_max = len(timesteps) + int(bt.st[b, K.NFAC])
-        out_ts = np.empty(n_max, np.int64)
-        out_val = np.empty((n_max, 3), F32)
-        n = X.answer(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, b, src,
-                     np.asarray(timesteps, np.int64), out_ts, out_val)
+        buf = bytearray(wire.response_size(n_max))
+        n, valid = X.answer(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, b, src,
+                            np.asarray(timesteps, np.int64), _words(buf))
         # marking messages delivered changes no count and no belief: nothing to _sync
-        flat: list = []
-        for ts, val in zip(out_ts[:n].tolist(), out_val[:n].tolist()):
-            flat += (ts, *val)  # exact: every float32 is a float64
-        return len(timesteps), flat
+        return buf, n, valid
+
+    def apply_payload(self, peer: int, n_beliefs: int, payload: bytes, eager: bool) -> None:
+        """Fold a peer's GBP_RESPONSE into the graph (agent/exchange.apply_payload), read where
+        the wire has its items; its header was checked (wire.response_header). Items the wire
+        refuses raise its ProtocolError and change nothing."""
+        if not self._apply(peer, n_beliefs, _words(payload), eager, True):
+            wire.decode_response_flat(payload)  # raises the precise error
+            raise wire.ProtocolError("response items refused")  # (never: the checks are the same)
 
     def apply_flat(self, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
-        """Fold a peer's response into the graph (agent/exchange.apply_flat)."""
+        """apply_payload from numbers (ts | flag, eta_x, eta_y, lam, ...), for tests and tools:
+        float32 values, unchecked (hostile ones meet the graph's guards, as in the reference)."""
+        n = len(flat) // 4
+        words = np.empty((n, 4), _WORD)
+        items = np.asarray(flat, np.float64).reshape(n, 4)
+        words[:, 0] = items[:, 0].astype(np.int64)
+        words.view(_VALUE)[:, 1:] = items[:, 1:]
+        words.setflags(write=False)  # as a payload's bytes are: one compiled form of the kernel
+        self._apply(peer, n_beliefs, words.reshape(-1), eager, False)
+
+    def _apply(self, peer: int, n_beliefs: int, words: np.ndarray, eager: bool, check: bool) -> bool:
         bt, b = self.batch, self.b
-        items = np.asarray(flat, np.float64).reshape(-1, 4)
-        bt.ensure_remote(b, items.shape[0] - n_beliefs)
+        bt.ensure_remote(b, len(words) // 4 - n_beliefs)
         bt.ensure_peer(peer)
-        # contiguous arrays of fixed dtypes: one compiled signature per kernel, whatever the input
-        X.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
-                bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, int(b), int(peer), int(n_beliefs), items[:, 0].astype(np.int64),
-                np.ascontiguousarray(items[:, 1:]), bool(eager))
-        self._sync()
+        done = X.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
+                       bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, int(b), int(peer), int(n_beliefs), words,
+                       bool(eager), check)
+        if done:
+            self._sync()
+        return bool(done)
 
     # --- the defence's detector (agent/robust.py rule 3) -----------------------------------
 
@@ -338,6 +371,24 @@ class RowGraph:
         return {"variables": variables, "factors": factors}
 
 
+_WORD = np.dtype("<u4")
+_VALUE = np.dtype("<f4")
+
+
+def _words(payload: bytes | bytearray) -> np.ndarray:
+    """A response's items as the kernels read and write them (exchange_kernels rule 1): the
+    bytes after the header as u32 words, writable over a bytearray, read-only over bytes."""
+    return np.frombuffer(payload, _WORD, offset=wire.HEADER_SIZE)
+
+
+def _flat(buf: bytearray, n: int) -> list:
+    words = _words(buf).reshape(-1, 4)[:n]
+    flat: list = []
+    for (tsf, *_), (_, *val) in zip(words.tolist(), words.view(_VALUE).tolist()):
+        flat += (tsf, *val)  # exact: every float32 is a float64
+    return flat
+
+
 def warm() -> bool:
     """Compile (or load from numba's cache) every kernel the firmware calls, on a throwaway
     graph (agent/jit.py rule 1): the shells call it before a run starts, so no robot pays
@@ -355,8 +406,8 @@ def warm() -> bool:
     K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
                 bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), np.zeros(1, np.int64))
     g.refresh()
-    g.answer_flat(1, g.outward_timesteps(1))
-    g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)
+    g.apply_payload(1, 0, g.answer_payload(0, 1, 0, g.outward_timesteps(1)), False)  # the wire's bytes, read-only
+    g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)  # the same kernel on writable arrays
     g.has_variable(2)
     g.has_outward(1, 2)
     d = RowGraph.alone(FirmwareParams(n_window=2, defence="robust"))  # the detector's own kernel

@@ -10,7 +10,7 @@ latency a round trip of 2L ages every answer by 2L / t_node timesteps (docs/resu
 "a radio that is late").
 
 This measures it on the in-process runner with the default firmware, unchanged: the
-receiving end of the exchange (agent.exchange.apply_flat) is wrapped in this process to
+receiving end of the exchange (agent.exchange.apply_payload) is wrapped in this process to
 record, for every item of every answer, its age (receiver's newest ts - item ts) and whether
 its factor or variable was still in the window; with ``--discard-from K`` the wrapper drops
 the items that land K or more timesteps behind the present before the firmware sees them,
@@ -33,6 +33,7 @@ import numpy as np
 from scipy import stats
 
 from dsa.agent import exchange
+from dsa.protocol import wire
 from dsa.protocol.wire import INVALID_FLAG
 from dsa.runners.inprocess import run_inprocess
 from dsa.settings import make_settings
@@ -41,15 +42,16 @@ from dsa.settings import make_settings
 @contextmanager
 def traced_answers(ages: collections.Counter, gone: collections.Counter,
                    discard_from: int | None) -> Iterator[None]:
-    """Wrap exchange.apply_flat: count every answer item by its age, optionally drop old ones.
+    """Wrap exchange.apply_payload: count every answer item by its age, optionally drop old ones.
 
     ages[(kind, age)] counts items whose factor ("belief") or variable ("message") was in the
     window; gone[kind] those whose target had already left it. Items dropped by
     `discard_from` are counted too (they did land there; the firmware just never sees them).
     """
-    original: Callable = exchange.apply_flat
+    original: Callable = exchange.apply_payload
 
-    def apply_flat(graph, peer: int, n_beliefs: int, flat, eager: bool) -> None:
+    def apply_payload(graph, peer: int, n_beliefs: int, payload: bytes, eager: bool) -> None:
+        _, _, _, _, flat = wire.decode_response_flat(payload)  # raises as the firmware's intake would
         newest = graph.newest_ts
         kept: list = []
         kept_beliefs = 0
@@ -66,13 +68,13 @@ def traced_answers(ages: collections.Counter, gone: collections.Counter,
             if discard_from is None or age < discard_from:
                 kept += flat[k:k + 4]
                 kept_beliefs += is_belief
-        original(graph, peer, kept_beliefs, tuple(kept), eager)
+        graph.apply_flat(peer, kept_beliefs, tuple(kept), eager)  # the same kernel as the payload's
 
-    exchange.apply_flat = apply_flat
+    exchange.apply_payload = apply_payload
     try:
         yield
     finally:
-        exchange.apply_flat = original
+        exchange.apply_payload = original
 
 
 def one_run(seed: int, latency: float, duration: float, discard_from: int | None,

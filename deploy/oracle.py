@@ -212,8 +212,8 @@ def _exchange(fws: Mapping[int, Firmware], a: int, b: int, seq: int) -> None:
     req = wire.decode(wire.encode(exchange.make_request(fws[a].graph, a, b, seq)))
     assert isinstance(req, wire.GbpRequest)
     payload = exchange.answer_payload(fws[b].graph, b, req)
-    src, _, _, n_beliefs, flat = wire.decode_response_flat(payload)
-    exchange.apply_flat(fws[a].graph, src, n_beliefs, flat, fws[a].p.eager)
+    src, _, _, n_beliefs, _ = wire.response_header(payload)
+    exchange.apply_payload(fws[a].graph, src, n_beliefs, payload, fws[a].p.eager)
 
 
 def _means(fws: Mapping[int, Firmware]) -> np.ndarray:

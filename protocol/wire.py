@@ -148,7 +148,8 @@ def response_size(n_items: int) -> int:
 # --- encoding ---------------------------------------------------------------------------
 
 
-def _check_header(src: int, dst: int, seq: int, *counts: int) -> None:
+def check_header(src: int, dst: int, seq: int, *counts: int) -> None:
+    """Raise ProtocolError unless the ids, the sequence number and the counts fit the header."""
     if 0 <= src <= MAX_ID and 0 <= dst <= MAX_ID and 0 <= seq <= MAX_COUNT and \
             (not counts or max(counts) <= MAX_COUNT):
         return  # the common case, in one expression
@@ -234,7 +235,7 @@ def encode_response_flat(src: int, dst: int, seq: int, n_beliefs: int, flat: lis
     n = len(flat) // 4
     if len(flat) != 4 * n or not 0 <= n_beliefs <= n:
         raise ProtocolError(f"{len(flat)} numbers are not {n_beliefs} beliefs and some messages")
-    _check_header(src, dst, seq, n_beliefs, n - n_beliefs)
+    check_header(src, dst, seq, n_beliefs, n - n_beliefs)
     if not _all_valid(flat):
         _check_items(flat, encoding=True)
     head = HEADER.pack(MessageType.GBP_RESPONSE, VERSION, src, dst, n_beliefs, n - n_beliefs, seq)
@@ -259,25 +260,25 @@ def encode(msg: Message) -> bytes:
     """Encode one message; raises ProtocolError if it cannot be represented."""
     if isinstance(msg, GbpRequest):
         ts_all = msg.timesteps
-        _check_header(msg.src, msg.dst, msg.seq, len(ts_all))
+        check_header(msg.src, msg.dst, msg.seq, len(ts_all))
         if ts_all and not (min(ts_all) >= 0 and max(ts_all) <= MAX_TIMESTEP):
             for ts in ts_all:
                 _check_ts(ts)
         head = HEADER.pack(MessageType.GBP_REQUEST, VERSION, msg.src, msg.dst, len(ts_all), 0, msg.seq)
         return head + _counted_struct(_TIMESTEPS, "I", len(ts_all)).pack(*ts_all)
     if isinstance(msg, GbpResponse):
-        _check_header(msg.src, msg.dst, msg.seq, len(msg.beliefs), len(msg.messages))
+        check_header(msg.src, msg.dst, msg.seq, len(msg.beliefs), len(msg.messages))
         return encode_response_flat(msg.src, msg.dst, msg.seq, len(msg.beliefs),
                                     _items_flat(msg.beliefs + msg.messages))
     if isinstance(msg, KnowledgeRequest):
-        _check_header(msg.src, msg.dst, msg.seq, len(msg.t_observed))
+        check_header(msg.src, msg.dst, msg.seq, len(msg.t_observed))
         for t in msg.t_observed:
             if not math.isfinite(t) or t < 0:
                 raise ProtocolError(f"t_observed {t} must be finite and >= 0")
         head = HEADER.pack(MessageType.KNOWLEDGE_REQUEST, VERSION, msg.src, msg.dst, len(msg.t_observed), 0, msg.seq)
         return head + struct.pack(f"<{len(msg.t_observed)}f", *msg.t_observed)
     if isinstance(msg, KnowledgeResponse):
-        _check_header(msg.src, msg.dst, msg.seq, len(msg.entries))
+        check_header(msg.src, msg.dst, msg.seq, len(msg.entries))
         head = HEADER.pack(MessageType.KNOWLEDGE_RESPONSE, VERSION, msg.src, msg.dst, len(msg.entries), 0, msg.seq)
         parts = [head]
         for e in msg.entries:
@@ -309,23 +310,31 @@ def _expect_len(payload: bytes, want: int, what: str) -> None:
         raise ProtocolError(f"{what}: header says {want} bytes, got {len(payload)}")
 
 
-def decode_response_flat(payload: bytes) -> tuple[int, int, int, int, tuple]:
-    """A GBP_RESPONSE as (src, dst, seq, n_beliefs, flat); strict like decode.
-
-    flat = (ts | flag, eta_x, eta_y, lam, ts | flag, ...), the mirror of encode_response_flat:
-    the firmware's path, one struct call for all items. The floats are the payload's float32
-    values, exactly (every float32 is a Python float).
-    """
+def response_header(payload: bytes) -> tuple[int, int, int, int, int]:
+    """The header of a GBP_RESPONSE as (src, dst, seq, n_beliefs, n_messages), checked as
+    decode_response_flat checks it (type, version, length). The items after it are not
+    checked here: a caller that reads them in place checks them as `_check_items` does, and
+    calls decode_response_flat for the error when they fail (agent/graph_arrays.py)."""
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise ProtocolError(f"payload must be bytes, not {type(payload).__name__}")
-    payload = bytes(payload)
     if peek_type(payload) is not MessageType.GBP_RESPONSE:
         raise ProtocolError(f"not a GBP response (type {payload[0]})")
     _, version, src, dst, na, nb, seq = HEADER.unpack_from(payload)
     if version != VERSION:
         raise ProtocolError(f"unsupported protocol version {version} (this is {VERSION})")
     _expect_len(payload, response_size(na + nb), "response")
-    flat = _counted_struct(_ITEMS, "Ifff", na + nb).unpack_from(payload, HEADER_SIZE)
+    return src, dst, seq, na, nb
+
+
+def decode_response_flat(payload: bytes) -> tuple[int, int, int, int, tuple]:
+    """A GBP_RESPONSE as (src, dst, seq, n_beliefs, flat); strict like decode.
+
+    flat = (ts | flag, eta_x, eta_y, lam, ts | flag, ...), the mirror of encode_response_flat:
+    one struct call for all items. The floats are the payload's float32 values, exactly
+    (every float32 is a Python float).
+    """
+    src, dst, seq, na, nb = response_header(payload)
+    flat = _counted_struct(_ITEMS, "Ifff", na + nb).unpack_from(bytes(payload), HEADER_SIZE)
     if not _all_valid(flat):
         _check_items(flat, encoding=False)  # timesteps come out of the u32 unpack in range
     return src, dst, seq, na, flat

@@ -92,7 +92,8 @@ def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
         elif op < 0.8:
             peer = int(rng.choice(peers))
             assert ref.outward_timesteps(peer) == arr.outward_timesteps(peer)
-            asked = tuple(sorted({ts - int(d) for d in rng.integers(0, 14, size=int(rng.integers(0, 5)))}))
+            # the timesteps a request can carry (the wire's u32, below the invalid flag)
+            asked = tuple(sorted({max(0, ts - int(d)) for d in rng.integers(0, 14, size=int(rng.integers(0, 5)))}))
             want = ref.answer_flat(peer, asked)
             assert arr.answer_flat(peer, asked) == want
         else:
@@ -196,3 +197,72 @@ def test_sim_same_without_compiler() -> None:
     compiled, python = run("0"), run("1")
     assert compiled["flops_per_s_per_robot"] > 0 and compiled["r_error_m"] < 1.0
     assert compiled == python
+
+
+_HOSTILE = [0.0, -0.0, 1.0, -2.5, 1e-30, 3e38, math.inf, -math.inf, math.nan]
+
+
+@settings(max_examples=200, deadline=None)
+@given(items=st.lists(st.tuples(st.sampled_from([0, 1, 2, 3, INVALID_FLAG, INVALID_FLAG | 2, 0x7FFF_FFFF]),
+                                st.sampled_from(_HOSTILE), st.sampled_from(_HOSTILE), st.sampled_from(_HOSTILE)),
+                      max_size=5),
+       n_beliefs=st.integers(0, 5))
+def test_a_payload_is_refused_exactly_when_the_wire_refuses_it(items, n_beliefs) -> None:
+    """The array graph reads a response's items in place (agent/exchange_kernels.py rule 1):
+    its check of them must refuse what protocol/wire.py refuses, with the wire's own error,
+    and change nothing then; what passes must have the effect of the decoded numbers."""
+    import struct
+
+    from dsa.protocol import wire
+
+    n_beliefs = min(n_beliefs, len(items))
+    body = b"".join(struct.pack("<Ifff", *it) for it in items)
+    payload = wire.HEADER.pack(wire.MessageType.GBP_RESPONSE, wire.VERSION, 1, 0, n_beliefs,
+                               len(items) - n_beliefs, 9) + body
+    p = FirmwareParams()
+    g, twin = RowGraph.alone(p), RowGraph.alone(p)
+    for x in (g, twin):
+        x.add_first_variable(0)
+        x.add_observation(1, (0.2, 0.1))
+        x.add_variable(1, (0.1, 0.0), 0.05)
+    before = json.dumps(g.export())
+    try:
+        _, _, _, _, flat = wire.decode_response_flat(payload)
+    except wire.ProtocolError as want:
+        with pytest.raises(wire.ProtocolError) as got:
+            g.apply_payload(1, n_beliefs, payload, False)
+        assert str(got.value) == str(want)
+        assert json.dumps(g.export()) == before
+        return
+    g.apply_payload(1, n_beliefs, payload, False)
+    twin.apply_flat(1, n_beliefs, flat, False)
+    assert json.dumps(g.export()) == json.dumps(twin.export())
+
+
+def test_an_answer_is_the_wire_encoding_of_its_numbers() -> None:
+    """answer_payload writes the items in place behind the header: the same bytes as encoding
+    answer_flat's numbers, on twin graphs (the answer marks messages delivered)."""
+    from dsa.protocol import wire
+
+    rng = np.random.default_rng(5)
+    p = FirmwareParams()
+    g, twin = RowGraph.alone(p), RowGraph.alone(p)
+    for x in (g, twin):
+        x.add_first_variable(0)
+    n_answers = 0
+    for step in range(200):
+        op, peer = rng.random(), int(rng.integers(1, 4))
+        for x in (g, twin):
+            if op < 0.2:
+                x.add_variable(x.newest_ts + 1, (0.1, -0.1), 0.03)
+            elif op < 0.5:
+                x.add_observation(peer, (0.3, 0.2))
+            elif op < 0.8:
+                x.fire_at(step % x.n_factors)
+        asked = tuple(sorted({max(0, g.newest_ts - int(d)) for d in rng.integers(0, 12, size=3)}))
+        got = g.answer_payload(0, peer, step, asked)
+        n_beliefs, flat = twin.answer_flat(peer, asked)
+        assert got == wire.encode_response_flat(0, peer, step, n_beliefs, flat)
+        assert json.dumps(g.export()) == json.dumps(twin.export())
+        n_answers += len(flat) // 4 > n_beliefs  # the answer carried messages too
+    assert n_answers > 20

@@ -36,7 +36,7 @@ import numpy as np
 from dsa.agent import gaussian as G
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.gaussian import F32, ONE32, Gaussian
-from dsa.protocol import paper
+from dsa.protocol import paper, wire
 from dsa.protocol.wire import INVALID_FLAG
 
 
@@ -272,6 +272,16 @@ class LocalGraph:
                 flat += (f.ts, float(m[0]), float(m[1]), float(m[2]))
                 f.remote_delivered = m
         return len(timesteps), flat
+
+    def answer_payload(self, me: int, src: int, seq: int, timesteps: tuple[int, ...]) -> bytes:
+        """answer_flat's response as the wire's bytes (agent/exchange.py)."""
+        n_beliefs, flat = self.answer_flat(src, timesteps)
+        return wire.encode_response_flat(me, src, seq, n_beliefs, flat)
+
+    def apply_payload(self, peer: int, n_beliefs: int, payload: bytes, eager: bool) -> None:
+        """apply_flat of a response's bytes (agent/exchange.py)."""
+        _, _, _, _, flat = wire.decode_response_flat(payload)
+        self.apply_flat(peer, n_beliefs, flat, eager)
 
     def apply_flat(self, peer: int, n_beliefs: int, flat: tuple, eager: bool) -> None:
         """Store the peer's beliefs for our outward factors, fold its messages into our beliefs."""
