@@ -4,16 +4,21 @@ The robots' graphs are the rows of one GraphBatch (agent/graph_arrays.py), and t
 per-tick state the firmware keeps per robot (odometry, timing, the random walk) is an array
 over the robots, stepped by the compiled loops of agent/tick_kernels.py; one call steps
 them all. What is rare stays per robot, in each robot's own Firmware object and with its own
-generator: a GBP iteration and its request, a packet in, a new leg of the walk. So the
-draws, their order and every float32 operation are those of `Firmware.step`, and a robot's
-Commands are the same bits in a swarm of any size as alone (tests/test_swarm.py).
+generator: a GBP iteration and its request, a packet in, a new leg of the walk, a carrier
+sighting; and every behaviour but DSA-RW's compiled walk. So the draws, their order and
+every float32 operation are those of `Firmware.step`, and a robot's Commands are the same
+bits in a swarm of any size as alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
 Rules:
 1. `Swarm.supports(params, adversaries)` says when the batched step applies: honest robots
-   (no adversary), no carriers (DSA-KE's knowledge stays per robot), no defence, and the
-   behaviour DSA-RW with rw_collision 'contact' or 'push'. Elsewhere the shells step each
-   robot's Firmware as before; that path also runs every behaviour plugin (`Senses ->
-   velocity`, per robot).
+   (no adversary), no defence, and a built-in behaviour (DSA-RW, DSA-SF on built-in shapes,
+   DSA-KE: code of this project, bounded in time, so no per-robot step watch is needed),
+   with carriers or without. DSA-RW with rw_collision 'contact' or 'push' is arrays
+   throughout (the compiled walk); any other is each robot's own behaviour object, given
+   the Senses Firmware.step builds and checked as it checks them. The carrier knowledge
+   (sightings, its messages, the telemetry's table) is each robot's own KnowledgeTable.
+   Elsewhere (a behaviour or shape plugin, whose every step the shells time; an adversary;
+   a defence) the shells step each robot's Firmware as before.
 2. `step_batch` takes the world's FrameBatch and returns one CommandBatch (arrays both
    ways: protocol/batches.py); `step` takes the frames and returns the Commands, through
    the same code. Either holds what `Firmware.step` would return. The Swarm writes the
@@ -32,24 +37,32 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from dsa.protocol import shapes
 from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
+from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command, Packet, TickFrame
+from dsa.protocol.plugins import HOME
 
 from . import graph_kernels as K
 from . import tick_kernels as TK
+from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
 from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
 from .gaussian import F32
 from .graph_arrays import GraphBatch
 
 _EMPTY: tuple = ()
+_NOTHING: frozenset[int] = frozenset()
 BATCHED_FROM = 20
 """Swarms of this many robots or more take the batched step, in-process and in a batching agent
 process (same results either way): below it the batched step's fixed cost a tick makes it as
 dear as the robots' own steps or dearer (docs/decisions.md#d102)."""
 BATCHED_COLLISIONS = ("contact", "push")
-"""The random walk's collision readings the batched step implements ('reflect' judges the
-sensed velocity over several ticks: per robot)."""
+"""The random walk's collision readings the compiled walk implements ('reflect' judges the
+sensed velocity over several ticks: each robot's own DsaRW, called by the batched step)."""
+BUILT_IN = {"rw": DsaRW, "sf": DsaSF, "ke": DsaKE}
+"""The behaviours the batched step runs (rule 1), by name and by the class the name must load:
+a plugin registered under another name, or one that shadows these, runs per robot."""
 
 
 class Swarm:
@@ -89,6 +102,11 @@ class Swarm:
         self._started = 0
         """How many robots have had their first tick."""
         self._contact = p.rw_collision == "contact"
+        self._compiled_walk = p.behaviour == "rw" and p.rw_collision in BATCHED_COLLISIONS
+        """The walk is these arrays (TK.walk; sync writes it back), not the behaviour objects."""
+        if not self._compiled_walk:  # the behaviour objects walk: no leg ends in the arrays
+            self.leg_end[:] = math.inf
+        self._has_carriers = p.n_carriers > 0
         self._sigma_v32 = F32(p.sigma_velocity)
         self._sigma_floor32 = F32(p.sigma_odometry_floor)
         self._warm()
@@ -105,8 +123,13 @@ class Swarm:
     @staticmethod
     def supports(params: FirmwareParams, adversaries: Mapping[int, object]) -> bool:
         """Whether these settings run on the batched step (rule 1)."""
-        return (not adversaries and params.n_carriers == 0 and params.defence == "none"
-                and params.behaviour == "rw" and params.rw_collision in BATCHED_COLLISIONS)
+        if adversaries or params.defence != "none" or params.behaviour not in BUILT_IN:
+            return False
+        if BEHAVIOURS.load(params.behaviour) is not BUILT_IN[params.behaviour]:
+            return False
+        # DSA-SF calls its shapes every tick: a shape plugin's code needs the step watch too
+        return params.behaviour != "sf" or all(
+            shapes.SHAPES.info(name).distribution == HOME for name, _ in shapes.schedule_or_default(params.shapes))
 
     # --- the tick -----------------------------------------------------------------------
 
@@ -148,6 +171,9 @@ class Swarm:
         if n_cross:
             self._boundary(fb, rows, flags, events[0, :n_cross].tolist(), ts, t, dt, fws, in_view)
 
+        # 4. carriers in view, into the knowledge (the rows that see one)
+        carriers_in_view = self._observe(fb, rl, fws, t) if self._has_carriers and len(fb.carrier_id) else {}
+
         # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
         tx: dict[int, list[Packet]] = {}  # by row, for the robots that send
         for i, pkts in fb.rx.items():
@@ -159,22 +185,26 @@ class Swarm:
         if n_due:
             self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, tx)
 
-        # 7. the estimate, the proxy and the behaviour (DSA-RW)
+        # 7. the estimate, the proxy and the behaviour
         p_xy = np.empty((2, n))  # rows x and y, contiguous for the kernel; p_xy.T is (n, 2)
         sigma = np.empty(n)
         converged = np.empty(n, np.bool_)
         TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
                     p_xy[0], p_xy[1], sigma, converged)
-        cmd_vel = self._walk(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws)
+        if self._compiled_walk:
+            cmd_vel = self._walk(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws)
+            states = ["converged" if c else "walk" for c in converged.tolist()]
+            for fw, s in zip(fws, states):
+                fw.behaviour.state = s
+        else:
+            cmd_vel, states = self._behave(fb, fws, in_view, p_xy, converged, carriers_in_view, t, tick)
 
         # Telemetry and Command as Firmware.step makes them (protocol/batches.py holds the columns)
-        states = ["converged" if c else "walk" for c in converged.tolist()]
-        for fw, s in zip(fws, states):
-            fw.behaviour.state = s
         st = bt.st[rows]
+        tables = {i: e for i, fw in enumerate(fws) if (e := fw.knowledge.estimates())} if self._has_carriers else {}
         tel = TelemetryBatch(self._every_row[:n], p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
                              st[:, K.FLOPS], st[:, K.DAMP], st[:, K.NVAR], st[:, K.NFAC], states,
-                             self.protocol_errors[rows])
+                             self.protocol_errors[rows], tables)
         return CommandBatch(tick, fb.ids, cmd_vel, {i: tuple(pk) for i, pk in tx.items() if pk}, tel)
 
     # --- the parts ------------------------------------------------------------------------
@@ -262,6 +292,31 @@ class Swarm:
                     if j != me:
                         g.add_observation(j, (x, y))
 
+    def _observe(self, fb: FrameBatch, rl: list[int], fws: list[Firmware], t: float) -> dict[int, frozenset[int]]:
+        """Step 4 of Firmware.step: each carrier sighting into the robot's knowledge, at the
+        p_robot and variance of that point of the tick (step 3's new variable made, the
+        radio's beliefs not yet in: read from the arrays, which a batched fire leaves ahead of
+        the RowGraph). The carriers in view, by row, for the rows that see one."""
+        start = fb.carrier_start
+        seen = (start[1:] != start[:-1]).nonzero()[0].tolist()
+        p, bt = self.p, self.batch
+        slots = bt.var_ts.shape[1]
+        sl, ids, rels = start.tolist(), fb.carrier_id.tolist(), fb.carrier_rel.tolist()
+        out: dict[int, frozenset[int]] = {}
+        for i in seen:
+            r = rl[i]
+            head, n_var = bt.st[r, K.HEAD], bt.st[r, K.NVAR]  # >= 1: step 3 made the first on the first tick
+            b = bt.var_bel[r, (head + n_var - 1) % slots]
+            b0, b1, b2 = b[0], b[1], b[2]  # float32 scalars, as RowGraph.newest_belief holds them
+            px, py = float(b0 / b2 + self.odom_x[r]), float(b1 / b2 + self.odom_y[r])
+            var = float(1.0 / b2) + (p.sigma_velocity * float(self.path[r])) ** 2
+            kn = fws[i].knowledge
+            a, e = sl[i], sl[i + 1]
+            for j, (x, y) in zip(ids[a:e], rels[a:e]):
+                kn.observe(j, (px + x, py + y), p.sigma_position ** 2 + var, t)
+            out[i] = frozenset(ids[a:e])
+        return out
+
     def _walk(self, fb: FrameBatch, rows: np.ndarray, flags: np.ndarray, leg_over: list[int], t: float, tick: int,
               fws: list[Firmware]) -> np.ndarray:
         """DSA-RW's command (n, 2) for every robot (agent/behaviours.RandomWalk.direction at v_fast)."""
@@ -302,17 +357,67 @@ class Swarm:
         self.heading[r] = heading
         self.ux[r], self.uy[r] = math.cos(heading), math.sin(heading)
 
+    def _behave(self, fb: FrameBatch, fws: list[Firmware], in_view: dict[int, list[int]], p_xy: np.ndarray,
+                converged: np.ndarray, carriers_in_view: dict[int, frozenset[int]], t: float, tick: int
+                ) -> tuple[np.ndarray, list[str]]:
+        """Step 7 of Firmware.step for a behaviour the compiled walk is not: each robot's own,
+        on the Senses Firmware.step builds (the same floats and tuples, in sighting order), its
+        answer checked and scaled as Firmware.step does (rule 4 there); (n, 2) and the states."""
+        p = self.p
+        v_max, limit = p.v_max, p.v_max * _SPEED_SLACK
+        flat = fb.v_sense.ravel().tolist()
+        v_sense = list(zip(flat[0::2], flat[1::2]))  # tuples of floats, as in the frames (FrameBatch.frames)
+        rs, ids = fb.robot_start.tolist(), fb.robot_id.tolist()
+        flat = fb.robot_rel.ravel().tolist()
+        rels = list(zip(flat[0::2], flat[1::2]))
+        contact, carriers = fb.contact.get, carriers_in_view.get
+        xs: list[float] = []
+        ys: list[float] = []
+        states: list[str] = []
+        for i, (fw, px, py, conv) in enumerate(zip(fws, p_xy[0].tolist(), p_xy[1].tolist(), converged.tolist())):
+            me = fw.id
+            seen = in_view.get(i)  # the ids in view but its own (_sense): all of them, mostly
+            if seen is None:
+                nbs = _EMPTY
+            else:
+                a, b = rs[i], rs[i + 1]
+                nbs = tuple(rels[a:b]) if len(seen) == b - a else tuple([rels[k] for k in range(a, b) if ids[k] != me])
+            senses = Senses(t, (px, py), conv, v_sense[i], nbs, carriers(i, _NOTHING), fw.knowledge, contact(i))
+            behaviour = fw.behaviour
+            try:
+                vx, vy = behaviour.command(senses)
+                if type(vx) is not float or type(vy) is not float:
+                    vx, vy = float(vx), float(vy)
+                speed = math.hypot(vx, vy)
+            except PluginError as exc:  # a plugin it uses (a shape) failed: that one is named
+                raise exc.at(me, tick) from exc.__cause__
+            except Exception as exc:
+                raise fw._behaviour_error(f"raised {type(exc).__name__}: {exc}", tick) from exc
+            if not speed <= limit:  # NaN fails this too
+                what = "a non-finite" if not math.isfinite(speed) else \
+                    f"an over-speed (|v| = {speed:.6g} m/s > v_max {v_max:g})"
+                raise fw._behaviour_error(f"returned {what} velocity ({vx!r}, {vy!r})", tick)
+            if speed > v_max:
+                vx, vy = vx * v_max / speed, vy * v_max / speed
+            xs.append(vx)
+            ys.append(vy)
+            states.append(behaviour.state)
+        return np.array([xs, ys]).T, states
+
     # --- rule 2 -------------------------------------------------------------------------------
 
     def sync(self) -> None:
         """Write the per-robot state back into the Firmware objects (their odometry, clock and
-        walk), so that code reading a robot's Firmware after the run sees what it would."""
+        the compiled walk), so that code reading a robot's Firmware after the run sees what it
+        would. The knowledge, and any other behaviour, live in the objects throughout."""
         for k, fw in enumerate(self._fw):
-            fw.graph.refresh()  # type: ignore[union-attr]  # a RowGraph: no defence (supports)
+            fw.graph.refresh()
             fw.odom_x, fw.odom_y, fw.path = self.odom_x[k], self.odom_y[k], self.path[k]
             fw.t_start = None if math.isnan(self.t_start[k]) else float(self.t_start[k])
             fw.next_message = float(self.next_message[k])
-            w = fw.behaviour.walk  # type: ignore[attr-defined]  # DsaRW (supports)
+            if not self._compiled_walk:
+                continue
+            w = fw.behaviour.walk  # type: ignore[attr-defined]  # DsaRW (_compiled_walk)
             w.heading, w._unit = float(self.heading[k]), (float(self.ux[k]), float(self.uy[k]))
             w.leg_end, w.settled_at, w.speed = float(self.leg_end[k]), float(self.settled_at[k]), float(self.speed[k])
             w.reflections += int(self.reflections[k])

@@ -58,7 +58,8 @@ def test_the_host_steps_in_one_swarm_only_where_the_batched_step_applies():
         m.setattr("dsa.shells.batch_host.BATCHED_FROM", 5)
         assert _host(s, range(4)).swarm is None  # under BATCHED_FROM robots: each its own step
     assert _host(s, range(4), params=dataclasses.replace(s.firmware, defence="robust")).swarm is None
-    assert _host(s, range(4), params=dataclasses.replace(s.firmware, rw_collision="reflect")).swarm is None
+    # every built-in behaviour batches (a plugin's does not: tests/test_swarm_behaviours.py)
+    assert _host(s, range(4), params=dataclasses.replace(s.firmware, rw_collision="reflect")).swarm is not None
 
 
 @pytest.mark.parametrize("collision", ["contact", "push"])

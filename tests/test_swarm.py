@@ -102,11 +102,12 @@ def test_inprocess_runner_same_either_way(monkeypatch) -> None:
 
 
 def test_supports_only_what_it_implements() -> None:
+    """The built-in behaviours, carriers or not (tests/test_swarm_behaviours.py); no defence, no adversary."""
     assert Swarm.supports(FirmwareParams(), {})
-    assert not Swarm.supports(FirmwareParams(behaviour="sf"), {})
-    assert not Swarm.supports(FirmwareParams(rw_collision="reflect"), {})
-    assert not Swarm.supports(FirmwareParams(n_carriers=3), {})
+    assert Swarm.supports(FirmwareParams(behaviour="sf"), {})
+    assert Swarm.supports(FirmwareParams(rw_collision="reflect"), {})
+    assert Swarm.supports(FirmwareParams(n_carriers=3), {})
     assert not Swarm.supports(FirmwareParams(defence="robust"), {})
     assert not Swarm.supports(FirmwareParams(), {2: "spoof"})
     with pytest.raises(ValueError, match="supports"):
-        Swarm([0, 1], 1, FirmwareParams(behaviour="sf"))
+        Swarm([0, 1], 1, FirmwareParams(defence="robust"))

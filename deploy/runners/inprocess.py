@@ -3,8 +3,8 @@
 Same firmware, same world, same frames as the Zenoh path, no network: for fast
 deterministic sweeps and for the bit-identity test against `dsa run --clock lockstep`.
 Each robot gets exactly the TickFrame dataclass the network path would decode, and its
-Command goes back to the world as is. Where agent/swarm.py supports the settings (DSA-RW,
-honest robots, no carriers, no defence) one `Swarm.step` steps every robot, with the same
+Command goes back to the world as is. Where agent/swarm.py supports the settings (a built-in
+behaviour, honest robots, no defence) one `Swarm.step` steps every robot, with the same
 Commands bit for bit as each robot's `Firmware.step`, which runs everything else.
 
 Bad plugins (docs/plugins.md): a PluginError from a robot's step or the world's (a plugin that

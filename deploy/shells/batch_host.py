@@ -9,8 +9,8 @@ liveliness token (deploy/shells/agent_process.py); the host rides on the first r
 session. Needs a contiguous id range.
 
 Rules:
-1. Where the batched step applies (agent/swarm.py `Swarm.supports`: DSA-RW, honest robots,
-   no carriers, no defence; and `BATCHED_FROM` robots or more, as in-process), the host steps
+1. Where the batched step applies (agent/swarm.py `Swarm.supports`: a built-in behaviour,
+   honest robots, no defence; and `BATCHED_FROM` robots or more, as in-process), the host steps
    its robots in one `Swarm.step_batch`, the call the in-process runner makes for a whole
    swarm (arrays in and out); the robots' Firmware objects are the Swarm's. Elsewhere it
    steps each robot's Firmware in turn (the reference). Both give the same bits
