@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import msgspec
@@ -44,6 +45,7 @@ from dsa.protocol.wire import INVALID_FLAG, MessageType
 
 from .firmware import Firmware
 from .firmware_params import FirmwareParams
+from .graph_arrays import RowGraph
 
 ADVERSARY_STREAM = 0xAD
 """Third word of an adversary's own seed, so it never shares the honest generator's stream."""
@@ -67,8 +69,8 @@ class Adversary(Firmware):
     default_arg: ClassVar[float | None] = None
 
     def __init__(self, robot_id: int, seed: int, params: FirmwareParams | None = None,
-                 arg: float | None = None) -> None:
-        super().__init__(robot_id, seed, params)
+                 arg: float | None = None, graph: RowGraph | None = None) -> None:
+        super().__init__(robot_id, seed, params, graph)
         self.arg = self.default_arg if arg is None else float(arg)
         self.adv_rng = np.random.default_rng([int(seed), int(robot_id), ADVERSARY_STREAM])
         self.forged = 0
@@ -78,20 +80,26 @@ class Adversary(Firmware):
         cmd = super().step(frame)
         if not cmd.tx:
             return cmd
-        tx: list[Packet] = []
-        for pkt in cmd.tx:
+        return msgspec.structs.replace(cmd, tx=tuple(self.forge_tx(cmd.tx, frame.t, frame.tick)))
+
+    def forge_tx(self, tx: Sequence[Packet], t: float, tick: int) -> list[Packet]:
+        """The packets to send instead of the honest firmware's `tx` of this tick: its
+        responses through `forge` (rule 1). Firmware.step and the batched step (agent/swarm.py)
+        both end with it."""
+        out_tx: list[Packet] = []
+        for pkt in tx:
             kind = wire.peek_type(pkt.payload)
             try:
-                out = self.forge(pkt, kind, frame.t) if kind in (MessageType.GBP_RESPONSE,
-                                                                 MessageType.KNOWLEDGE_RESPONSE) else pkt
+                out = self.forge(pkt, kind, t) if kind in (MessageType.GBP_RESPONSE,
+                                                           MessageType.KNOWLEDGE_RESPONSE) else pkt
             except Exception as exc:  # rule 4: named in one line, the shell stops the run
                 raise PluginError(ADVERSARIES.label(self.kind), f"raised {type(exc).__name__}: {exc}", self.id,
-                                  frame.tick) from exc
+                                  tick) from exc
             if out is not pkt:
                 self.forged += 1
             if out is not None:
-                tx.append(out)
-        return msgspec.structs.replace(cmd, tx=tuple(tx))
+                out_tx.append(out)
+        return out_tx
 
     def forge(self, pkt: Packet, kind: MessageType, t: float) -> Packet | None:
         """The packet to send instead of an honest response (None: send nothing)."""
@@ -157,8 +165,8 @@ class Replay(Adversary):
     default_arg = 2.0
 
     def __init__(self, robot_id: int, seed: int, params: FirmwareParams | None = None,
-                 arg: float | None = None) -> None:
-        super().__init__(robot_id, seed, params, arg)
+                 arg: float | None = None, graph: RowGraph | None = None) -> None:
+        super().__init__(robot_id, seed, params, arg, graph)
         self._sent: dict[int, deque[tuple[float, bytes]]] = {}
 
     def forge(self, pkt: Packet, kind: MessageType, t: float) -> Packet | None:
@@ -219,14 +227,15 @@ def parse_adversary(text: str) -> tuple[int, str]:
 
 
 def make_firmware(robot_id: int, seed: int, params: FirmwareParams | None = None,
-                  adversary: str | None = None) -> Firmware:
-    """The honest Firmware, or the adversary variant named by `adversary` ('spoof:1', ...)."""
+                  adversary: str | None = None, graph: RowGraph | None = None) -> Firmware:
+    """The honest Firmware, or the adversary variant named by `adversary` ('spoof:1', ...);
+    `graph`: its graph as a row of a batch (agent/swarm.py), else a batch of one."""
     if not adversary:
-        return Firmware(robot_id, seed, params)
+        return Firmware(robot_id, seed, params, graph)
     name, arg = parse_kind(adversary)
     cls = ADVERSARIES.load(name)
-    try:
-        return cls(robot_id, seed, params, arg)
+    try:  # the contract's four arguments; a batch's row only for the built-in kinds (agent/swarm.py)
+        return cls(robot_id, seed, params, arg) if graph is None else cls(robot_id, seed, params, arg, graph)
     except PluginError as exc:  # its behaviour's
         raise exc.at(robot=robot_id) from exc.__cause__
     except SettingsError:

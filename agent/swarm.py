@@ -10,15 +10,18 @@ every float32 operation are those of `Firmware.step`, and a robot's Commands are
 bits in a swarm of any size as alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
 Rules:
-1. `Swarm.supports(params, adversaries)` says when the batched step applies: honest robots
-   (no adversary), no defence, and a built-in behaviour (DSA-RW, DSA-SF on built-in shapes,
-   DSA-KE: code of this project, bounded in time, so no per-robot step watch is needed),
-   with carriers or without. DSA-RW with rw_collision 'contact' or 'push' is arrays
-   throughout (the compiled walk); any other is each robot's own behaviour object, given
-   the Senses Firmware.step builds and checked as it checks them. The carrier knowledge
-   (sightings, its messages, the telemetry's table) is each robot's own KnowledgeTable.
-   Elsewhere (a behaviour or shape plugin, whose every step the shells time; an adversary;
-   a defence) the shells step each robot's Firmware as before.
+1. `Swarm.supports(params, adversaries)` says when the batched step applies: a built-in
+   behaviour (DSA-RW, DSA-SF on built-in shapes, DSA-KE) and built-in adversaries, the
+   project's own code, bounded in time, so no per-robot step watch is needed; with carriers
+   or without, with the defence or without. DSA-RW with rw_collision 'contact' or 'push' is
+   arrays throughout (the compiled walk); any other is each robot's own behaviour object,
+   given the Senses Firmware.step builds and checked as it checks them. The carrier
+   knowledge (sightings, its messages, the telemetry's table) is each robot's own
+   KnowledgeTable. The defence lives in the batch's arrays (agent/robust.py); an
+   adversary's row steps as an honest robot and its responses are rewritten at the end of
+   the tick by its own `forge_tx` (agent/adversaries.py rule 1). Elsewhere (a behaviour,
+   shape or adversary plugin, whose every step the shells time) the shells step each
+   robot's Firmware as before.
 2. `step_batch` takes the world's FrameBatch and returns one CommandBatch (arrays both
    ways: protocol/batches.py); `step` takes the frames and returns the Commands, through
    the same code. Either holds what `Firmware.step` would return. The Swarm writes the
@@ -45,11 +48,13 @@ from dsa.protocol.plugins import HOME
 
 from . import graph_kernels as K
 from . import tick_kernels as TK
+from .adversaries import ADVERSARIES, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
 from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
 from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
 from .gaussian import F32
 from .graph_arrays import GraphBatch
+from .robust import REPORT_FLOOR
 
 _EMPTY: tuple = ()
 _NOTHING: frozenset[int] = frozenset()
@@ -60,6 +65,8 @@ dear as the robots' own steps or dearer (docs/decisions.md#d102)."""
 BATCHED_COLLISIONS = ("contact", "push")
 """The random walk's collision readings the compiled walk implements ('reflect' judges the
 sensed velocity over several ticks: each robot's own DsaRW, called by the batched step)."""
+BUILT_IN_ADVERSARIES = (Spoof, Noisy, Replay, Silent)
+"""The adversary kinds the batched step runs: a kind must load one of these classes."""
 BUILT_IN = {"rw": DsaRW, "sf": DsaSF, "ke": DsaKE}
 """The behaviours the batched step runs (rule 1), by name and by the class the name must load:
 a plugin registered under another name, or one that shadows these, runs per robot."""
@@ -68,8 +75,10 @@ a plugin registered under another name, or one that shadows these, runs per robo
 class Swarm:
     """The robots `ids` (same parameters, same seed) stepped as one."""
 
-    def __init__(self, ids: Sequence[int], seed: int, params: FirmwareParams) -> None:
-        if not self.supports(params, {}):
+    def __init__(self, ids: Sequence[int], seed: int, params: FirmwareParams,
+                 adversaries: Mapping[int, str] | None = None) -> None:
+        adversaries = {i: k for i, k in (adversaries or {}).items() if i in set(ids)}
+        if not self.supports(params, adversaries):
             raise ValueError("the batched step does not apply to these settings (Swarm.supports)")
         self.p = p = params
         self.ids = list(ids)
@@ -79,7 +88,10 @@ class Swarm:
         self._every_row = np.arange(n, dtype=np.int64)
         self._ids_array = np.array(self.ids, np.int64) if self.ids == sorted(self.ids) else None
         self.firmware: dict[int, Firmware] = {
-            rid: Firmware(rid, seed, p, graph=self.batch.row(k)) for k, rid in enumerate(self.ids)}
+            rid: make_firmware(rid, seed, p, adversaries.get(rid), self.batch.row(k)) for k, rid in enumerate(self.ids)}
+        self._forgers = {self.row[rid] for rid in adversaries}
+        """The rows of adversaries: honest steps, their responses rewritten (agent/adversaries.py rule 1)."""
+        self._robust = p.defence == "robust"
         self._fw = [self.firmware[rid] for rid in self.ids]
         self.odom_x = np.zeros(n, F32)
         self.odom_y = np.zeros(n, F32)
@@ -121,10 +133,12 @@ class Swarm:
         TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
 
     @staticmethod
-    def supports(params: FirmwareParams, adversaries: Mapping[int, object]) -> bool:
+    def supports(params: FirmwareParams, adversaries: Mapping[int, str]) -> bool:
         """Whether these settings run on the batched step (rule 1)."""
-        if adversaries or params.defence != "none" or params.behaviour not in BUILT_IN:
+        if params.behaviour not in BUILT_IN:
             return False
+        if any(ADVERSARIES.load(parse_kind(kind)[0]) not in BUILT_IN_ADVERSARIES for kind in adversaries.values()):
+            return False  # an adversary plugin's forge needs the step watch
         if BEHAVIOURS.load(params.behaviour) is not BUILT_IN[params.behaviour]:
             return False
         # DSA-SF calls its shapes every tick: a shape plugin's code needs the step watch too
@@ -202,9 +216,17 @@ class Swarm:
         # Telemetry and Command as Firmware.step makes them (protocol/batches.py holds the columns)
         st = bt.st[rows]
         tables = {i: e for i, fw in enumerate(fws) if (e := fw.knowledge.estimates())} if self._has_carriers else {}
+        suspicion = {}
+        if self._robust:  # the detector judges from now on (Firmware.step sets it at this point too)
+            bt.st[rows, K.JUDGE] = converged
+            suspicion = self._suspicion(rows)
+        if self._forgers:
+            for i, pk in tx.items():
+                if rl[i] in self._forgers and pk:
+                    tx[i] = fws[i].forge_tx(pk, t, tick)  # an Adversary (its row is in _forgers)
         tel = TelemetryBatch(self._every_row[:n], p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
                              st[:, K.FLOPS], st[:, K.DAMP], st[:, K.NVAR], st[:, K.NFAC], states,
-                             self.protocol_errors[rows], tables)
+                             self.protocol_errors[rows], tables, suspicion)
         return CommandBatch(tick, fb.ids, cmd_vel, {i: tuple(pk) for i, pk in tx.items() if pk}, tel)
 
     # --- the parts ------------------------------------------------------------------------
@@ -403,6 +425,25 @@ class Swarm:
             ys.append(vy)
             states.append(behaviour.state)
         return np.array([xs, ys]).T, states
+
+    def _suspicion(self, rows: np.ndarray) -> dict[int, tuple[tuple[int, float], ...]]:
+        """The detector's report of each row (RowGraph.suspicion_report, by row where not
+        empty), from the arrays at once: a float32 pre-filter, then the report's own double
+        arithmetic on the few candidates."""
+        bt = self.batch
+        score = bt.sus_score if rows is self._every_row else bt.sus_score[rows]
+        alarm, min_tests = float(bt.prm64[K.P_ALARM]), int(bt.prm64[K.P_MIN_TESTS])
+        cand_i, cand_p = np.nonzero(score >= F32(REPORT_FLOOR * alarm * (1.0 - 1e-6)))
+        if not len(cand_i):
+            return {}
+        r = rows[cand_i]
+        x = score[cand_i, cand_p].astype(np.float64) / alarm
+        n = bt.sus_tests[r, cand_p]
+        out: dict[int, list[tuple[int, float]]] = {}
+        for i, peer, xi, ni in zip(cand_i.tolist(), cand_p.tolist(), x.tolist(), n.tolist()):
+            if ni > 0 and xi >= REPORT_FLOOR:
+                out.setdefault(i, []).append((peer, xi if ni >= min_tests else min(xi, 0.99)))
+        return {i: tuple(v) for i, v in out.items()}
 
     # --- rule 2 -------------------------------------------------------------------------------
 

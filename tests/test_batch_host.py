@@ -53,11 +53,14 @@ def test_the_host_steps_in_one_swarm_only_where_the_batched_step_applies():
     host = _host(s, range(4))
     assert host.swarm is not None
     assert all(host.nodes[i].firmware is host.swarm.firmware[i] for i in range(4))
-    assert _host(s, range(4), adversary={2: "spoof"}).swarm is None
+    liar = _host(s, range(4), adversary={2: "spoof"})
+    assert liar.swarm is not None and type(liar.swarm.firmware[2]).__name__ == "Spoof"
     with pytest.MonkeyPatch.context() as m:
         m.setattr("dsa.shells.batch_host.BATCHED_FROM", 5)
         assert _host(s, range(4)).swarm is None  # under BATCHED_FROM robots: each its own step
-    assert _host(s, range(4), params=dataclasses.replace(s.firmware, defence="robust")).swarm is None
+    assert _host(s, range(4), params=dataclasses.replace(s.firmware, defence="robust")).swarm is not None
+    plugin = dataclasses.replace(s.firmware, behaviour="rendezvous")  # a behaviour plugin: watched, per robot
+    assert _host(s, range(4), params=plugin).swarm is None
     # every built-in behaviour batches (a plugin's does not: tests/test_swarm_behaviours.py)
     assert _host(s, range(4), params=dataclasses.replace(s.firmware, rw_collision="reflect")).swarm is not None
 
@@ -129,16 +132,18 @@ class _Pub:
         self.sent.append(data)
 
 
-@pytest.mark.parametrize("adversary", [None, {1: "spoof"}])
-def test_a_host_answers_in_the_form_it_was_sent(adversary):
+@pytest.mark.parametrize(("adversary", "per_robot"), [(None, False), ({1: "spoof"}, False), ({1: "spoof"}, True)])
+def test_a_host_answers_in_the_form_it_was_sent(adversary, per_robot, monkeypatch):
     """Columns in, columns out; framecodec's lists in, lists out: the same Commands either way,
-    on the batched step and robot by robot (an adversary keeps the host off the batched step)."""
+    on the batched step and robot by robot (a host under BATCHED_FROM robots), with a liar."""
+    if per_robot:
+        monkeypatch.setattr("dsa.shells.batch_host.BATCHED_FROM", 4)
     s = make_settings(robots=3, arena=1.5, duration=2.0, seed=4)
     worlds = {form: World(s.world, s.seed, s.n_ticks) for form in ("columns", "lists")}
     hosts = {form: _host(s, range(3), adversary=adversary) for form in worlds}
     for h in hosts.values():
         h._seal, h._pub = None, _Pub()
-        assert (h.swarm is None) == (adversary is not None)
+        assert (h.swarm is None) == per_robot
     for _ in range(s.n_ticks):
         got = {}
         for form, w in worlds.items():

@@ -102,12 +102,13 @@ def test_inprocess_runner_same_either_way(monkeypatch) -> None:
 
 
 def test_supports_only_what_it_implements() -> None:
-    """The built-in behaviours, carriers or not (tests/test_swarm_behaviours.py); no defence, no adversary."""
+    """The built-in behaviours and adversaries, carriers or not, the defence or not
+    (tests/test_swarm_behaviours.py); a plugin behaviour runs per robot."""
     assert Swarm.supports(FirmwareParams(), {})
     assert Swarm.supports(FirmwareParams(behaviour="sf"), {})
     assert Swarm.supports(FirmwareParams(rw_collision="reflect"), {})
     assert Swarm.supports(FirmwareParams(n_carriers=3), {})
-    assert not Swarm.supports(FirmwareParams(defence="robust"), {})
-    assert not Swarm.supports(FirmwareParams(), {2: "spoof"})
+    assert Swarm.supports(FirmwareParams(defence="robust"), {2: "spoof"})
+    assert not Swarm.supports(FirmwareParams(behaviour="rendezvous"), {})
     with pytest.raises(ValueError, match="supports"):
-        Swarm([0, 1], 1, FirmwareParams(defence="robust"))
+        Swarm([0, 1], 1, FirmwareParams(behaviour="rendezvous"))

@@ -1,5 +1,5 @@
-"""The batched step (agent/swarm.py) for DSA-SF, DSA-KE, DSA-RW's 'reflect' and the carriers,
-against each robot's Firmware.step, bit for bit.
+"""The batched step (agent/swarm.py) for DSA-SF, DSA-KE, DSA-RW's 'reflect', the carriers, the
+defence and the adversaries, against each robot's Firmware.step, bit for bit.
 
 As tests/test_swarm.py does for DSA-RW: one world per way of stepping its robots (each
 robot's own Firmware.step, the reference; Swarms of 1, 3 and 7 robots given Sighting
@@ -20,7 +20,8 @@ import sys
 import msgspec
 import pytest
 
-from dsa.agent import behaviours
+from dsa.agent import adversaries, behaviours
+from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.swarm import Swarm
@@ -41,12 +42,14 @@ def _run(settings, batch: int | str | None, kill: tuple[int, int] = (40, 3)
     how often each telemetry state and a non-empty carrier table were seen."""
     w = World(settings.world, settings.seed, settings.n_ticks)
     ids = list(w.robot_ids)
+    adversary = dict(settings.world.adversaries)
     swarms: list[Swarm] = []
     if batch is None:
-        fws = {i: Firmware(i, settings.seed, settings.firmware) for i in ids}
+        fws = {i: make_firmware(i, settings.seed, settings.firmware, adversary.get(i)) for i in ids}
     else:
         size = len(ids) if batch == "arrays" else int(batch)
-        swarms = [Swarm(ids[k:k + size], settings.seed, settings.firmware) for k in range(0, len(ids), size)]
+        swarms = [Swarm(ids[k:k + size], settings.seed, settings.firmware, adversary)
+                  for k in range(0, len(ids), size)]
         fws = {i: fw for s in swarms for i, fw in s.firmware.items()}
     ticks, seen = [], collections.Counter()
     for k in range(settings.n_ticks):
@@ -66,6 +69,7 @@ def _run(settings, batch: int | str | None, kill: tuple[int, int] = (40, 3)
         for c in cmds.values():
             seen[c.telemetry.state] += 1
             seen["carrier table"] += bool(c.telemetry.carriers)
+            seen["named"] += any(x >= 1.0 for _, x in c.telemetry.suspicion)
         ticks.append(ENC.encode(cmds))
         w.step(cmds)
     for s in swarms:
@@ -99,6 +103,8 @@ def _same_as_firmware(settings) -> tuple[collections.Counter, dict[int, Firmware
             assert (fw.t_met_half, fw.next_message, fw.seq, fw.protocol_errors) == \
                 (ref.t_met_half, ref.next_message, ref.seq, ref.protocol_errors)
             assert (fw.odom_x, fw.odom_y, fw.path) == (ref.odom_x, ref.odom_y, ref.path)
+            assert fw.graph.suspects == ref.graph.suspects
+            assert getattr(fw, "forged", None) == getattr(ref, "forged", None)
     return seen, ref_fws
 
 
@@ -151,6 +157,24 @@ def test_inprocess_runner_same_either_way_for_ke(monkeypatch) -> None:
     assert result(True) == result(False)
 
 
+@pytest.mark.parametrize("behaviour", ["rw", "sf"])
+def test_the_defence_and_the_adversaries_match_firmware(behaviour: str) -> None:
+    """Every built-in adversary kind beside honest robots with the defence on: the detector's
+    scores live in the batch's arrays, the liars' rows step honestly and rewrite their
+    responses at the end of the tick."""
+    s = make_settings(behaviour=behaviour, robots=9, arena=2.0, duration=40.0, seed=4, defence="robust",
+                      adversary=["1:spoof", "2:noisy:0.3", "5:replay", "7:silent"])  # (3 dies at tick 40)
+    seen, fws = _same_as_firmware(s)
+    assert seen["named"] > 1000  # the detector named a liar, in telemetry
+    assert all(fws[i].forged > 100 for i in (1, 2, 5, 7))  # type: ignore[attr-defined]  # Adversary
+
+
+class _Mute(adversaries.Adversary):
+    """Not a built-in: an adversary plugin's class."""
+
+    kind = "mute"
+
+
 class _Spin(behaviours.Behaviour):
     """Not a built-in: a plugin's class, even under a built-in's name."""
 
@@ -165,8 +189,10 @@ def test_supports_the_built_ins_and_nothing_else(monkeypatch) -> None:
     assert Swarm.supports(FirmwareParams(rw_collision="reflect"), {})
     assert not Swarm.supports(FirmwareParams(behaviour="rendezvous"), {})  # a plugin (examples/rendezvous)
     assert not Swarm.supports(FirmwareParams(behaviour="spin"), {})  # not registered at all
+    assert Swarm.supports(FirmwareParams(behaviour="sf"), {2: "spoof", 3: "replay:1"})
+    assert Swarm.supports(FirmwareParams(behaviour="ke", n_carriers=3, defence="robust"), {})
+    monkeypatch.setitem(adversaries.ADVERSARIES._loaded, "spoof", _Mute)  # a plugin that took the name
     assert not Swarm.supports(FirmwareParams(behaviour="sf"), {2: "spoof"})
-    assert not Swarm.supports(FirmwareParams(behaviour="ke", n_carriers=3, defence="robust"), {})
     monkeypatch.setitem(behaviours.BEHAVIOURS._loaded, "sf", _Spin)  # a plugin that took the name
     assert not Swarm.supports(FirmwareParams(behaviour="sf"), {})
     with pytest.raises(ValueError, match="supports"):

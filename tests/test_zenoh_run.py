@@ -68,6 +68,28 @@ def test_batched_hosts_equal_the_in_process_batched_step(tmp_path):
 
 
 @E2E
+def test_batched_hosts_with_liars_and_the_defence_equal_sim(tmp_path):
+    """Two hosts of BATCHED_FROM robots, each one Swarm.step with a liar among its rows and the
+    defence's detector in its arrays (agent/swarm.py rule 1), against `dsa sim`."""
+    from dsa.agent.swarm import BATCHED_FROM
+
+    n = 2 * BATCHED_FROM
+    args = ["--robots", str(n), "--duration", "6", "--seed", "3", "--adversary", "2:spoof",
+            "--adversary", f"{n - 3}:replay", "--defence", "robust"]
+    logs = tmp_path / "agents"
+    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(BATCHED_FROM),
+              "--batch", "--agent-logs", str(logs))
+    sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
+    r, s = json.loads(run.stdout), json.loads(sim.stdout)
+    assert comparable(r) == comparable(s)
+    for name in ("robots.csv", "timeseries.csv"):
+        assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
+    lines = [ln for f in sorted(logs.iterdir()) for ln in f.read_text().splitlines() if "batches" in ln]
+    assert len(lines) == 2 and all("(one Swarm.step)" in ln for ln in lines), lines
+    assert s["packets_delivered"] > 100
+
+
+@E2E
 def test_lockstep_run_with_a_lossy_radio_liars_and_the_defence_equals_sim_bit_for_bit(tmp_path):
     """The radio model lives in the world core and adversaries are firmware: both paths get
     them, and every random draw (radio, adversary) stays bit-identical over Zenoh. The agents

@@ -97,7 +97,7 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
     swarm: Swarm | None = None
     if batched and len(world.robot_ids) >= BATCHED_FROM and Swarm.supports(settings.firmware, adversary):
         # the whole swarm in one step (agent/swarm.py): built-in code only, so nothing to watch
-        swarm = Swarm(world.robot_ids, settings.seed, settings.firmware)
+        swarm = Swarm(world.robot_ids, settings.seed, settings.firmware, adversary)
         fws, plugin_timeout = swarm.firmware, None
     else:
         fws = {i: make_firmware(i, settings.seed, settings.firmware, adversary.get(i)) for i in world.robot_ids}

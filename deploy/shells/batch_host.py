@@ -9,8 +9,9 @@ liveliness token (deploy/shells/agent_process.py); the host rides on the first r
 session. Needs a contiguous id range.
 
 Rules:
-1. Where the batched step applies (agent/swarm.py `Swarm.supports`: a built-in behaviour,
-   honest robots, no defence; and `BATCHED_FROM` robots or more, as in-process), the host steps
+1. Where the batched step applies (agent/swarm.py `Swarm.supports`: a built-in behaviour and
+   built-in adversaries, with the defence or without; and `BATCHED_FROM` robots or more, as
+   in-process), the host steps
    its robots in one `Swarm.step_batch`, the call the in-process runner makes for a whole
    swarm (arrays in and out); the robots' Firmware objects are the Swarm's. Elsewhere it
    steps each robot's Firmware in turn (the reference). Both give the same bits
@@ -107,11 +108,12 @@ class BatchHost:
         them; its Firmware objects replace the robots' own (built the same way, none stepped)."""
         nodes = list(self.nodes.values())
         p, seed = nodes[0].params, nodes[0].seed
-        if p is None or any(n.params != p or n.seed != seed or n.adversary is not None for n in nodes):
+        if p is None or any(n.params != p or n.seed != seed for n in nodes):
             return None
-        if len(nodes) < BATCHED_FROM or not Swarm.supports(p, {}):
+        adversary = {n.id: n.adversary for n in nodes if n.adversary is not None}
+        if len(nodes) < BATCHED_FROM or not Swarm.supports(p, adversary):
             return None
-        sw = Swarm(list(self.nodes), seed, p)
+        sw = Swarm(list(self.nodes), seed, p, adversary)
         for n in nodes:
             n.firmware = sw.firmware[n.id]
             n.unwatch()  # rule 4: built-in code only, nothing to watch
