@@ -93,6 +93,15 @@ def test_dependency_rule(folder):
         assert ours <= ALLOWED[folder], f"{path.relative_to(ROOT)} imports {sorted(ours - ALLOWED[folder])}"
 
 
+@pytest.mark.parametrize("folder", sorted(FOLDERS))
+def test_the_product_never_imports_the_tests(folder):
+    """The object graph of tests/reference/ is the reference the array kernels are checked
+    against, not code the product runs: one copy of the GBP arithmetic in the product."""
+    bad = [f"{p.relative_to(ROOT)}: import {m}" for p in _sources(folder) for m, _ in _absolute_imports(p)
+           if m.split(".")[0] == "tests"]
+    assert not bad, "\n".join(bad)
+
+
 def _reads_environ(path: Path) -> bool:
     tree = ast.parse(path.read_text(), str(path))
     for node in ast.walk(tree):
