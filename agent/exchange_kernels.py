@@ -231,3 +231,63 @@ def apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, pr
     for j in range(n_touched):
         GK.update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, touched[j])
     return True
+
+
+# intake's verdict on each packet
+SLOW, APPLIED, ANSWERED = 0, 1, 2
+_VERSION = 1  # protocol.wire.VERSION (a literal keeps kernels standalone, as INVALID_FLAG)
+_GBP_REQUEST, _GBP_RESPONSE = 1, 2  # protocol.wire.MessageType
+
+
+@kernel
+def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
+           rows, me, src, words, start, eager, out_words, out_start, status):
+    """A tick's radio packets for many robots in one call (agent/radio_intake.py): packet k is
+    robot row rows[k]'s, payload words[start[k]:start[k + 1]] (rule 1: u32 words, header
+    included), from src[k] to me[k]; a row's packets are consecutive, in arrival order.
+
+    A GBP response that the wire and the firmware accept is applied (APPLIED); a GBP request
+    they accept is answered into out_words[out_start[k]:out_start[k + 1]] (ANSWERED, header and
+    items). Anything else (a knowledge message, any fault the robot's own intake would count,
+    arrays without room) is SLOW, and so is every later packet of that row: the caller gives
+    them to the robot's `_receive` in order, which counts and grows as it always has. Nothing
+    is changed for a SLOW packet before its verdict, so the robot's own intake sees its graph
+    as it would have."""
+    n = rows.shape[0]
+    o = 0
+    slow_row = -1
+    robust = prm64[P_ROBUST] != 0.0
+    for k in range(n):
+        out_start[k] = o
+        status[k] = SLOW
+        b = rows[k]
+        if b == slow_row:
+            continue
+        a, e = start[k], start[k + 1]
+        if e - a >= 3:
+            w0, w1, w2 = np.int64(words[a]), np.int64(words[a + 1]), np.int64(words[a + 2])
+            kind, version, s = w0 & 0xFF, (w0 >> 8) & 0xFF, w0 >> 16
+            d, na, nb, seq = w1 & 0xFFFF, w1 >> 16, w2 & 0xFFFF, w2 >> 16
+            if version == _VERSION and d == me[k] and s == src[k]:
+                if kind == _GBP_RESPONSE and e - a == 3 + 4 * (na + nb):
+                    room = rem_n[b].max() + nb <= rem_peer.shape[2] and (not robust or s < sus_tests.shape[1])
+                    if room and apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32,
+                                      sus_score, sus_tests, b, s, na, np.ascontiguousarray(words[a + 3:e]), eager,
+                                      True):
+                        status[k] = APPLIED
+                elif kind == _GBP_REQUEST and nb == 0 and e - a == 3 + na:
+                    n_max = na + st[b, NFAC]
+                    if o + 3 + 4 * n_max <= out_words.shape[0]:
+                        items = np.empty(4 * n_max, np.uint32)
+                        m, valid = answer(var_ts, var_bel, st, fac_i, fac_f, b, s,
+                                          words[a + 3:e].astype(np.int64), items)
+                        if valid:  # else the robot's own answer raises the wire's error (marking again is idempotent)
+                            out_words[o] = _GBP_RESPONSE | (_VERSION << 8) | (me[k] << 16)
+                            out_words[o + 1] = s | (na << 16)
+                            out_words[o + 2] = (m - na) | (seq << 16)
+                            out_words[o + 3:o + 3 + 4 * m] = items[:4 * m]
+                            o += 3 + 4 * m
+                            status[k] = ANSWERED
+        if status[k] == SLOW:
+            slow_row = b
+    out_start[n] = o

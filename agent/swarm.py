@@ -47,6 +47,7 @@ from dsa.protocol.frames import Command, Packet, TickFrame
 from dsa.protocol.plugins import HOME
 
 from . import graph_kernels as K
+from . import radio_intake
 from . import tick_kernels as TK
 from .adversaries import ADVERSARIES, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
 from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
@@ -189,13 +190,9 @@ class Swarm:
         carriers_in_view = self._observe(fb, rl, fws, t) if self._has_carriers and len(fb.carrier_id) else {}
 
         # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
-        tx: dict[int, list[Packet]] = {}  # by row, for the robots that send
-        for i, pkts in fb.rx.items():
-            fw = fws[i]
-            out_i = tx[i] = []
-            for pkt in pkts:
-                fw._receive(pkt, out_i)
-            self.protocol_errors[rl[i]] = fw.protocol_errors
+        tx = radio_intake.intake(bt, fb.rx, rl, fws, p.eager)  # by index, for the robots that send
+        for i in fb.rx:
+            self.protocol_errors[rl[i]] = fws[i].protocol_errors
         if n_due:
             self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, tx)
 
