@@ -413,4 +413,14 @@ def warm() -> bool:
     d = RowGraph.alone(FirmwareParams(n_window=2, defence="robust"))  # the detector's own kernel
     d.add_first_variable(0)
     d.named(1)
+    # the batched step's radio intake (agent/radio_intake.py): a request and a response, as words
+    req = wire.encode(wire.GbpRequest(1, 0, 1, (2,)))
+    resp = g.answer_payload(1, 0, 2, (2,))
+    words = np.frombuffer(req + resp, _WORD)
+    n_req = len(req) // 4
+    start = np.array([0, n_req, len(words)], np.int64)
+    X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
+             bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(2, np.int64), np.zeros(2, np.int64),
+             np.ones(2, np.int64), words, start, False, np.empty(64, _WORD), np.empty(3, np.int64),
+             np.empty(2, np.int64))
     return compiled
