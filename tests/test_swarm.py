@@ -30,6 +30,17 @@ def _batches(ids: list[int], size: int) -> list[list[int]]:
     return [ids[k:k + size] for k in range(0, len(ids), size)]
 
 
+def tick_commands(frames, fws: dict, swarms: list[Swarm] | None) -> dict:
+    """One tick's Commands by id: each robot's Firmware.step (swarms None), or the Swarms'
+    steps, each given the frames of its robots."""
+    if swarms is None:
+        return {f.robot_id: fws[f.robot_id].step(f) for f in frames}
+    cmds: dict = {}
+    for s in swarms:
+        cmds.update(s.step([f for f in frames if f.robot_id in s.row]))
+    return dict(sorted(cmds.items()))
+
+
 def _run(settings, batch: int | str | None, kill: tuple[int, int] | None = (40, 3)) -> tuple[list[bytes], dict]:
     """Every tick's Commands (encoded, then the world's results) and the robots' Firmware,
     stepped per robot (batch None), in Swarms of `batch` robots, or (batch "arrays") in one
@@ -52,14 +63,7 @@ def _run(settings, batch: int | str | None, kill: tuple[int, int] | None = (40, 
             ticks.append(ENC.encode(cb.commands()))
             w.step(cb)
             continue
-        frames = w.frames()
-        if batch is None:
-            cmds = {f.robot_id: fws[f.robot_id].step(f) for f in frames}
-        else:
-            cmds = {}
-            for s in swarms:
-                cmds.update(s.step([f for f in frames if f.robot_id in s.row]))
-            cmds = dict(sorted(cmds.items()))
+        cmds = tick_commands(w.frames(), fws, swarms if batch is not None else None)
         ticks.append(ENC.encode(cmds))
         w.step(cmds)
     for s in swarms:

@@ -30,6 +30,7 @@ from dsa.runners.inprocess import run_inprocess
 from dsa.settings import make_settings
 from dsa.world.core import World
 from tests.test_plugins import make_distribution
+from tests.test_swarm import tick_commands
 
 ENC = msgspec.msgpack.Encoder()
 WAYS = (1, 3, 7, "arrays")
@@ -58,14 +59,7 @@ def _run(settings, batch: int | str | None, kill: tuple[int, int] = (40, 3)
         if batch == "arrays":
             cmds = swarms[0].step_batch(w.frames_batch()).commands()
         else:
-            frames = w.frames()
-            if batch is None:
-                cmds = {f.robot_id: fws[f.robot_id].step(f) for f in frames}
-            else:
-                cmds = {}
-                for s in swarms:
-                    cmds.update(s.step([f for f in frames if f.robot_id in s.row]))
-                cmds = dict(sorted(cmds.items()))
+            cmds = tick_commands(w.frames(), fws, swarms if batch is not None else None)
         for c in cmds.values():
             seen[c.telemetry.state] += 1
             seen["carrier table"] += bool(c.telemetry.carriers)
