@@ -270,7 +270,7 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
             d, na, nb, seq = w1 & 0xFFFF, w1 >> 16, w2 & 0xFFFF, w2 >> 16
             if version == _VERSION and d == me[k] and s == src[k]:
                 if kind == _GBP_RESPONSE and e - a == 3 + 4 * (na + nb):
-                    room = rem_n[b].max() + nb <= rem_peer.shape[2] and (not robust or s < sus_tests.shape[1])
+                    room = rem_n[b].max() + nb <= rem_peer.shape[2] and (not robust or R.slot(sus_tests, b, s)[0] >= 0)
                     if room and apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32,
                                       sus_score, sus_tests, b, s, na, np.ascontiguousarray(words[a + 3:e]), eager,
                                       True):

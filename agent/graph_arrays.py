@@ -100,9 +100,9 @@ class GraphBatch:
             prm64[K.P_ALARM] = p.suspicion_alarm
             prm64[K.P_MIN_TESTS] = p.suspicion_min_tests
         self.prm64, self.prm32 = prm64, prm32
-        peers = p.n_robots if self.robust else 0  # the detector's columns: peer ids, grown on demand
-        self.sus_score = np.zeros((n, peers), F32)
-        self.sus_tests = np.zeros((n, peers), np.int64)
+        slots = _SUSPECTS0 if self.robust else 0  # the detector's slots, one per peer tested; they grow
+        self.sus_score = np.zeros((n, slots), F32)
+        self.sus_tests = np.zeros((n, slots, 2), np.int64)
 
     # --- room (graph_kernels rule 4) ------------------------------------------------------
 
@@ -120,12 +120,19 @@ class GraphBatch:
             self.rem_peer = _grow(self.rem_peer, 2, size)
             self.rem_msg = _grow(self.rem_msg, 2, size)
 
-    def ensure_peer(self, peer: int) -> None:
-        """Room in the detector's columns for `peer` (ids are u16; most swarms never grow)."""
-        if self.robust and peer >= self.sus_tests.shape[1]:
-            size = max(peer + 1, 2 * self.sus_tests.shape[1])
-            self.sus_score = _grow(self.sus_score, 1, size)
-            self.sus_tests = _grow(self.sus_tests, 1, size)
+    def ensure_suspects(self, rows: int | np.ndarray, extra: int) -> None:
+        """Room in the detector's slots of `rows` for `extra` peers not tested yet (a call
+        that may test takes at most one new peer per response or firing)."""
+        if not self.robust or extra <= 0:
+            return
+        size = self.sus_tests.shape[1]
+        if extra <= size:  # slots fill in order: the extra-th last free, so are the ones after it
+            last = self.sus_tests[rows, size - extra, 1]
+            if not (last if isinstance(rows, int) else last.any()):
+                return
+        size = max(2 * size, size + extra)
+        self.sus_score = _grow(self.sus_score, 1, size)
+        self.sus_tests = _grow(self.sus_tests, 1, size)
 
     def row(self, b: int) -> RowGraph:
         return RowGraph(self, b)
@@ -213,7 +220,6 @@ class RowGraph:
     def add_observation(self, peer: int, z: tuple[float, float]) -> int:
         bt = self.batch
         bt.ensure_factors(self.b, 1)
-        bt.ensure_peer(peer)
         k = K.add_observation(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32,
                               self.b, peer, float(z[0]), float(z[1]))
         self._sync()
@@ -224,6 +230,7 @@ class RowGraph:
     def fire_at(self, k: int) -> None:
         """Fire the k-th factor in creation order (the firmware's random pick)."""
         bt = self.batch
+        bt.ensure_suspects(self.b, 1)
         K.fire(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
                bt.sus_score, bt.sus_tests, self.b, k)
         self._sync()
@@ -277,7 +284,7 @@ class RowGraph:
     def _apply(self, peer: int, n_beliefs: int, words: np.ndarray, eager: bool, check: bool) -> bool:
         bt, b = self.batch, self.b
         bt.ensure_remote(b, len(words) // 4 - n_beliefs)
-        bt.ensure_peer(peer)
+        bt.ensure_suspects(b, 1)
         done = X.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
                        bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, int(b), int(peer), int(n_beliefs), words,
                        bool(eager), check)
@@ -301,28 +308,29 @@ class RowGraph:
     def suspects(self) -> dict[int, tuple[float, int]]:
         """peer -> (score in 0..1, tests) for every peer tested so far."""
         bt, b = self.batch, self.b
-        return {int(p): (float(bt.sus_score[b, p]), int(bt.sus_tests[b, p]))
-                for p in np.flatnonzero(bt.sus_tests[b])}
+        used = np.flatnonzero(bt.sus_tests[b, :, 1])
+        return {int(p): (float(sc), int(n)) for (p, n), sc in
+                zip(bt.sus_tests[b, used].tolist(), bt.sus_score[b, used].tolist())}
 
     def named(self, peer: int) -> bool:
         """True while peer is suspected (its answers are not used)."""
         bt = self.batch
-        return peer < bt.sus_tests.shape[1] and bool(R.named(bt.sus_score, bt.sus_tests, self.b, peer,
-                                                              int(bt.prm64[K.P_MIN_TESTS]), bt.prm64[K.P_ALARM]))
+        return bool(R.named(bt.sus_score, bt.sus_tests, self.b, peer, int(bt.prm64[K.P_MIN_TESTS]),
+                            bt.prm64[K.P_ALARM]))
 
     def suspicion_report(self) -> tuple[tuple[int, float], ...]:
-        """(peer, score / alarm) for the peers at REPORT_FLOOR or above, by id (Telemetry)."""
+        """(peer, score / alarm) for the peers at REPORT_FLOOR or above, by id (Telemetry):
+        `suspicion_reports` for one row, in plain Python (the firmware asks every tick)."""
         bt, b = self.batch, self.b
-        tested = np.flatnonzero(bt.sus_tests[b])
-        if not len(tested):
-            return ()
         alarm, min_tests = float(bt.prm64[K.P_ALARM]), int(bt.prm64[K.P_MIN_TESTS])
         out = []
-        for peer, score, n in zip(tested.tolist(), bt.sus_score[b, tested].tolist(), bt.sus_tests[b, tested].tolist()):
+        for (peer, n), score in zip(bt.sus_tests[b].tolist(), bt.sus_score[b].tolist()):
+            if n == 0:  # the first free slot: the rest are free too
+                break
             x = score / alarm
             if x >= REPORT_FLOOR:
                 out.append((peer, x if n >= min_tests else min(x, 0.99)))
-        return tuple(out)
+        return tuple(sorted(out))
 
     # --- export --------------------------------------------------------------------------
 
@@ -371,6 +379,27 @@ class RowGraph:
         return {"variables": variables, "factors": factors}
 
 
+def suspicion_reports(bt: GraphBatch, rows: np.ndarray, alarm: float, min_tests: int
+                      ) -> dict[int, tuple[tuple[int, float], ...]]:
+    """RowGraph.suspicion_report of each of `rows`, by index into rows where not empty, from
+    the detector's arrays at once: a float32 pre-filter on the scores, then the report's own
+    double arithmetic (score / alarm) on the few candidates, peers by id."""
+    score = bt.sus_score[rows]
+    cand_i, cand_j = np.nonzero(score >= F32(REPORT_FLOOR * alarm * (1.0 - 1e-6)))
+    if not len(cand_i):
+        return {}
+    x = score[cand_i, cand_j].astype(np.float64) / alarm
+    peer_n = bt.sus_tests[rows[cand_i], cand_j]
+    out: dict[int, list[tuple[int, float]]] = {}
+    for i, (peer, n), xi in zip(cand_i.tolist(), peer_n.tolist(), x.tolist()):
+        if n > 0 and xi >= REPORT_FLOOR:
+            out.setdefault(i, []).append((peer, xi if n >= min_tests else min(xi, 0.99)))
+    return {i: tuple(sorted(v)) for i, v in out.items()}
+
+
+_SUSPECTS0 = 16
+"""Initial detector slots per robot: about the peers a robot meets in a run of the paper's
+density; they double when a robot tests more."""
 _WORD = np.dtype("<u4")
 _VALUE = np.dtype("<f4")
 

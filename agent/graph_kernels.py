@@ -24,8 +24,10 @@ The state of a batch of B robots' local graphs (agent/graph_arrays.py owns the a
     rem_n[b, v]        int64   number of remote messages into variable slot v
     rem_peer[b, v, r]  int64   their senders, in insertion order (a dict's order)
     rem_msg[b, v, r, 3] float32 the messages
-    sus_score[b, p]    float32 the defence's detector (agent/robust.py): robot b's score of
-    sus_tests[b, p]    int64   peer p and its number of tests (width 0 without the defence)
+    sus_tests[b, j, 2] int64   the defence's detector (agent/robust.py): robot b's j-th tested
+                               peer and its number of tests (0: a free slot; width 0 without
+                               the defence)
+    sus_score[b, j]    float32 its score
 
 Rules (the object graph of tests/reference/factor_graph.py is the reference these match bit
 for bit; tests/test_graph_arrays.py replays random operations on both):

@@ -50,6 +50,7 @@ def intake(bt: GraphBatch, rx: Mapping[int, Sequence[Packet]], rl: list[int], fw
     np.cumsum(lens, out=start[1:])
     words = np.frombuffer(_EMPTY.join(chunks), _WORD)
     rows = np.fromiter((rl[i] for i, _ in order), np.int64, n)
+    bt.ensure_suspects(rows, max(map(len, rx.values())))  # a response per packet, each may test a new peer
     me = np.fromiter((fws[i].id for i, _ in order), np.int64, n)
     src = np.fromiter((pkt.src for _, pkt in order), np.int64, n)
     out = np.empty(int((lens + 4 * bt.st[rows, K.NFAC] + 3).sum()), _WORD)  # room for every answer

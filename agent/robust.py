@@ -6,7 +6,9 @@ far as it likes (docs/results.md, "Adversaries"). This module is the optional de
 (FirmwareParams.defence = "robust"): its arithmetic as kernels (agent/jit.py) that
 agent/graph_kernels.py calls when the batch's parameters set the defence, so the default
 firmware is the paper's, and the detector's state as two arrays of the GraphBatch
-(agent/graph_arrays.py): each robot's score and number of tests, by peer id. The first form,
+(agent/graph_arrays.py): for each robot, a slot per peer it has tested (the peer's id and
+its number of tests; its score), in the order first tested, so the memory grows with the
+peers a robot meets, not with the swarm. The first form,
 a subclass of the object graph, is the reference under tests/reference/ that the arrays
 match bit for bit.
 
@@ -100,27 +102,46 @@ def message_d2(m0, m1, m2, c0, c1, c2):
 
 
 @kernel
+def slot(tests, b, peer):
+    """(j, found): robot b's slot of `peer` (tests[b, j] = (peer, number of tests)), or the first
+    free one (no tests yet) where it would go; (-1, False) when the row is full."""
+    for j in range(tests.shape[1]):
+        if tests[b, j, 1] == 0:
+            return j, False
+        if tests[b, j, 0] == peer:
+            return j, True
+    return -1, False
+
+
+@kernel
 def named(score, tests, b, peer, min_tests, alarm):
     """Whether robot b names `peer` now: its messages are dropped, its factors send nothing."""
-    n = tests[b, peer]
-    return n > 0 and n >= min_tests and float(score[b, peer]) >= alarm
+    j, found = slot(tests, b, peer)
+    return found and tests[b, j, 1] >= min_tests and float(score[b, j]) >= alarm
 
 
 @kernel
 def judge(score, tests, b, peer, fail, proof, judging, memory, min_tests, alarm):
     """Record one test of `peer` by robot b (rule 3): a failed one, if `proof`, even before
-    judging starts. Whether the peer is named now."""
+    judging starts. Whether the peer is named now. A new peer takes the row's first free
+    slot (agent/graph_arrays.py makes room before every call that may test)."""
     if not (judging or proof):
         return named(score, tests, b, peer, min_tests, alarm)
-    n = tests[b, peer] + 1
-    tests[b, peer] = n
+    j, found = slot(tests, b, peer)
+    if j < 0:  # no room: never, the callers make it first
+        return False
+    if not found:
+        tests[b, j, 0] = peer
+        score[b, j] = np.float32(0.0)
+    n = tests[b, j, 1] + 1
+    tests[b, j, 1] = n
     if proof:  # no honest peer sends this: named at once
-        score[b, peer] = np.float32(1.0)
+        score[b, j] = np.float32(1.0)
         if n < min_tests:
-            tests[b, peer] = min_tests
+            tests[b, j, 1] = min_tests
         return True
     gain = np.float32(1.0 / min(n, memory))
-    s = score[b, peer]
+    s = score[b, j]
     s = s + ((np.float32(1.0) if fail else np.float32(0.0)) - s) * gain
-    score[b, peer] = s
+    score[b, j] = s
     return n >= min_tests and float(s) >= alarm

@@ -54,8 +54,7 @@ from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
 from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
 from .gaussian import F32
-from .graph_arrays import GraphBatch
-from .robust import REPORT_FLOOR
+from .graph_arrays import GraphBatch, suspicion_reports
 
 _EMPTY: tuple = ()
 _NOTHING: frozenset[int] = frozenset()
@@ -216,7 +215,7 @@ class Swarm:
         suspicion = {}
         if self._robust:  # the detector judges from now on (Firmware.step sets it at this point too)
             bt.st[rows, K.JUDGE] = converged
-            suspicion = self._suspicion(rows)
+            suspicion = suspicion_reports(bt, rows, float(bt.prm64[K.P_ALARM]), int(bt.prm64[K.P_MIN_TESTS]))
         if self._forgers:
             for i, pk in tx.items():
                 if rl[i] in self._forgers and pk:
@@ -247,6 +246,7 @@ class Swarm:
                 fire_rows.append(r)
                 fire_k.append(fws[i]._draws.below(nf))
         if fire_rows:
+            bt.ensure_suspects(np.array(fire_rows, np.int64), 1)
             K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64,
                         bt.prm32, bt.sus_score, bt.sus_tests, np.array(fire_rows, np.int64), np.array(fire_k, np.int64))
             # the rows' RowGraph attributes (counts, newest belief) catch up at their next
@@ -422,25 +422,6 @@ class Swarm:
             ys.append(vy)
             states.append(behaviour.state)
         return np.array([xs, ys]).T, states
-
-    def _suspicion(self, rows: np.ndarray) -> dict[int, tuple[tuple[int, float], ...]]:
-        """The detector's report of each row (RowGraph.suspicion_report, by row where not
-        empty), from the arrays at once: a float32 pre-filter, then the report's own double
-        arithmetic on the few candidates."""
-        bt = self.batch
-        score = bt.sus_score if rows is self._every_row else bt.sus_score[rows]
-        alarm, min_tests = float(bt.prm64[K.P_ALARM]), int(bt.prm64[K.P_MIN_TESTS])
-        cand_i, cand_p = np.nonzero(score >= F32(REPORT_FLOOR * alarm * (1.0 - 1e-6)))
-        if not len(cand_i):
-            return {}
-        r = rows[cand_i]
-        x = score[cand_i, cand_p].astype(np.float64) / alarm
-        n = bt.sus_tests[r, cand_p]
-        out: dict[int, list[tuple[int, float]]] = {}
-        for i, peer, xi, ni in zip(cand_i.tolist(), cand_p.tolist(), x.tolist(), n.tolist()):
-            if ni > 0 and xi >= REPORT_FLOOR:
-                out.setdefault(i, []).append((peer, xi if ni >= min_tests else min(xi, 0.99)))
-        return {i: tuple(v) for i, v in out.items()}
 
     # --- rule 2 -------------------------------------------------------------------------------
 

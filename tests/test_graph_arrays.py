@@ -68,7 +68,9 @@ def replay(seed: int, params: FirmwareParams, steps: int = 250) -> None:
     ref.add_first_variable(ts)
     arr.add_first_variable(ts)
     _same(ref, arr)
-    peers = [1, 2, 3, 4, 5, 5, 40]  # 40: beyond the detector's first columns (n_robots)
+    peers = [1, 2, 3, 4, 5, 5, 40]
+    if isinstance(ref, RobustGraph):  # more peers than the detector's first 16 slots, and large ids
+        peers += list(range(6, 26)) + [300, 65535]
     for _ in range(steps):
         if isinstance(ref, RobustGraph) and rng.random() < 0.1:
             ref.judging = arr.judging = bool(rng.random() < 0.7)

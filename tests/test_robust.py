@@ -145,8 +145,8 @@ def test_detector_names_a_persistent_liar_clears_a_peer_that_turns_consistent():
     assert g.suspects[PEER][1] == ROBUST.suspicion_min_tests + ROBUST.suspicion_memory
 
 
-def test_a_peer_beyond_the_first_columns_is_judged_too():
-    """The detector's columns start at n_robots and grow for a larger id (ids are u16)."""
+def test_a_peer_with_a_large_id_is_judged_too():
+    """The detector keeps a slot per peer tested, whatever its id (ids are u16)."""
     p = FirmwareParams(defence="robust", sigma_prior=0.05, n_robots=3)
     g = RowGraph.alone(p)
     g.add_first_variable(0)
