@@ -246,9 +246,10 @@ class Swarm:
                 fire_rows.append(r)
                 fire_k.append(fws[i]._draws.below(nf))
         if fire_rows:
-            bt.ensure_suspects(np.array(fire_rows, np.int64), 1)
+            fired = np.array(fire_rows, np.int64)
+            bt.ensure_suspects(fired, 1)
             K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64,
-                        bt.prm32, bt.sus_score, bt.sus_tests, np.array(fire_rows, np.int64), np.array(fire_k, np.int64))
+                        bt.prm32, bt.sus_score, bt.sus_tests, fired, np.array(fire_k, np.int64))
             # the rows' RowGraph attributes (counts, newest belief) catch up at their next
             # change or at sync(): nothing in the batched step reads them
         for i in due:

@@ -30,7 +30,8 @@ Rules (those of protocol/framecodec.py, for columns):
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Callable
+from typing import Annotated, Any
 
 import msgspec
 import numpy as np
@@ -181,17 +182,28 @@ def encode_frames(fb: FrameBatch) -> bytes:
     return data
 
 
+def _decoded(decode: Callable[[bytes], Any], data: bytes, what: str) -> Any:
+    """msgspec's typed decode of one message, its errors as FrameError (rule 2)."""
+    try:
+        return decode(_limit(data))
+    except (msgspec.DecodeError, RecursionError) as exc:
+        raise FrameError(f"{what}: {exc}"[:200]) from None
+
+
+def _ids_and_velocities(ids_bin: bytes, vel_bin: bytes, vel_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The batch's robot ids (ascending) and their (n, 2) finite velocities, both messages' head."""
+    ids = _arr(ids_bin, _U2, "ids").astype(np.int64)
+    _ascending(ids, "robot ids")
+    v = _arr(vel_bin, _F8, vel_name, len(ids), 2)
+    _finite(v, vel_name)
+    return ids, v
+
+
 def decode_frames(data: bytes) -> FrameBatch:
     """The FrameBatch of one message; FrameError (only) on anything malformed (rule 2)."""
-    try:
-        m = _DECODE_FRAMES(_limit(data))
-    except (msgspec.DecodeError, RecursionError) as exc:
-        raise FrameError(f"frame columns: {exc}"[:200]) from None
-    ids = _arr(m.ids, _U2, "ids").astype(np.int64)
+    m = _decoded(_DECODE_FRAMES, data, "frame columns")
+    ids, v = _ids_and_velocities(m.ids, m.v_sense, "v_sense")
     n = len(ids)
-    _ascending(ids, "robot ids")
-    v = _arr(m.v_sense, _F8, "v_sense", n, 2)
-    _finite(v, "v_sense")
     robots = _csr(m.robot_start, m.robot_id, m.robot_rel, n, "robot")
     carriers = _csr(m.carrier_start, m.carrier_id, m.carrier_rel, n, "carrier")
     return FrameBatch(m.tick, m.t, m.dt, ids, v, *robots, *carriers, _rows(m.rx, n, "rx"),
@@ -221,15 +233,9 @@ def encode_commands(cb: CommandBatch, garbage: int = 0) -> bytes:
 def decode_commands(data: bytes) -> tuple[CommandBatch, int]:
     """(the CommandBatch, the host's garbage count) of one message; FrameError (only) on
     anything malformed (rule 2)."""
-    try:
-        m = _DECODE_COMMANDS(_limit(data))
-    except (msgspec.DecodeError, RecursionError) as exc:
-        raise FrameError(f"command columns: {exc}"[:200]) from None
-    ids = _arr(m.ids, _U2, "ids").astype(np.int64)
+    m = _decoded(_DECODE_COMMANDS, data, "command columns")
+    ids, v = _ids_and_velocities(m.ids, m.cmd_vel, "cmd_vel")
     n = len(ids)
-    _ascending(ids, "robot ids")
-    v = _arr(m.cmd_vel, _F8, "cmd_vel", n, 2)
-    _finite(v, "cmd_vel")
     rows = _arr(m.tel_rows, _U4, "telemetry rows").astype(np.int64)
     r = len(rows)
     _ascending(rows, "telemetry rows")

@@ -53,18 +53,24 @@ def test_batched_hosts_equal_the_in_process_batched_step(tmp_path):
     from dsa.shells.host_columns import COLUMNS_FROM
 
     assert BATCHED_FROM <= 400 and COLUMNS_FROM <= 200  # else this compares other paths
-    args = ["--robots", "400", "--arena", "31.6", "--duration", "3", "--seed", "5"]
+    s, lines = _batched_run_equals_sim(tmp_path, ["--robots", "400", "--arena", "31.6", "--duration", "3",
+                                                  "--seed", "5"], 200)
+    assert len(lines) == 2 and all("180 batches" in ln and "(one Swarm.step)" in ln for ln in lines), lines
+    assert s["packets_delivered"] > 100  # the robots met and exchanged
+
+
+def _batched_run_equals_sim(tmp_path, args: list[str], per_process: int) -> tuple[dict, list[str]]:
+    """`dsa run` with batching hosts of `per_process` robots against `dsa sim`: the results and
+    both CSVs must be equal. The sim's result and the hosts' exit lines ("... batches ...")."""
     logs = tmp_path / "agents"
-    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", "200", "--batch",
-              "--agent-logs", str(logs))
+    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(per_process),
+              "--batch", "--agent-logs", str(logs))
     sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
     r, s = json.loads(run.stdout), json.loads(sim.stdout)
     assert comparable(r) == comparable(s)
     for name in ("robots.csv", "timeseries.csv"):
         assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
-    lines = [ln for f in sorted(logs.iterdir()) for ln in f.read_text().splitlines() if "batches" in ln]
-    assert len(lines) == 2 and all("180 batches" in ln and "(one Swarm.step)" in ln for ln in lines), lines
-    assert s["packets_delivered"] > 100  # the robots met and exchanged
+    return s, [ln for f in sorted(logs.iterdir()) for ln in f.read_text().splitlines() if "batches" in ln]
 
 
 @E2E
@@ -76,15 +82,7 @@ def test_batched_hosts_with_liars_and_the_defence_equal_sim(tmp_path):
     n = 2 * BATCHED_FROM
     args = ["--robots", str(n), "--duration", "6", "--seed", "3", "--adversary", "2:spoof",
             "--adversary", f"{n - 3}:replay", "--defence", "robust"]
-    logs = tmp_path / "agents"
-    run = dsa("run", *args, "--json", "--out", str(tmp_path / "run"), "--agents-per-process", str(BATCHED_FROM),
-              "--batch", "--agent-logs", str(logs))
-    sim = dsa("sim", *args, "--json", "--out", str(tmp_path / "sim"))
-    r, s = json.loads(run.stdout), json.loads(sim.stdout)
-    assert comparable(r) == comparable(s)
-    for name in ("robots.csv", "timeseries.csv"):
-        assert read_csv(tmp_path / "run" / name) == read_csv(tmp_path / "sim" / name), name
-    lines = [ln for f in sorted(logs.iterdir()) for ln in f.read_text().splitlines() if "batches" in ln]
+    s, lines = _batched_run_equals_sim(tmp_path, args, BATCHED_FROM)
     assert len(lines) == 2 and all("(one Swarm.step)" in ln for ln in lines), lines
     assert s["packets_delivered"] > 100
 
