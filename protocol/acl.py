@@ -278,6 +278,10 @@ TLS_REASONS = (
     ("alert: unknownca", "client does not trust the world's certificate (another CA)"),
     ("revoked", "certificate revoked"),
     ("corrupt message", "not a TLS client (plain TCP?)"),
+    ("timeout during tls handshake", "handshake not finished in time (a client too slow, or gone)"),
+    ("tls handshake eof", "client left during the handshake"),
+    ("connection reset", "client left during the handshake"),
+    ("broken pipe", "client left during the handshake"),
 )
 """(substring of Zenoh's message, lower case) -> the reason the report gives."""
 

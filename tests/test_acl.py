@@ -246,6 +246,21 @@ def test_log_reader_ignores_authorized_and_garbage():
     assert a.reason == "client does not trust the world's certificate (another CA)"
 
 
+@pytest.mark.parametrize("msg, reason", [
+    ("Timeout during TLS handshake", "handshake not finished in time (a client too slow, or gone)"),
+    ("tls handshake eof", "client left during the handshake"),
+    ("Connection reset by peer (os error 104)", "client left during the handshake"),
+    ("Broken pipe (os error 32)", "client left during the handshake"),
+    ("something Zenoh has not said before", "other TLS error"),
+])
+def test_a_handshake_cut_short_is_named_not_other(msg, reason):
+    """A client that gives up mid-handshake (an attacker's process ending, under load) is a
+    refusal the report names; only what no rule knows is "other"."""
+    w = acl.LogReader().feed(f"2026-12-16T14:08:30.1Z  WARN acc-0 ThreadId(05) zenoh_link_tls::unicast: {msg}. "
+                             "Hint: increase the system open file limit.")
+    assert w == acl.TlsRefused(reason, msg)
+
+
 def test_a_client_says_why_it_cannot_connect():
     line = ("2026-12-16T14:47:01.2Z DEBUG ThreadId(01) zenoh::net::runtime::orchestrator: Unable to connect to "
             "configured peer tls/127.0.0.1:46891! Can not create a new TLS link bound to IpAddress(V4(Ipv4Addr([127, 0, "

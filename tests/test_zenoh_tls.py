@@ -143,8 +143,11 @@ def test_refusals_across_hosts_are_in_the_world_report(procs, tmp_path):
     assert hs.get("certificate expired", 0) >= 1, hs
     assert hs.get("not a TLS client (plain TCP?)", 0) >= 1, hs
     assert hs.get("certificate not issued by the swarm CA", 0) >= 1, hs
-    assert set(hs) == {"no client certificate", "certificate expired", "not a TLS client (plain TCP?)",
-                       "certificate not issued by the swarm CA"}, (hs, sec.get("handshake_errors"))  # what it was
+    assert "other TLS error" not in hs, sec["handshake_errors"]["other TLS error"]  # a refusal the report cannot name
+    # under load an attacker may give up mid-handshake (its process ends): named, and nothing else
+    cut_short = {"client left during the handshake", "handshake not finished in time (a client too slow, or gone)"}
+    assert set(hs) - cut_short == {"no client certificate", "certificate expired", "not a TLS client (plain TCP?)",
+                                   "certificate not issued by the swarm CA"}, (hs, sec.get("handshake_errors"))
     links = _robot_links(sec)
     assert sorted(links) == ["robot-0", "robot-1", "robot-2", "robot-3", "robot-3.2"]
     assert sorted(x["remote"].split(":")[0] for x in links["robot-2"]) == [f"tls/{h1.addr}", f"tls/{h2.addr}"]
