@@ -291,3 +291,35 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
         if status[k] == SLOW:
             slow_row = b
     out_start[n] = o
+
+
+_MAX_TIMESTEP = INVALID_FLAG - 1  # protocol.wire.MAX_TIMESTEP
+_MAX_COUNT = 0xFFFF  # protocol.wire.MAX_COUNT
+
+
+@kernel
+def requests(st, fac_i, rows, src, dst, seq, out_words, out_start):
+    """Many robots' GBP requests in one call: request k, robot row rows[k]'s from src[k] to
+    dst[k] with sequence number seq[k], into out_words[out_start[k]:out_start[k + 1]] as the
+    wire's u32 words: the header, then the timesteps of the row's outward factors that point
+    at dst[k], ascending (agent/exchange.py make_request, encoded as protocol/wire.py does).
+    Room: 3 + NFAC words a request. Whether every timestep and count fits the wire (the
+    caller checks the ids and lets the wire raise its error otherwise)."""
+    o = 0
+    fits = True
+    for k in range(rows.shape[0]):
+        out_start[k] = o
+        ts = outward_timesteps(st, fac_i, rows[k], dst[k])
+        n = ts.shape[0]
+        if n > _MAX_COUNT:
+            fits = False
+        out_words[o] = _GBP_REQUEST | (_VERSION << 8) | (src[k] << 16)
+        out_words[o + 1] = dst[k] | (n << 16)
+        out_words[o + 2] = seq[k] << 16
+        for i in range(n):
+            if ts[i] < 0 or ts[i] > _MAX_TIMESTEP:
+                fits = False
+            out_words[o + 3 + i] = ts[i]
+        o += 3 + n
+    out_start[rows.shape[0]] = o
+    return fits

@@ -232,15 +232,23 @@ class Firmware:
         self.seq = (self.seq + 1) & 0xFFFF
         return self.seq
 
-    def _request(self, in_view: Iterable[int], t: float, tx: list[Packet]) -> None:
-        """Pick one robot in range (ids in_view) at random, not one asked within comms_dwell, and ask it."""
+    def _pick_peer(self, in_view: Iterable[int], t: float) -> int | None:
+        """One robot in range (ids in_view) at random, not one asked within comms_dwell: the
+        peer to ask now (None: no one). The batched step asks through this too."""
         dwell = self.p.comms_dwell
         candidates = sorted({j for j in in_view
                              if dwell <= 0 or t - self.last_request.get(j, -math.inf) >= dwell})
         if not candidates:
-            return
+            return None
         peer = candidates[self._draws.below(len(candidates))]
         self.last_request[peer] = t
+        return peer
+
+    def _request(self, in_view: Iterable[int], t: float, tx: list[Packet]) -> None:
+        """Ask one robot in range (`_pick_peer`) for what our factors need of it."""
+        peer = self._pick_peer(in_view, t)
+        if peer is None:
+            return
         seq = self._next_seq()
         req = exchange.make_request(self.graph, self.id, peer, seq)
         tx.append(Packet(self.id, peer, wire.encode(req)))

@@ -452,4 +452,7 @@ def warm() -> bool:
              bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(2, np.int64), np.zeros(2, np.int64),
              np.ones(2, np.int64), words, start, False, np.empty(64, _WORD), np.empty(3, np.int64),
              np.empty(2, np.int64))
+    one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
+    X.requests(bt.st, bt.fac_i, one, one, one + 1, one, np.empty(3 + int(bt.st[0, K.NFAC]), _WORD),
+               np.empty(2, np.int64))
     return compiled

@@ -29,17 +29,19 @@ _EMPTY = b""
 
 
 def intake(bt: GraphBatch, rx: Mapping[int, Sequence[Packet]], rl: list[int], fws: list[Firmware],
-           eager: bool) -> dict[int, list[Packet]]:
-    """The packets sent in answer, by index of the tick's batch (the rows with packets in);
-    `rl` maps an index to its row of `bt`, `fws` to its Firmware."""
+           eager: bool) -> tuple[dict[int, list[Packet]], set[int]]:
+    """The packets sent in answer, by index of the tick's batch (the rows with packets in),
+    and the indices whose `_receive` took a packet (only it counts protocol errors); `rl`
+    maps an index to its row of `bt`, `fws` to its Firmware."""
     tx: dict[int, list[Packet]] = {}
+    received: set[int] = set()
     order: list[tuple[int, Packet]] = []
     for i, pkts in rx.items():
         tx[i] = []
         order += [(i, pkt) for pkt in pkts]
     n = len(order)
     if not n:
-        return tx
+        return tx, received
     chunks = []
     for i, pkt in order:  # a payload that is not whole words, or not for this robot, goes to its _receive
         p = pkt.payload
@@ -64,4 +66,5 @@ def intake(bt: GraphBatch, rx: Mapping[int, Sequence[Packet]], rl: list[int], fw
             tx[i].append(Packet(fws[i].id, pkt.src, answers[4 * a:4 * b]))
         elif s == X.SLOW:
             fws[i]._receive(pkt, tx[i])
-    return tx
+            received.add(i)
+    return tx, received

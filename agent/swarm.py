@@ -4,8 +4,10 @@ The robots' graphs are the rows of one GraphBatch (agent/graph_arrays.py), and t
 per-tick state the firmware keeps per robot (odometry, timing, the random walk) is an array
 over the robots, stepped by the compiled loops of agent/tick_kernels.py; one call steps
 them all. What is rare stays per robot, in each robot's own Firmware object and with its own
-generator: a GBP iteration and its request, a packet in, a new leg of the walk, a carrier
-sighting; and every behaviour but DSA-RW's compiled walk. So the draws, their order and
+generator: the draws of a GBP iteration (which factor fires, which robot is asked; the fires
+and the requests' encoding are one kernel call each), a packet the radio kernel leaves
+(agent/radio_intake.py), a new leg of the walk, a carrier sighting; and every behaviour but
+DSA-RW's compiled walk. So the draws, their order and
 every float32 operation are those of `Firmware.step`, and a robot's Commands are the same
 bits in a swarm of any size as alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
@@ -40,16 +42,17 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from dsa.protocol import shapes
+from dsa.protocol import shapes, wire
 from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
 from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command, Packet, TickFrame
 from dsa.protocol.plugins import HOME
 
+from . import exchange, radio_intake
+from . import exchange_kernels as X
 from . import graph_kernels as K
-from . import radio_intake
 from . import tick_kernels as TK
-from .adversaries import ADVERSARIES, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
+from .adversaries import ADVERSARIES, Adversary, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
 from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
 from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
@@ -86,6 +89,7 @@ class Swarm:
         self.batch = GraphBatch(p, n)
         self.row = {rid: k for k, rid in enumerate(self.ids)}
         self._every_row = np.arange(n, dtype=np.int64)
+        self._every_row_list = self._every_row.tolist()
         self._ids_array = np.array(self.ids, np.int64) if self.ids == sorted(self.ids) else None
         self.firmware: dict[int, Firmware] = {
             rid: make_firmware(rid, seed, p, adversaries.get(rid), self.batch.row(k)) for k, rid in enumerate(self.ids)}
@@ -118,6 +122,10 @@ class Swarm:
         """The walk is these arrays (TK.walk; sync writes it back), not the behaviour objects."""
         if not self._compiled_walk:  # the behaviour objects walk: no leg ends in the arrays
             self.leg_end[:] = math.inf
+        self._walk_converged = np.zeros(n, np.bool_)
+        self._walk_stepped = np.zeros(n, np.bool_)
+        """The compiled walk's behaviour state ("converged" or "walk") of each robot that has
+        stepped: written into its DsaRW by sync(), not a Python store per robot a tick."""
         self._has_carriers = p.n_carriers > 0
         self._sigma_v32 = F32(p.sigma_velocity)
         self._sigma_floor32 = F32(p.sigma_odometry_floor)
@@ -159,8 +167,11 @@ class Swarm:
         p = self.p
         t, dt, tick = fb.t, fb.dt, fb.tick
         rows = self._rows_of(fb.ids)
-        rl = rows.tolist()
-        fws = [self._fw[r] for r in rl]
+        if rows is self._every_row:  # the whole swarm, the common case: no per-robot lists to build
+            rl, fws = self._every_row_list, self._fw
+        else:
+            rl = rows.tolist()
+            fws = [self._fw[r] for r in rl]
         if self._started < len(self._fw):  # first tick of a robot: its clock and phase, as Firmware.step
             for r in rl:
                 if math.isnan(self.t_start[r]):
@@ -189,8 +200,8 @@ class Swarm:
         carriers_in_view = self._observe(fb, rl, fws, t) if self._has_carriers and len(fb.carrier_id) else {}
 
         # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
-        tx = radio_intake.intake(bt, fb.rx, rl, fws, p.eager)  # by index, for the robots that send
-        for i in fb.rx:
+        tx, received = radio_intake.intake(bt, fb.rx, rl, fws, p.eager)  # by index, for the robots that send
+        for i in received:  # only a robot's own _receive counts errors
             self.protocol_errors[rl[i]] = fws[i].protocol_errors
         if n_due:
             self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, tx)
@@ -204,8 +215,8 @@ class Swarm:
         if self._compiled_walk:
             cmd_vel = self._walk(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws)
             states = ["converged" if c else "walk" for c in converged.tolist()]
-            for fw, s in zip(fws, states):
-                fw.behaviour.state = s
+            self._walk_converged[rows] = converged
+            self._walk_stepped[rows] = True
         else:
             cmd_vel, states = self._behave(fb, fws, in_view, p_xy, converged, carriers_in_view, t, tick)
 
@@ -219,7 +230,9 @@ class Swarm:
         if self._forgers:
             for i, pk in tx.items():
                 if rl[i] in self._forgers and pk:
-                    tx[i] = fws[i].forge_tx(pk, t, tick)  # an Adversary (its row is in _forgers)
+                    forger = fws[i]
+                    assert isinstance(forger, Adversary)  # its row is in _forgers
+                    tx[i] = forger.forge_tx(pk, t, tick)
         tel = TelemetryBatch(self._every_row[:n], p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
                              st[:, K.FLOPS], st[:, K.DAMP], st[:, K.NVAR], st[:, K.NFAC], states,
                              self.protocol_errors[rows], tables, suspicion)
@@ -233,15 +246,15 @@ class Swarm:
         (its own draws; all in one kernel call: a robot's fire touches its own row only),
         then asks one robot in view."""
         p, bt = self.p, self.batch
-        n_factors = bt.st[:, K.NFAC]
+        due_rows = np.array([rl[i] for i in due], np.int64)
+        nm = self.next_message[due_rows]
+        late = nm <= t
+        while late.any():  # Firmware.step's `while next_message <= t: += t_message`, element by element
+            nm[late] += p.t_message
+            late = nm <= t
+        self.next_message[due_rows] = nm
         fire_rows, fire_k = [], []
-        for i in due:
-            r = rl[i]
-            nm = float(self.next_message[r])
-            while nm <= t:
-                nm += p.t_message
-            self.next_message[r] = nm
-            nf = int(n_factors[r])
+        for i, r, nf in zip(due, due_rows.tolist(), bt.st[due_rows, K.NFAC].tolist()):
             if nf:
                 fire_rows.append(r)
                 fire_k.append(fws[i]._draws.below(nf))
@@ -252,8 +265,38 @@ class Swarm:
                         bt.prm32, bt.sus_score, bt.sus_tests, fired, np.array(fire_k, np.int64))
             # the rows' RowGraph attributes (counts, newest belief) catch up at their next
             # change or at sync(): nothing in the batched step reads them
+        if self._has_carriers:  # a knowledge request rides with each: the robot's own _request
+            for i in due:
+                seen = in_view.get(i)
+                if seen:  # no one in view: _request asks no one and draws nothing
+                    fws[i]._request(seen, t, tx.setdefault(i, []))
+            return
+        asks = []
         for i in due:
-            fws[i]._request(in_view.get(i, _EMPTY), t, tx.setdefault(i, []))
+            seen = in_view.get(i)
+            if seen and (peer := fws[i]._pick_peer(seen, t)) is not None:
+                asks.append((i, peer, fws[i]._next_seq()))
+        if asks:
+            self._ask(asks, rl, fws, tx)
+
+    def _ask(self, asks: list[tuple[int, int, int]], rl: list[int], fws: list[Firmware],
+             tx: dict[int, list[Packet]]) -> None:
+        """The GBP requests (index, peer, seq) of `Firmware._request`, encoded in one kernel
+        call (agent/exchange_kernels.py `requests`: the wire's bytes)."""
+        bt, m = self.batch, len(asks)
+        rows = np.fromiter((rl[i] for i, _, _ in asks), np.int64, m)
+        src = np.fromiter((fws[i].id for i, _, _ in asks), np.int64, m)
+        dst = np.fromiter((peer for _, peer, _ in asks), np.int64, m)
+        seq = np.fromiter((s for _, _, s in asks), np.int64, m)
+        out = np.empty(int((bt.st[rows, K.NFAC] + 3).sum()), np.dtype("<u4"))
+        out_start = np.empty(m + 1, np.int64)
+        fits = X.requests(bt.st, bt.fac_i, rows, src, dst, seq, out, out_start)
+        if not (fits and min(src.min(), dst.min()) >= 0 and max(src.max(), dst.max()) <= wire.MAX_ID):
+            for i, peer, s in asks:  # the wire says what does not fit, as Firmware.step's encoding would
+                wire.encode(exchange.make_request(fws[i].graph, fws[i].id, peer, s))
+        payloads = out[:out_start[m]].tobytes()
+        for (i, peer, _), a, b in zip(asks, out_start[:m].tolist(), out_start[1:].tolist()):
+            tx.setdefault(i, []).append(Packet(fws[i].id, peer, payloads[4 * a:4 * b]))
 
     def _rows_of(self, ids: np.ndarray) -> np.ndarray:
         """The swarm's rows of the robots ids (KeyError for a robot it does not hold)."""
@@ -273,11 +316,16 @@ class Swarm:
         ids = fb.robot_id.tolist()
         half = self.p.n_robots / 2
         out: dict[int, list[int]] = {}
+        # a robot in its own view (never from the world; a frame may say so): those rows drop it
+        counts = np.diff(start)
+        itself = fb.robot_id == np.repeat(fb.ids, counts)
+        sees_itself = set(np.repeat(np.arange(len(fb)), counts)[itself].tolist()) if itself.any() else _NOTHING
         for i in seen:
             fw = fws[i]
-            me, met = fw.id, fw.met
+            met = fw.met
             v = ids[sl[i]:sl[i + 1]]
-            if me in v:
+            if sees_itself and i in sees_itself:
+                me = fw.id
                 v = [j for j in v if j != me]
             out[i] = v
             k = len(met)
@@ -437,6 +485,8 @@ class Swarm:
             fw.next_message = float(self.next_message[k])
             if not self._compiled_walk:
                 continue
+            if self._walk_stepped[k]:
+                fw.behaviour.state = "converged" if self._walk_converged[k] else "walk"
             w = fw.behaviour.walk  # type: ignore[attr-defined]  # DsaRW (_compiled_walk)
             w.heading, w._unit = float(self.heading[k]), (float(self.ux[k]), float(self.uy[k]))
             w.leg_end, w.settled_at, w.speed = float(self.leg_end[k]), float(self.settled_at[k]), float(self.speed[k])

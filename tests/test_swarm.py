@@ -19,6 +19,8 @@ import pytest
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.swarm import Swarm
+from dsa.protocol import wire
+from dsa.protocol.frames import ObjectKind, Sighting, TickFrame
 from dsa.runners.inprocess import run_inprocess
 from dsa.settings import make_settings, replace_firmware
 from dsa.world.core import World
@@ -87,6 +89,7 @@ def test_batched_step_matches_firmware_at_every_batch_size(collision: str) -> No
             w, rw = fw.behaviour.walk, ref.behaviour.walk
             assert (w.heading, w.leg_end, w.reflections) == (rw.heading, rw.leg_end, rw.reflections)
             assert (fw.odom_x, fw.odom_y, fw.path) == (ref.odom_x, ref.odom_y, ref.path)
+            assert fw.behaviour.state == ref.behaviour.state
     assert sum(fw.behaviour.walk.reflections for fw in ref_fws.values()) > 0 or collision == "push"
     assert all(fw.graph.n_factors > fw.graph.n_variables for fw in ref_fws.values())  # they observed each other
 
@@ -116,3 +119,45 @@ def test_supports_only_what_it_implements() -> None:
     assert not Swarm.supports(FirmwareParams(behaviour="rendezvous"), {})
     with pytest.raises(ValueError, match="supports"):
         Swarm([0, 1], 1, FirmwareParams(behaviour="rendezvous"))
+
+
+def _frames_of_two(a: int, b: int, tick: int, itself: bool = False) -> list[TickFrame]:
+    """Robots a and b in view of each other (and, with `itself`, robot a of itself: a frame
+    the world never builds, which a hostile or buggy source may)."""
+    def seen(me: int, other: int) -> tuple[Sighting, ...]:
+        own = (Sighting(ObjectKind.ROBOT, me, (0.0, 0.0)),) if itself and me == a else ()
+        return (Sighting(ObjectKind.ROBOT, other, (0.1, 0.02)), *own)
+    return [TickFrame(me, tick, tick / 60, 1 / 60, (0.01, 0.0), seen(me, other)) for me, other in ((a, b), (b, a))]
+
+
+def test_a_robot_in_its_own_view_is_left_out_as_firmware_step_does() -> None:
+    s = make_settings(robots=2, arena=2.0, duration=5.0, seed=5)
+    fws = {i: Firmware(i, s.seed, s.firmware) for i in (0, 1)}
+    sw = Swarm([0, 1], s.seed, s.firmware)
+    for k in range(120):
+        frames = _frames_of_two(0, 1, k, itself=k % 7 == 0)
+        assert ENC.encode(sw.step(frames)) == ENC.encode({f.robot_id: fws[f.robot_id].step(f) for f in frames}), k
+    sw.sync()
+    for i, fw in sw.firmware.items():
+        assert fw.met == fws[i].met == {1 - i}  # never itself
+        assert fw.behaviour.state == fws[i].behaviour.state
+        assert json.dumps(fw.export_graph()) == json.dumps(fws[i].export_graph())
+
+
+def test_a_request_the_wire_cannot_carry_raises_the_wire_error_as_firmware_step() -> None:
+    """A robot id beyond the header's u16: both ways stop at the same tick with the wire's words."""
+    s = make_settings(robots=2, arena=2.0, duration=5.0, seed=5)
+    ids = [3, wire.MAX_ID + 1]
+
+    def first_error(step) -> tuple[int, str]:
+        for k in range(200):
+            try:
+                step(_frames_of_two(*ids, k))
+            except wire.ProtocolError as e:
+                return k, str(e)
+        raise AssertionError("no error")
+
+    fws = {i: Firmware(i, s.seed, s.firmware) for i in ids}
+    ref = first_error(lambda frames: [fws[f.robot_id].step(f) for f in frames])
+    assert ref == first_error(Swarm(ids, s.seed, s.firmware).step)
+    assert "does not fit" in ref[1]
