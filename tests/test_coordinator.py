@@ -239,6 +239,42 @@ def test_resend_goes_to_the_batching_host_once():
     assert c.handle(Timer(4.1)) == [Resend(0, (2, 3), (), (2, 3))]
 
 
+def _batches_run(c: TickCoordinator) -> tuple[list, co.StepCounters, frozenset[int]]:
+    """Batches the fast path takes and batches it must leave (one robot already answered, a
+    future tick and a duplicate, a robot that left): the decisions, counters and waiting."""
+    c.handle(HostJoined(0, frozenset({0, 1, 2}), 0.0))
+    for r in range(5):
+        c.handle(Joined(r, 0.0))
+    out = c.handle(Started(0.0))
+    out += c.handle(BatchArrived(0, ((0, 0, "a"), (1, 0, "b"), (2, 0, "c")), A, 0.1))
+    out += c.handle(cmd(3, 0, 0.1)) + c.handle(cmd(4, 0, 0.1))
+    out += c.handle(cmd(2, 1, 0.2))
+    out += c.handle(BatchArrived(0, ((0, 1, "d"), (1, 1, "e"), (2, 1, "f")), A, 0.3))
+    out += c.handle(BatchArrived(0, ((0, 2, "g"), (1, 1, "h")), A, 0.4))
+    out += c.handle(Left(4, 0.5)) + c.handle(cmd(3, 1, 0.5))
+    out += c.handle(BatchArrived(0, ((0, 2, "i"), (1, 2, "j"), (2, 2, "k")), A, 0.6))
+    out += c.handle(BatchArrived(0, ((0, 2, "l"), (1, 2, "m"), (2, 2, "n")), A, 0.7))
+    return out, c.counters, c.waiting
+
+
+def test_a_whole_batch_is_filed_as_its_commands_one_by_one(monkeypatch):
+    """The fast path for a host's batch (every robot waited for, the open tick) gives the
+    decisions and counters of filing its commands one by one, and leaves what it cannot take."""
+    taken = []
+    whole = TickCoordinator._file_whole
+    monkeypatch.setattr(TickCoordinator, "_file_whole",
+                        lambda self, commands, members: taken.append(ok := whole(self, commands, members)) or ok)
+    fast = _batches_run(TickCoordinator(5, 4, physics_hz=10.0))
+    monkeypatch.setattr(TickCoordinator, "_file_whole", lambda self, commands, members: False)
+    assert fast == _batches_run(TickCoordinator(5, 4, physics_hz=10.0))
+    assert taken == [True, False, False, True, False]
+    out, counters, waiting = fast
+    assert of(out, Step)[0] == Step(0, {0: ("a",), 1: ("b",), 2: ("c",), 3: ("c3@0",), 4: ("c4@0",)})
+    assert of(out, Step)[1] == Step(1, {0: ("d",), 1: ("e",), 2: ("c2@1",), 3: ("c3@1",)})
+    assert (counters.duplicate_commands, counters.garbage_commands, counters.accepted_commands) == (5, 1, 12)
+    assert waiting == {3}
+
+
 def test_frozen_after_cmd_timeout_then_recovered_when_it_answers_the_current_tick():
     c = running(2, cmd_timeout=5.0)
     c.handle(cmd(0, 0, 0.1))

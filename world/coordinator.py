@@ -68,22 +68,7 @@ Nothing here is Zenoh-specific: decoding, seals, byte counts and garbage that ne
 stay in the shell. Commands are opaque payloads (the shell passes protocol.frames.Command);
 the coordinator only reads the robot id and tick the shell gives beside them.
 
-Driving it (the shell's one loop, as deploy/shells/world_server.py runs it; receive threads
-only put stamped events on its queue)::
-
-    coord = TickCoordinator(n, ticks, clock, hz, cmd_timeout, join_timeout, t0=monotonic())
-    while coord.state != FINISHED:
-        d = coord.next_deadline()
-        try:
-            ev = q.get(timeout=None if d is None else max(0.0, d - monotonic()))
-        except queue.Empty:
-            ev = Timer(monotonic())
-        todo = coord.handle(ev)
-        for dec in todo:        # in order; Start's reply (Started) may add decisions to carry out
-            ...                 # Start: on_start, then todo += coord.handle(Started(monotonic()))
-                                # SendFrame: publish world.frames(); Resend: put the cached bytes
-                                # Step: world.step(...), then coord.handle(Stepped(tick, monotonic()))
-                                # MarkDead/Revive: world.mark_dead/revive; Refuse: put refused/<id>
+Driving it (deploy/shells/world_server.py's one loop): docs/architecture.md, "The tick coordinator".
 """
 
 from __future__ import annotations
@@ -145,6 +130,8 @@ class TickCoordinator:
         self._unresponsive: set[int] = set()
         self._hosts: dict[int, frozenset[int]] = {}
         self._host_of: dict[int, int] = {}
+        self._grouping: tuple[tuple[int, ...], dict[int, tuple[int, ...]], frozenset[int]] | None = None
+        """(live, by host, alone) while nobody joins, leaves or changes host; None: to compute."""
         self.started = False
         self.absent_at_start: tuple[int, ...] = ()
         self._events: dict[str, list[dict[str, Any]]] = {k: [] for k in te.EVENT_KINDS}
@@ -335,6 +322,7 @@ class TickCoordinator:
         elif isinstance(ev, te.Left):
             self._on_leave(ev.robot, out)
         elif isinstance(ev, te.HostJoined):
+            self._grouping = None
             members = frozenset(ev.members) & self._idset
             if ev.host in self._hosts or any(m in self._host_of for m in members):
                 self._c.unknown_tokens += 1  # a second host claiming the same robots
@@ -343,6 +331,7 @@ class TickCoordinator:
                 for m in members:
                     self._host_of[m] = ev.host
         elif isinstance(ev, te.HostLeft):
+            self._grouping = None
             members = frozenset(ev.members) & self._idset
             if self._hosts.get(ev.host) == members:
                 del self._hosts[ev.host]
@@ -377,11 +366,28 @@ class TickCoordinator:
             return
         if ev.agent_garbage > self.host_garbage.get(ev.host, 0):
             self.host_garbage[ev.host] = ev.agent_garbage
+        if self._file_whole(ev.commands, members):
+            return
         for rid, tick, command in ev.commands:
             if rid in members:
                 self._file(rid, tick, command, out)
             else:
                 self._c.garbage_commands += 1
+
+    def _file_whole(self, commands: tuple[tuple[int, int, Any], ...], members: frozenset[int]) -> bool:
+        """Lockstep, a host's commands for the open tick, one for each of its robots waited
+        for: filed at once, as `_file` one by one would. False (nothing changed) otherwise."""
+        if not (self.lockstep and self._open and commands):
+            return False
+        ids = [rid for rid, _, _ in commands]
+        got, k = set(ids), self._k
+        if len(got) != len(ids) or not got <= self._waiting or not got <= members or \
+                any(tick != k for _, tick, _ in commands):  # waited for: live, responsive, no command yet
+            return False
+        self._got.update((rid, command) for rid, _, command in commands)
+        self._c.accepted_commands += len(ids)
+        self._waiting -= got
+        return True
 
     def _bound(self, host: bool, slot: int, incarnation: bytes | None, out: list[te.Decision]) -> bool:
         """Whether ``incarnation`` is the one bound to robot (host) ``slot``; the first one to
@@ -440,6 +446,7 @@ class TickCoordinator:
             return
         if rid in self._joined:
             return
+        self._grouping = None
         if rid in self._dead:  # a restarted agent: the robot is driven again, bound anew
             self._dead.discard(rid)
             self._joined.add(rid)
@@ -459,6 +466,7 @@ class TickCoordinator:
         self._owner.pop(rid, None)
         if rid not in self._joined:
             return
+        self._grouping = None
         self._joined.discard(rid)
         if not self.started:
             self._events["left_before_start"].append({"id": rid})
@@ -490,16 +498,19 @@ class TickCoordinator:
     def _open_tick(self, k: int, t: float, out: list[te.Decision]) -> None:
         """Tick k's frames go to the live robots; lockstep waits for the responsive ones."""
         self._k = k
-        live = sorted(self._joined - self._dead)
-        batches: dict[int, list[int]] = {}
-        alone: set[int] = set()
-        for rid in live:
-            h = self._host_of.get(rid)
-            if h is None:
-                alone.add(rid)
-            else:
-                batches.setdefault(h, []).append(rid)
-        self._sent_alone, self._sent_hosts = alone, set(batches)
+        if self._grouping is None:
+            live = tuple(sorted(self._joined - self._dead))
+            by_host: dict[int, list[int]] = {}
+            alone: set[int] = set()
+            for rid in live:
+                h = self._host_of.get(rid)
+                if h is None:
+                    alone.add(rid)
+                else:
+                    by_host.setdefault(h, []).append(rid)
+            self._grouping = (live, {h: tuple(rs) for h, rs in sorted(by_host.items())}, frozenset(alone))
+        live, batches, frozen_alone = self._grouping
+        self._sent_alone, self._sent_hosts = set(frozen_alone), set(batches)
         if self.lockstep:
             self._waiting = set(live) - self._unresponsive
             self._got = {}
@@ -510,7 +521,7 @@ class TickCoordinator:
             assert self.wall_start is not None  # ticks open once Started
             self._c.robot_ticks_due += len(live)
             self._deadline = self.wall_start + (k + 1) * self._dt
-        out.append(te.SendFrame(k, tuple(live), {h: tuple(rs) for h, rs in sorted(batches.items())}))
+        out.append(te.SendFrame(k, live, dict(batches)))
 
     def _resend(self, t: float, out: list[te.Decision]) -> None:
         """Lockstep: the open tick's frames again, to the robots still waited for (alone if

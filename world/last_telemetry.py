@@ -44,6 +44,9 @@ class LastTelemetry:
         """Robot -> its suspicion list, where not empty."""
         self._pending: dict[int, Telemetry] = {}
         """Robot -> its latest Telemetry from `put`, not yet stored field by field."""
+        self._pending_batches: list[tuple[np.ndarray, TelemetryBatch, np.ndarray | None]] = []
+        """The `put_batch` calls not yet stored field by field, oldest first (all older than
+        `_pending`: put_batch settles the single puts before it queues)."""
 
     def put(self, rid: int, tel: Telemetry) -> bool:
         """Robot rid's telemetry of this tick; True if it is the robot's first. Its p_robot is
@@ -60,6 +63,10 @@ class LastTelemetry:
 
     def settle(self) -> None:
         """Store the fields of the telemetry `put` since the last call (readers call it first)."""
+        if self._pending_batches:
+            batches, self._pending_batches = self._pending_batches, []
+            for ids, tb, live in batches:
+                self._store_batch(ids, tb, live)
         if not self._pending:
             return
         for rid, tel in self._pending.items():
@@ -80,18 +87,42 @@ class LastTelemetry:
 
     def put_batch(self, ids: np.ndarray, tb: TelemetryBatch, live: np.ndarray | None = None) -> None:
         """The telemetry of the rows `tb.rows` of a batch of robots `ids` (only the rows
-        `live[row]` is True of, when given): the same stores as `put`, row by row."""
-        self.settle()  # older telemetry first
+        `live[row]` is True of, when given): the same stores as `put`, row by row. As `put`,
+        p_robot and `known` now, the rest when a reader asks; a batch of every robot replaces
+        the batches before it unread."""
+        if self._pending:
+            self.settle()  # older single puts first
         rows = tb.rows
         keep = slice(None) if live is None else live[rows]
         rids = ids[rows][keep]
         p = tb.p_robot[keep]
-        values: list[list[Any]] = [p[:, 0].tolist(), p[:, 1].tolist()]
-        values += [c[keep].tolist() for c in (tb.flops, tb.damping_ops, tb.converged, tb.protocol_errors)]
-        values.append([None if t != t else t for t in tb.t_met_half[keep].tolist()])
-        stores: list[list[Any]] = [self.p_x, self.p_y, self.flops, self.damping_ops, self.converged,
-                                   self.protocol_errors, self.t_met_half]
         if len(rids) == self.n:  # every robot, in id order (ids ascending, each once): whole lists
+            self.p_x[:] = p[:, 0].tolist()
+            self.p_y[:] = p[:, 1].tolist()
+            self._pending_batches.clear()  # every field of every robot is replaced by this one
+        else:
+            p_x, p_y = self.p_x, self.p_y
+            for r, x, y in zip(rids.tolist(), p[:, 0].tolist(), p[:, 1].tolist()):
+                p_x[r] = x
+                p_y[r] = y
+        self._pending_batches.append((ids, tb, live))
+        if self.n_known < self.n:
+            new = ~self.known[rids]
+            if new.any():
+                self.known[rids] = True
+                self.n_known += int(np.count_nonzero(new))
+
+    def _store_batch(self, ids: np.ndarray, tb: TelemetryBatch, live: np.ndarray | None) -> None:
+        """The fields but p_robot of a `put_batch`."""
+        rows = tb.rows
+        keep = slice(None) if live is None else live[rows]
+        rids = ids[rows][keep]
+        values: list[list[Any]] = [c[keep].tolist() for c in (tb.flops, tb.damping_ops, tb.converged,
+                                                              tb.protocol_errors)]
+        values.append([None if t != t else t for t in tb.t_met_half[keep].tolist()])
+        stores: list[list[Any]] = [self.flops, self.damping_ops, self.converged, self.protocol_errors,
+                                   self.t_met_half]
+        if len(rids) == self.n:
             for store, v in zip(stores, values):
                 store[:] = v
         else:
@@ -99,10 +130,8 @@ class LastTelemetry:
             for store, v in zip(stores, values):
                 for r, x in zip(rl, v):
                     store[r] = x
-        new = ~self.known[rids]
-        if new.any():
-            self.known[rids] = True
-            self.n_known += int(np.count_nonzero(new))
+        if not (tb.carriers or tb.suspicion or self.carriers or self.suspicion):
+            return
         row_of = dict(zip(rows.tolist(), ids[rows].tolist()))
         if live is not None:
             row_of = {r: rid for r, rid in row_of.items() if live[r]}

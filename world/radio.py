@@ -117,7 +117,7 @@ class Radio:
 
     def send(self, src: int, tx: tuple[Packet, ...], link: Links, alive: list[bool]) -> None:
         """Gate, count and queue robot src's packets of this tick (link, alive at send time)."""
-        n = self.n
+        n, column_of = self.n, _COLUMN_OF
         sent_b, sent_p = self.sent_bytes[src], self.sent_packets[src]
         row = _linked(link, src)
         for pkt in tx:
@@ -125,12 +125,14 @@ class Radio:
             if type(payload) is not bytes:
                 payload = bytes(payload)
             size = len(payload)
-            k = _column(payload)
+            k = column_of[payload[0]] if size >= HEADER_SIZE else MALFORMED  # _column, inlined
             sent_b[k] += size
             sent_p[k] += 1
             dst = pkt.dst
             if isinstance(dst, int) and 0 <= dst < n and alive[dst] and dst in row:
-                self._queued[dst].append((Packet(src, dst, payload), k))
+                if pkt.src != src or payload is not pkt.payload:
+                    pkt = Packet(src, dst, payload)  # rule 2 (a Packet that says so already stays itself)
+                self._queued[dst].append((pkt, k))
                 self.delivered_bytes[dst][k] += size
                 self.delivered_packets[dst][k] += 1
             else:

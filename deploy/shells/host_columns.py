@@ -61,10 +61,12 @@ def host_frames(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int, F
     fb: FrameBatch = world.frames_batch()
     ids = fb.ids
     alive = world.alive_ids
-    live = set(alive) if len(alive) < len(world.robot_ids) else None
+    live = np.asarray(alive, np.int64) if len(alive) < len(world.robot_ids) else None
     out = {}
     for h, members in batches.items():
-        want = np.array(sorted(r for r in members if live is None or r in live), np.int64)
+        want = np.unique(np.asarray(members, np.int64))  # ascending, each once
+        if live is not None:
+            want = want[np.isin(want, live)]
         rows = np.searchsorted(ids, want)
         found = rows < len(ids)
         found[found] = ids[rows[found]] == want[found]
