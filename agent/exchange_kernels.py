@@ -241,10 +241,10 @@ _GBP_REQUEST, _GBP_RESPONSE = 1, 2  # protocol.wire.MessageType
 
 @kernel
 def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
-           rows, me, src, words, start, eager, out_words, out_start, status):
+           rows, me, src, words, begin, end, eager, out_words, out_start, status):
     """A tick's radio packets for many robots in one call (agent/radio_intake.py): packet k is
-    robot row rows[k]'s, payload words[start[k]:start[k + 1]] (rule 1: u32 words, header
-    included), from src[k] to me[k]; a row's packets are consecutive, in arrival order.
+    robot row rows[k]'s, payload words[begin[k]:end[k]] (rule 1: u32 words, header included),
+    from src[k] to me[k]; a row's packets are consecutive, in arrival order.
 
     A GBP response that the wire and the firmware accept is applied (APPLIED); a GBP request
     they accept is answered into out_words[out_start[k]:out_start[k + 1]] (ANSWERED, header and
@@ -263,7 +263,7 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
         b = rows[k]
         if b == slow_row:
             continue
-        a, e = start[k], start[k + 1]
+        a, e = begin[k], end[k]
         if e - a >= 3:
             w0, w1, w2 = np.int64(words[a]), np.int64(words[a + 1]), np.int64(words[a + 2])
             kind, version, s = w0 & 0xFF, (w0 >> 8) & 0xFF, w0 >> 16

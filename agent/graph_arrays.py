@@ -447,11 +447,10 @@ def warm() -> bool:
     resp = g.answer_payload(1, 0, 2, (2,))
     words = np.frombuffer(req + resp, _WORD)
     n_req = len(req) // 4
-    start = np.array([0, n_req, len(words)], np.int64)
     X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
              bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(2, np.int64), np.zeros(2, np.int64),
-             np.ones(2, np.int64), words, start, False, np.empty(64, _WORD), np.empty(3, np.int64),
-             np.empty(2, np.int64))
+             np.ones(2, np.int64), words, np.array([0, n_req], np.int64), np.array([n_req, len(words)], np.int64),
+             False, np.empty(64, _WORD), np.empty(3, np.int64), np.empty(2, np.int64))
     one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
     X.requests(bt.st, bt.fac_i, one, one, one + 1, one, np.empty(3 + int(bt.st[0, K.NFAC]), _WORD),
                np.empty(2, np.int64))

@@ -46,6 +46,7 @@ from dsa.protocol import shapes, wire
 from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
 from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command, Packet, TickFrame
+from dsa.protocol.packet_batch import PacketBatch
 from dsa.protocol.plugins import HOME
 
 from . import exchange, radio_intake
@@ -200,11 +201,11 @@ class Swarm:
         carriers_in_view = self._observe(fb, rl, fws, t) if self._has_carriers and len(fb.carrier_id) else {}
 
         # 5. radio in, 6. GBP iteration and exchange on each robot's own phase
-        tx, received = radio_intake.intake(bt, fb.rx, rl, fws, p.eager)  # by index, for the robots that send
+        answers, loose, received = radio_intake.intake(bt, fb.rx, rows, fb.ids, rl, fws, p.eager)  # by index
         for i in received:  # only a robot's own _receive counts errors
             self.protocol_errors[rl[i]] = fws[i].protocol_errors
-        if n_due:
-            self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, tx)
+        asked = self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, loose) if n_due else None
+        tx = PacketBatch.join([answers, PacketBatch.of(loose), *([asked] if asked is not None else [])])
 
         # 7. the estimate, the proxy and the behaviour
         p_xy = np.empty((2, n))  # rows x and y, contiguous for the kernel; p_xy.T is (n, 2)
@@ -227,24 +228,34 @@ class Swarm:
         if self._robust:  # the detector judges from now on (Firmware.step sets it at this point too)
             bt.st[rows, K.JUDGE] = converged
             suspicion = suspicion_reports(bt, rows, float(bt.prm64[K.P_ALARM]), int(bt.prm64[K.P_MIN_TESTS]))
-        if self._forgers:
-            for i, pk in tx.items():
-                if rl[i] in self._forgers and pk:
-                    forger = fws[i]
-                    assert isinstance(forger, Adversary)  # its row is in _forgers
-                    tx[i] = forger.forge_tx(pk, t, tick)
+        if self._forgers and tx:
+            tx = self._forge(tx, rl, fws, t, tick)
         tel = TelemetryBatch(self._every_row[:n], p_xy.T, sigma, converged, self.n_met[rows], self.t_met_half[rows],
                              st[:, K.FLOPS], st[:, K.DAMP], st[:, K.NVAR], st[:, K.NFAC], states,
                              self.protocol_errors[rows], tables, suspicion)
-        return CommandBatch(tick, fb.ids, cmd_vel, {i: tuple(pk) for i, pk in tx.items() if pk}, tel)
+        return CommandBatch(tick, fb.ids, cmd_vel, tx, tel)
 
     # --- the parts ------------------------------------------------------------------------
 
+    def _forge(self, tx: PacketBatch, rl: list[int], fws: list[Firmware], t: float, tick: int) -> PacketBatch:
+        """The adversaries' packets of the tick, rewritten by their own `forge_tx`."""
+        forged: dict[int, list[Packet]] = {}
+        for i in tx:
+            if rl[i] in self._forgers:
+                forger = fws[i]
+                assert isinstance(forger, Adversary)  # its row is in _forgers
+                forged[i] = forger.forge_tx(tx[i], t, tick)
+        if not forged:
+            return tx
+        honest = np.flatnonzero(~np.isin(tx.row, np.fromiter(forged, np.int64, len(forged))))
+        return PacketBatch.join([tx.select(honest), PacketBatch.of(forged)])
+
     def _exchange(self, due: list[int], rl: list[int], fws: list[Firmware], in_view: dict[int, list[int]],
-                  t: float, tx: dict[int, list[Packet]]) -> None:
+                  t: float, loose: dict[int, list[Packet]]) -> PacketBatch | None:
         """Step 6 of Firmware.step for the due robots: each fires one factor of its own pick
         (its own draws; all in one kernel call: a robot's fire touches its own row only),
-        then asks one robot in view."""
+        then asks one robot in view: its requests (the carriers' go with their knowledge
+        requests into `loose`, by the robot's own _request)."""
         p, bt = self.p, self.batch
         due_rows = np.array([rl[i] for i in due], np.int64)
         nm = self.next_message[due_rows]
@@ -269,18 +280,16 @@ class Swarm:
             for i in due:
                 seen = in_view.get(i)
                 if seen:  # no one in view: _request asks no one and draws nothing
-                    fws[i]._request(seen, t, tx.setdefault(i, []))
-            return
+                    fws[i]._request(seen, t, loose.setdefault(i, []))
+            return None
         asks = []
         for i in due:
             seen = in_view.get(i)
             if seen and (peer := fws[i]._pick_peer(seen, t)) is not None:
                 asks.append((i, peer, fws[i]._next_seq()))
-        if asks:
-            self._ask(asks, rl, fws, tx)
+        return self._ask(asks, rl, fws) if asks else None
 
-    def _ask(self, asks: list[tuple[int, int, int]], rl: list[int], fws: list[Firmware],
-             tx: dict[int, list[Packet]]) -> None:
+    def _ask(self, asks: list[tuple[int, int, int]], rl: list[int], fws: list[Firmware]) -> PacketBatch:
         """The GBP requests (index, peer, seq) of `Firmware._request`, encoded in one kernel
         call (agent/exchange_kernels.py `requests`: the wire's bytes)."""
         bt, m = self.batch, len(asks)
@@ -294,9 +303,8 @@ class Swarm:
         if not (fits and min(src.min(), dst.min()) >= 0 and max(src.max(), dst.max()) <= wire.MAX_ID):
             for i, peer, s in asks:  # the wire says what does not fit, as Firmware.step's encoding would
                 wire.encode(exchange.make_request(fws[i].graph, fws[i].id, peer, s))
-        payloads = out[:out_start[m]].tobytes()
-        for (i, peer, _), a, b in zip(asks, out_start[:m].tolist(), out_start[1:].tolist()):
-            tx.setdefault(i, []).append(Packet(fws[i].id, peer, payloads[4 * a:4 * b]))
+        return PacketBatch(np.fromiter((i for i, _, _ in asks), np.int64, m), src, dst, out_start[:m] << 2,
+                           np.diff(out_start) << 2, out[:out_start[m]].tobytes())
 
     def _rows_of(self, ids: np.ndarray) -> np.ndarray:
         """The swarm's rows of the robots ids (KeyError for a robot it does not hold)."""

@@ -13,7 +13,8 @@ Rules:
    may cross an interface and the results are the same bits (tests/test_batches.py).
 2. Robots are rows, in ascending robot id. Rare, ragged parts (the radio's packets, a
    contact, a robot's carrier table or suspicion list) are dicts keyed by row, holding the
-   frames' own tuples; everything every robot has every tick is an array.
+   frames' own tuples (the packets may be a PacketBatch, protocol/packet_batch.py: the same
+   mapping over arrays); everything every robot has every tick is an array.
 3. A frame's sightings are its robots, then its carriers, each in the world's order; a
    batch keeps the two kinds in two CSR lists (`*_start[i]:*_start[i+1]` are row i's).
 4. Telemetry's `t_met_half` None is NaN in a batch (a real t_met_half is a finite time).
@@ -31,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from .packet_batch import PacketBatch
 
 _ROBOT, _CARRIER = ObjectKind.ROBOT, ObjectKind.CARRIER
 _EMPTY: tuple = ()
@@ -123,7 +125,8 @@ class FrameBatch:
         return FrameBatch(self.tick, self.t, self.dt, self.ids[rows], self.v_sense[rows],
                           *_take_csr(rows, self.robot_start, self.robot_id, self.robot_rel),
                           *_take_csr(rows, self.carrier_start, self.carrier_id, self.carrier_rel),
-                          _remap(self.rx, rows), _remap(self.contact, rows))
+                          self.rx.take(rows) if isinstance(self.rx, PacketBatch) else _remap(self.rx, rows),
+                          _remap(self.contact, rows))
 
     @classmethod
     def from_frames(cls, frames: Sequence[TickFrame]) -> FrameBatch:

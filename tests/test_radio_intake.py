@@ -25,6 +25,7 @@ from dsa.agent.firmware import Firmware
 from dsa.agent.swarm import Swarm
 from dsa.protocol import wire
 from dsa.protocol.frames import Packet
+from dsa.protocol.packet_batch import PacketBatch
 from dsa.settings import make_settings
 from dsa.world.core import World
 
@@ -61,8 +62,10 @@ def _hostile(rng: np.random.Generator, src: int, dst: int, ts: int) -> list[Pack
     return out
 
 
-@pytest.mark.parametrize("defence", ["none", "robust"])
-def test_the_intake_counts_answers_and_applies_as_each_robot_would(defence, monkeypatch) -> None:
+@pytest.mark.parametrize("defence, arrays", [("none", False), ("robust", False), ("none", True), ("robust", True)])
+def test_the_intake_counts_answers_and_applies_as_each_robot_would(defence, arrays, monkeypatch) -> None:
+    """arrays: the Swarm's world is stepped with its CommandBatch, so its packets come as the
+    radio's PacketBatch (protocol/packet_batch.py), hostile ones slipped into it."""
     s = make_settings(robots=12, arena=2.5, duration=25.0, seed=8, defence=defence)
     wa, wb = World(s.world, s.seed), World(s.world, s.seed)
     fws = {i: Firmware(i, s.seed, s.firmware) for i in wa.robot_ids}
@@ -76,22 +79,31 @@ def test_the_intake_counts_answers_and_applies_as_each_robot_would(defence, monk
 
     monkeypatch.setattr(radio_intake.X, "intake", counted)
     rng = np.random.default_rng(4)
+    as_arrays = 0
     for k in range(s.n_ticks):
         fa, fb = wa.frames_batch(), wb.frames_batch()
         if k > 120 and k % 3 == 0:  # once the windows hold variables worth asking about
             for row in rng.choice(len(fa.ids), size=3, replace=False).tolist():
                 dst, src = int(fa.ids[row]), int(rng.integers(0, 12))
                 extra = tuple(_hostile(rng, src, dst, int(k / 60 / s.firmware.t_node)))  # the newest timestep
-                for f in (fa, fb):
-                    f.rx[row] = tuple(f.rx.get(row, ())) + extra
+                if arrays:  # the radio's arrays hold bytes only
+                    extra = tuple(Packet(p.src, p.dst, bytes(p.payload)) for p in extra)
+                fa.rx[row] = tuple(fa.rx.get(row, ())) + extra
+                if isinstance(fb.rx, PacketBatch):
+                    fb.rx = PacketBatch.of({**fb.rx, row: fb.rx.get(row, ()) + extra})
+                else:
+                    fb.rx[row] = tuple(fb.rx.get(row, ())) + extra
         ref = {f.robot_id: fws[f.robot_id].step(f) for f in fa.frames()}
-        got = swarm.step_batch(fb).commands()
+        cb = swarm.step_batch(fb)
+        got = cb.commands()
         assert ENC.encode(got) == ENC.encode(ref), f"tick {k}"
         wa.step(ref)
-        wb.step(got)
+        wb.step(cb if arrays else got)
+        as_arrays += isinstance(wb.frames_batch().rx, PacketBatch)
     swarm.sync()
     for i, fw in swarm.firmware.items():
         assert json.dumps(fw.export_graph()) == json.dumps(fws[i].export_graph())
         assert fw.protocol_errors == fws[i].protocol_errors
     assert sum(fw.protocol_errors for fw in fws.values()) > 50  # the hostile packets were counted
     assert seen[X.ANSWERED] > 300 and seen[X.APPLIED] > 300 and seen[X.SLOW] > 50
+    assert (as_arrays > s.n_ticks // 2) == arrays  # the ticks' packets came as the radio's arrays

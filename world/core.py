@@ -30,6 +30,7 @@ import numpy as np
 from dsa.protocol.batches import CommandBatch, FrameBatch
 from dsa.protocol.errors import SettingsError
 from dsa.protocol.frames import Command, TickFrame
+from dsa.protocol.packet_batch import PacketBatch
 from dsa.world.arena import Arena, Carriers
 from dsa.world.metrics import Metrics
 from dsa.world.radio import make_radio
@@ -193,13 +194,22 @@ class World:
         if not metrics.all_joined():
             metrics.joined_many(ids[rows])
         self._arena.set_commands(ids[rows], cb.cmd_vel[rows])
-        if cb.tx:
+        tx = cb.tx
+        if isinstance(tx, PacketBatch):  # the batched firmware's arrays: sent as they are
+            if tx.n_packets:
+                src = ids[tx.row]
+                live_src = self._alive[src]
+                if not live_src.all():
+                    keep = np.flatnonzero(live_src)
+                    tx, src = tx.select(keep), src[keep]
+                radio.send_batch(src, tx, self._s.link, self._alive)
+        elif tx:
             link = self._s.link
             idl = ids.tolist()
-            for i in sorted(cb.tx):
+            for i in sorted(tx):
                 rid = idl[i]
-                if alive[rid] and cb.tx[i]:
-                    radio.send(rid, cb.tx[i], link, alive)
+                if alive[rid] and tx[i]:
+                    radio.send(rid, tx[i], link, alive)
         if cb.telemetry is not None:
             metrics.telemetry_batch(ids, cb.telemetry, None if every else live)
 
@@ -306,7 +316,7 @@ class World:
         return {
             "model": r.model,
             "dropped_packets_by_cause": list(r.cause_packets),
-            "packets_sent": sum(sum(row) for row in r.sent_packets),
+            "packets_sent": int(r.sent_packets.sum()),
             "link_attempts": None if counts is None else counts[0].copy(),
             "link_lost": None if counts is None else counts[1].copy(),
         }

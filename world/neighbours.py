@@ -54,7 +54,7 @@ class Links:
     the matrix itself, for views and tests. Immutable once built: a tick's Links may be kept.
     """
 
-    __slots__ = ("_matrix", "_start_list", "_tgt_list", "n", "obs", "start", "tgt")
+    __slots__ = ("_keys", "_matrix", "_start_list", "_tgt_list", "n", "obs", "start", "tgt")
 
     def __init__(self, n: int, obs: np.ndarray, tgt: np.ndarray, start: np.ndarray,
                  matrix: np.ndarray | None = None) -> None:
@@ -68,10 +68,22 @@ class Links:
         self._matrix = matrix
         self._start_list: list[int] | None = None
         self._tgt_list: list[int] = []
+        self._keys: np.ndarray | None = None
 
     def targets(self, i: int) -> np.ndarray:
         """Robot i's linked robots, ascending."""
         return self.tgt[self.start[i]:self.start[i + 1]]
+
+    def has(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """links[i[k], j[k]] for every k (0 <= i, j < n), in one search: the radio's gate for a
+        whole batch of packets (world/radio.py `send_batch`)."""
+        if self._matrix is not None:
+            return self._matrix[i, j]
+        if self._keys is None:
+            self._keys = self.obs * self.n + self.tgt  # ascending: sorted by (observer, target)
+        keys, q = self._keys, i * self.n + j
+        pos = np.minimum(np.searchsorted(keys, q), max(len(keys) - 1, 0))
+        return keys[pos] == q if len(keys) else np.zeros(len(q), bool)
 
     def linked(self, i: int) -> list[int]:
         """Robot i's linked robots, ascending, as a Python list: `j in links.linked(i)` is

@@ -30,16 +30,23 @@ Rules (the perfect radio, `Radio`; `ModelRadio` keeps 2-5 and changes 1 as its r
    packets sent at times independent of the link's state: an answer goes back a tick after
    its request got through, and finds the link bad with p_gb only, so a run's
    channel_loss_fraction is below pi (docs/decisions.md#d53); stats() gives it per type.
+8. `send_batch` takes a batch's packets as arrays (protocol/packet_batch.py, from the
+   batched firmware in-process) with rules 1-5 applied by array operations: the same gate,
+   counts and delivery order as `send` packet by packet (tests/test_packet_batch.py), and
+   the next tick's packets as one PacketBatch by destination. A radio that defines its own
+   `send` (ModelRadio, a plugin) is given them sender by sender as Packets.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
 
 from dsa.protocol.errors import PluginError, SettingsError
 from dsa.protocol.frames import Packet
+from dsa.protocol.packet_batch import PacketBatch
 from dsa.protocol.plugins import Registry
 from dsa.protocol.wire import HEADER_SIZE, MessageType, ProtocolError, peek_type
 from dsa.world.neighbours import Links
@@ -73,6 +80,26 @@ _COLUMN_OF: dict[int, int] = {first: type_index(bytes([first]) + bytes(HEADER_SI
 nothing else, so the radio's per-packet accounting is one dict read (the same column)."""
 
 
+_COLUMN_TABLE = np.array([_COLUMN_OF[first] for first in range(256)], np.int64)
+"""_COLUMN_OF as an array, for a batch of packets' first bytes."""
+
+
+def _has(link: Links | np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """link[src[k], dst[k]] for every k: the Links' own search, or an (n, n) bool matrix's entries."""
+    if type(link) is Links:
+        return link.has(src, dst)
+    return np.asarray(link, bool)[src, dst]
+
+
+def _columns(pb: PacketBatch) -> np.ndarray:
+    """type_index of every payload of pb, by its first byte (as _column)."""
+    if not pb.n_packets:
+        return np.zeros(0, np.int64)
+    u8 = np.frombuffer(pb.data, np.uint8) if pb.data else np.zeros(1, np.uint8)
+    first = u8[np.minimum(pb.off, len(u8) - 1)]
+    return np.where(pb.size >= HEADER_SIZE, _COLUMN_TABLE[first], MALFORMED)
+
+
 def _linked(link: Links | np.ndarray, src: int) -> list[int]:
     """The robots src can reach this tick, ascending: Links' own list, or from an (n, n) bool
     matrix's row (tests and tools may gate with a matrix)."""
@@ -92,14 +119,16 @@ class Radio:
     def __init__(self, n: int) -> None:
         self.n = n
 
-        def z() -> list[list[int]]:
-            return [[0] * _N_TYPES for _ in range(n)]
+        def z() -> np.ndarray:
+            return np.zeros((n, _N_TYPES), np.int64)
 
         self.sent_bytes, self.sent_packets = z(), z()
         self.delivered_bytes, self.delivered_packets = z(), z()  # charged to the receiver
         self.dropped_bytes, self.dropped_packets = z(), z()  # charged to the sender
         self._queued: list[list[tuple[Packet, int]]] = [[] for _ in range(n)]  # for next tick
         self._inbox: list[list[tuple[Packet, int]]] = [[] for _ in range(n)]  # for this tick
+        self._queued_batches: list[PacketBatch] = []  # send_batch's, keyed by destination, for next tick
+        self._inbox_batches: list[PacketBatch] = []  # for this tick
         self.cause_packets = [0] * len(DROP_CAUSES)
         self.cause_bytes = [0] * len(DROP_CAUSES)
         self.duplicated_packets = 0
@@ -138,6 +167,45 @@ class Radio:
             else:
                 self._drop(src, k, size, _DEAD if isinstance(dst, int) and 0 <= dst < n and not alive[dst] else _RANGE)
 
+    def send_batch(self, src: np.ndarray, pb: PacketBatch, link: Links, alive: np.ndarray) -> None:
+        """`send` for every packet of pb, packet k sent by the live robot src[k] (src ascending,
+        each robot's packets in its order: rule 3), with array operations: the same gate, the
+        same counts, the same delivery order. A radio of its own (ModelRadio, a plugin) gets
+        its `send` called for each sender, with Packets."""
+        if type(self).send is not Radio.send:
+            al = alive.tolist()
+            for a, b in pb.spans().values():
+                self.send(int(src[a]), pb.packets(a, b), link, al)
+            return
+        if not pb.n_packets:
+            return
+        n, size, dst = self.n, pb.size, pb.dst
+        k = _columns(pb)
+        np.add.at(self.sent_bytes, (src, k), size)
+        np.add.at(self.sent_packets, (src, k), 1)
+        valid = (dst >= 0) & (dst < n)
+        d = np.where(valid, dst, 0)
+        ok = valid & alive[d] & _has(link, src, d)  # no robot is linked to itself
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            cause = np.where(valid[bad] & ~alive[d[bad]], _DEAD, _RANGE)
+            self._drop_many(src[bad], k[bad], size[bad], cause)
+        go = np.flatnonzero(ok)
+        if len(go):
+            np.add.at(self.delivered_bytes, (dst[go], k[go]), size[go])
+            np.add.at(self.delivered_packets, (dst[go], k[go]), 1)
+            go = go[np.argsort(dst[go], kind="stable")]  # by destination, each in send order
+            self._queued_batches.append(PacketBatch(dst[go], src[go], dst[go], pb.off[go], size[go], pb.data))
+
+    def _drop_many(self, src: np.ndarray, k: np.ndarray, size: np.ndarray, cause: np.ndarray) -> None:
+        np.add.at(self.dropped_bytes, (src, k), size)
+        np.add.at(self.dropped_packets, (src, k), 1)
+        by_cause_b = np.bincount(cause, weights=size, minlength=len(DROP_CAUSES))
+        by_cause_p = np.bincount(cause, minlength=len(DROP_CAUSES))
+        for c in np.flatnonzero(by_cause_p).tolist():
+            self.cause_bytes[c] += int(by_cause_b[c])
+            self.cause_packets[c] += int(by_cause_p[c])
+
     def advance(self) -> None:
         """End of tick: packets queued now become the next tick's inbox."""
         old = self._inbox  # whatever was not taken was delivered to a frame nobody built
@@ -146,9 +214,27 @@ class Radio:
             if box:
                 box.clear()
         self._queued = old
+        self._inbox_batches, self._queued_batches = self._queued_batches, []
+
+    def _unbatch(self) -> None:
+        """The inbox's batches as per-robot boxes, merged by sender (rule 3): for a tick whose
+        packets came both ways, or a reader of one robot's packets."""
+        if not self._inbox_batches:
+            return
+        pb = PacketBatch.join(self._inbox_batches)
+        self._inbox_batches = []
+        mixed = set()
+        for dst, (a, b) in pb.spans().items():
+            box = self._inbox[dst]
+            if box:
+                mixed.add(dst)
+            box.extend(zip(pb.packets(a, b), _columns(pb.select(np.arange(a, b))).tolist()))
+        for dst in mixed:
+            self._inbox[dst].sort(key=lambda e: e[0].src)  # stable: each sender's packets in its order
 
     def take(self, dst: int) -> tuple[Packet, ...]:
         """This tick's packets for dst (consumes them: they are now delivered)."""
+        self._unbatch()
         box = self._inbox[dst]
         if not box:
             return ()
@@ -156,9 +242,18 @@ class Radio:
         box.clear()
         return out
 
-    def take_all(self, dsts: list[int]) -> dict[int, tuple[Packet, ...]]:
-        """take() for each of dsts: robot -> its packets, for those with any."""
+    def take_all(self, dsts: list[int]) -> Mapping[int, tuple[Packet, ...]]:
+        """take() for each of dsts: robot -> its packets, for those with any; a PacketBatch
+        keyed by robot when they all came from send_batch (the in-process batched runner)."""
         inbox = self._inbox
+        if self._inbox_batches:
+            if not any(inbox):
+                pb = PacketBatch.join(self._inbox_batches)
+                self._inbox_batches = []
+                if len(dsts) == self.n or not pb.n_packets:
+                    return pb
+                return pb.select(np.flatnonzero(np.isin(pb.row, np.asarray(dsts, np.int64))))
+            self._unbatch()
         out = {}
         for d in dsts:
             box = inbox[d]
@@ -169,6 +264,16 @@ class Radio:
 
     def kill(self, dst: int) -> None:
         """dst died: its undelivered packets become drops of their senders."""
+        for batches in (self._inbox_batches, self._queued_batches):
+            for j, pb in enumerate(batches):
+                hit = pb.row == dst
+                if hit.any():
+                    gone = pb.select(np.flatnonzero(hit))
+                    cols = _columns(gone)
+                    np.add.at(self.delivered_bytes, (gone.dst, cols), -gone.size)
+                    np.add.at(self.delivered_packets, (gone.dst, cols), -1)
+                    self._drop_many(gone.src, cols, gone.size, np.full(gone.n_packets, _DEAD))
+                    batches[j] = pb.select(np.flatnonzero(~hit))
         for box in (self._inbox[dst], self._queued[dst]):
             for pkt, k in box:
                 size = len(pkt.payload)
@@ -187,11 +292,12 @@ class Radio:
 
     def delivered_by_type(self) -> list[int]:
         """Total delivered payload bytes per type (cheap; for the time series)."""
-        return [sum(column) for column in zip(*self.delivered_bytes, [0] * _N_TYPES)]
+        return self.delivered_bytes.sum(axis=0).tolist()
 
     def in_flight(self) -> int:
         """Packets queued (counted as delivered) that no frame has carried yet."""
-        return sum(len(box) for box in self._queued) + sum(len(box) for box in self._inbox)
+        return (sum(len(box) for box in self._queued) + sum(len(box) for box in self._inbox)
+                + sum(pb.n_packets for pb in self._queued_batches + self._inbox_batches))
 
     def link_counts(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(attempts, lost): (n, n) packets from i to j that passed the range gate, and those
