@@ -106,8 +106,9 @@ class GraphBatch:
 
     # --- room (graph_kernels rule 4) ------------------------------------------------------
 
-    def ensure_factors(self, b: int, extra: int) -> None:
-        need = int(self.st[b, K.NFAC]) + extra
+    def ensure_factors(self, b: int | np.ndarray, extra: int | np.ndarray) -> None:
+        """Room for `extra` more factors in row b (rows b, each its own extra)."""
+        need = int(self.st[b, K.NFAC]) + extra if isinstance(b, int) else int((self.st[b, K.NFAC] + extra).max())
         if need > self.fac_i.shape[1]:
             size = max(need, 2 * self.fac_i.shape[1])
             self.fac_i = _grow(self.fac_i, 1, size)
@@ -451,7 +452,14 @@ def warm() -> bool:
              bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(2, np.int64), np.zeros(2, np.int64),
              np.ones(2, np.int64), words, np.array([0, n_req], np.int64), np.array([n_req, len(words)], np.int64),
              False, np.empty(64, _WORD), np.empty(3, np.int64), np.empty(2, np.int64))
-    one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
+    one = np.zeros(1, np.int64)  # a boundary's variables and observations (agent/swarm.py `_boundary`)
+    bt.ensure_factors(one, 2)
+    K.add_variable_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
+                        one, 3, np.zeros(1), np.zeros(1), np.full(1, 0.05))
+    bt.ensure_factors(one, 1)
+    K.add_observation_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32, one, one + 2,
+                           np.zeros(1), np.zeros(1))
+    # and its requests (agent/swarm.py `_ask`)
     X.requests(bt.st, bt.fac_i, one, one, one + 1, one, np.empty(3 + int(bt.st[0, K.NFAC]), _WORD),
                np.empty(2, np.int64))
     return compiled

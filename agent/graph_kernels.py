@@ -478,3 +478,19 @@ def add_observation(var_ts, var_bel, st, fac_i, fac_f, prm64, prm32, b, peer, zx
     if prm64[P_FIRST_AT_CREATION]:
         _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, v, RCOMP, HAS_RCOMP)
     return k
+
+
+@kernel
+def add_variable_each(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, rows, ts, ox, oy, sigma):
+    """`add_variable` of timestep ts for robot rows[j] with odometry (ox[j], oy[j]) and sigma[j]
+    (float64, the values the firmware passes), for every j: a timestep boundary in one call."""
+    for j in range(len(rows)):
+        add_variable(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, rows[j], ts, ox[j], oy[j],
+                     sigma[j])
+
+
+@kernel
+def add_observation_each(var_ts, var_bel, st, fac_i, fac_f, prm64, prm32, rows, peers, zx, zy):
+    """`add_observation` of peers[j] at (zx[j], zy[j]) for robot rows[j], for every j in order."""
+    for j in range(len(rows)):
+        add_observation(var_ts, var_bel, st, fac_i, fac_f, prm64, prm32, rows[j], peers[j], zx[j], zy[j])

@@ -195,7 +195,7 @@ class Swarm:
 
         # 3. timestep boundary: new variable, odometry factor, outward factors
         if n_cross:
-            self._boundary(fb, rows, flags, events[0, :n_cross].tolist(), ts, t, dt, fws, in_view)
+            self._boundary(fb, rows, flags, events[0, :n_cross].tolist(), ts, t, dt, fws)
 
         # 4. carriers in view, into the knowledge (the rows that see one)
         carriers_in_view = self._observe(fb, rl, fws, t) if self._has_carriers and len(fb.carrier_id) else {}
@@ -346,27 +346,47 @@ class Swarm:
         return out
 
     def _boundary(self, fb: FrameBatch, rows: np.ndarray, flags: np.ndarray, crossing: list[int], ts: int,
-                  t: float, dt: float, fws: list[Firmware], in_view: dict[int, list[int]]) -> None:
-        """Step 3 of Firmware.step: x_ts and its odometry factor; outward factors on a boundary."""
-        p = self.p
+                  t: float, dt: float, fws: list[Firmware]) -> None:
+        """Step 3 of Firmware.step: x_ts and its odometry factor; outward factors on a boundary.
+        A robot's first variable is its own call; the others' variables, then all the outward
+        factors (each robot's in its view's order), are one kernel call each: every robot's
+        arithmetic is on its own row, so the order across robots changes no bit."""
+        p, bt = self.p, self.batch
         joined_on_boundary = t - ts * p.t_node < dt - _TS_EPS
-        for i in crossing:
-            r = int(rows[i])
-            g = fws[i].graph
-            if flags[i] & TK.FIRST:
-                g.add_first_variable(ts)
-                boundary = joined_on_boundary
-            else:
-                sigma = max(self._sigma_v32 * self.path[r], self._sigma_floor32)
-                g.add_variable(ts, (float(self.odom_x[r]), float(self.odom_y[r])), float(sigma))
-                boundary = True
-            self.odom_x[r] = self.odom_y[r] = self.path[r] = 0.0
-            if boundary and i in in_view:
-                a, b = int(fb.robot_start[i]), int(fb.robot_start[i + 1])
-                me = fws[i].id
-                for j, (x, y) in zip(fb.robot_id[a:b].tolist(), fb.robot_rel[a:b].tolist()):
-                    if j != me:
-                        g.add_observation(j, (x, y))
+        cross = np.asarray(crossing, np.int64)
+        first = (flags[cross] & TK.FIRST) != 0
+        for i in cross[first].tolist():
+            fws[i].graph.add_first_variable(ts)
+        later = cross[~first]
+        if len(later):
+            r = rows[later]
+            sigma = np.maximum(self._sigma_v32 * self.path[r], self._sigma_floor32)  # float32, as Firmware.step
+            bt.ensure_factors(r, 2)
+            K.add_variable_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64,
+                                bt.prm32, r, ts, self.odom_x[r].astype(float), self.odom_y[r].astype(float),
+                                sigma.astype(float))
+        rc = rows[cross]
+        self.odom_x[rc] = 0.0
+        self.odom_y[rc] = 0.0
+        self.path[rc] = 0.0
+        # the outward factors, of the robots on a boundary (a first variable: if it joined on one)
+        observing = cross if joined_on_boundary else later
+        start = fb.robot_start
+        a, b = start[observing], start[observing + 1]
+        counts = b - a
+        if not counts.any():
+            return
+        flat = np.repeat(a - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+        owner = np.repeat(observing, counts)
+        peers = fb.robot_id[flat]
+        mine = peers != fb.ids[owner]  # a robot in its own view makes no factor (_sense)
+        flat, owner, peers = flat[mine], owner[mine], peers[mine]
+        if not len(flat):
+            return
+        obs_rows = rows[owner]
+        bt.ensure_factors(rows[observing], counts)
+        K.add_observation_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32, obs_rows,
+                               peers.astype(np.int64), fb.robot_rel[flat, 0].copy(), fb.robot_rel[flat, 1].copy())
 
     def _observe(self, fb: FrameBatch, rl: list[int], fws: list[Firmware], t: float) -> dict[int, frozenset[int]]:
         """Step 4 of Firmware.step: each carrier sighting into the robot's knowledge, at the
