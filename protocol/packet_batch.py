@@ -17,6 +17,9 @@ Rules:
    packets one by one (the frames of one robot, the Zenoh codecs) reads it as ever, and
    `PacketBatch.of(mapping)` turns such a dict into arrays.
 3. A value made for one tick, as the batches: nobody mutates one after building it.
+4. `of` and `join` start every payload, and every part, at a 4-byte boundary of `data`: the
+   naive protocol's messages are whole u32 words, which the firmware's radio kernel reads in
+   place (agent/radio_intake.py), so one ragged payload does not shift the others off it.
 """
 
 from __future__ import annotations
@@ -55,9 +58,10 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
         payloads = [bytes(pk.payload) for _, pk in flat]
         size = np.fromiter(map(len, payloads), np.int64, m)
         off = np.zeros(m, np.int64)
-        np.cumsum(size[:-1], out=off[1:])
+        np.cumsum((size[:-1] + 3) & ~3, out=off[1:])  # each payload at a 4-byte boundary (rule 4)
         return cls(np.fromiter((r for r, _ in flat), np.int64, m), np.fromiter((pk.src for _, pk in flat), np.int64, m),
-                   np.fromiter((pk.dst for _, pk in flat), np.int64, m), off, size, b"".join(payloads))
+                   np.fromiter((pk.dst for _, pk in flat), np.int64, m), off, size,
+                   b"".join(p + bytes(-len(p) % 4) for p in payloads))
 
     def __len__(self) -> int:
         return len(self.spans())
@@ -123,10 +127,11 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
             return PacketBatch.empty()
         if len(parts) == 1:
             return parts[0]
-        base = np.cumsum([0] + [len(p.data) for p in parts[:-1]])
+        datas = [p.data + bytes(-len(p.data) % 4) for p in parts]  # each part at a 4-byte boundary (rule 4)
+        base = np.cumsum([0] + [len(d) for d in datas[:-1]])
         row = np.concatenate([p.row for p in parts])
         order = np.argsort(row, kind="stable")
         cat = np.concatenate
         return PacketBatch(row[order], cat([p.src for p in parts])[order], cat([p.dst for p in parts])[order],
                            cat([p.off + b for p, b in zip(parts, base.tolist())])[order],
-                           cat([p.size for p in parts])[order], b"".join(p.data for p in parts))
+                           cat([p.size for p in parts])[order], b"".join(datas))

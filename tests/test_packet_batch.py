@@ -89,3 +89,14 @@ def test_a_model_radio_takes_a_batch_packet_by_packet_with_the_same_draws():
         many.advance()
     assert all(a == b for a, b in got) and sum(len(a) for a, _ in got) > 5
     assert one.cause_packets == many.cause_packets and one.duplicated_packets == many.duplicated_packets
+
+
+def test_payloads_start_on_word_boundaries_whatever_comes_before():
+    """A ragged payload (a hostile one) does not push the whole-word messages after it off
+    the u32 boundaries the firmware's radio kernel reads them at."""
+    a = PacketBatch.of({0: (Packet(0, 1, b"\x01\x02\x03"), Packet(0, 2, REQ)), 2: (Packet(2, 1, RESP),)})
+    b = PacketBatch.of({1: (Packet(1, 0, b"\xff" * 5),)})
+    for pb in (a, b, PacketBatch.join([a, b]), PacketBatch.join([b, a])):
+        assert (pb.off % 4 == 0).all()
+        assert {r: tuple(pk.payload for pk in v) for r, v in pb.items()} == \
+            {r: tuple(pk.payload for pk in v) for r, v in {**dict(a), **{1: b[1]}}.items() if r in pb}
