@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import repeat
 from typing import NamedTuple
 
 import numpy as np
@@ -319,6 +320,32 @@ class CommandRow(NamedTuple):
 
     def command(self) -> Command:
         return self.batch.take(np.array([self.row])).commands()[self.robot_id]
+
+
+class BatchRows(Sequence[tuple[int, int, CommandRow]]):
+    """A host's CommandBatch as the (robot, tick, CommandRow) items the world's tick coordinator
+    files, made only when read one by one: the coordinator files a whole batch from `ids`,
+    `tick` and `rows()` (world/coordinator.py `_file_whole`), without an item per robot."""
+
+    __slots__ = ("batch", "ids", "tick")
+
+    def __init__(self, batch: CommandBatch) -> None:
+        self.batch = batch
+        self.ids: list[int] = batch.ids.tolist()
+        self.tick = batch.tick
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, i):  # int only: the coordinator never slices
+        return self.ids[i], self.tick, CommandRow(self.batch, range(len(self.ids))[i])
+
+    def __iter__(self) -> Iterator[tuple[int, int, CommandRow]]:
+        return zip(self.ids, repeat(self.tick), self.rows())
+
+    def rows(self) -> Iterator[CommandRow]:
+        """Each robot's CommandRow, in row order."""
+        return map(CommandRow, repeat(self.batch), range(len(self.ids)))
 
 
 class CommandsView(Mapping[int, Command]):

@@ -80,3 +80,41 @@ def test_large_hosts_get_columns_and_small_ones_lists() -> None:
     assert g == 4 and [r for r, _, _ in rows] == list(range(COLUMNS_FROM)) and type(rows[0][2]) is CommandRow
     objs, g = host_commands(framecodec.encode_command_batch(list(cb.commands().values()), 2))
     assert g == 2 and ENC.encode([c for _, _, c in objs]) == ENC.encode(list(cb.commands().values()))
+
+
+def test_a_hosts_columns_are_filed_whole_as_their_rows_one_by_one() -> None:
+    """host_commands gives a BatchRows: the same (robot, tick, CommandRow) items as the rows one
+    by one, and the tick coordinator files it whole with the same decisions and counters as
+    the same items given as a tuple (world/coordinator.py `_file_whole`)."""
+    from dsa.protocol import columncodec
+    from dsa.protocol.batches import BatchRows, CommandBatch
+    from dsa.protocol.frames import Command
+    from dsa.shells.host_columns import host_commands
+    from dsa.world import coordinator as co
+
+    def batch(k: int, ids: range) -> CommandBatch:
+        return CommandBatch.from_commands(k, {i: Command(i, k, (0.1 * i, 0.0)) for i in ids})
+
+    rows, garbage = host_commands(columncodec.encode_commands(batch(0, range(4))))
+    assert isinstance(rows, BatchRows) and garbage == 0 and len(rows) == 4
+    assert [(r, t, c.row) for r, t, c in rows] == [(i, 0, i) for i in range(4)]
+    assert rows[2][:2] == (2, 0) and rows[2][2].command() == Command(2, 0, (0.1 * 2, 0.0))
+
+    def run(as_tuple: bool) -> tuple:
+        c = co.TickCoordinator(6, 3, physics_hz=10.0)
+        c.handle(co.HostJoined(0, frozenset(range(4)), 0.0))
+        for r in range(6):
+            c.handle(co.Joined(r, 0.0))
+        out = c.handle(co.Started(0.0))
+        for k, t in ((0, 0.1), (1, 0.2), (1, 0.3), (2, 0.4)):  # tick 1 again once stepped: stale
+            b = BatchRows(batch(k, range(4)))
+            out += c.handle(co.BatchArrived(0, tuple(b) if as_tuple else b, None, t))
+            out += c.handle(co.CommandArrived(4, k, None, t, f"c4@{k}")) + c.handle(co.CommandArrived(5, k, None, t, "x"))
+        steps = [(s.tick, {r: tuple(x.row if hasattr(x, "row") else x for x in v) for r, v in s.commands.items()})
+                 for s in out if isinstance(s, co.Step)]
+        return steps, [type(d).__name__ for d in out], c.counters
+
+    assert run(False) == run(True)
+    steps, _, counters = run(False)
+    assert len(steps) == 3 and (counters.stale_commands, counters.accepted_commands) == (6, 18)
+    assert steps[0][1][3] == (3,) and steps[2][1][4] == ("c4@2",)

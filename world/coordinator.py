@@ -374,17 +374,19 @@ class TickCoordinator:
             else:
                 self._c.garbage_commands += 1
 
-    def _file_whole(self, commands: tuple[tuple[int, int, Any], ...], members: frozenset[int]) -> bool:
-        """Lockstep, a host's commands for the open tick, one for each of its robots waited
-        for: filed at once, as `_file` one by one would. False (nothing changed) otherwise."""
+    def _file_whole(self, commands: Any, members: frozenset[int]) -> bool:
+        """Lockstep, a host's commands for the open tick, one for each of its robots waited for:
+        filed at once, as `_file` one by one would (False: nothing changed). A batch with `ids`,
+        `tick` and `rows()` (protocol/batches.py BatchRows) is read without an item per robot."""
         if not (self.lockstep and self._open and commands):
             return False
-        ids = [rid for rid, _, _ in commands]
+        whole = hasattr(commands, "rows")
+        ids = commands.ids if whole else [rid for rid, _, _ in commands]
         got, k = set(ids), self._k
         if len(got) != len(ids) or not got <= self._waiting or not got <= members or \
-                any(tick != k for _, tick, _ in commands):  # waited for: live, responsive, no command yet
-            return False
-        self._got.update((rid, command) for rid, _, command in commands)
+                (commands.tick != k if whole else any(tick != k for _, tick, _ in commands)):
+            return False  # the robots must be waited for: live, responsive, no command yet
+        self._got.update(zip(ids, commands.rows()) if whole else ((rid, c) for rid, _, c in commands))
         self._c.accepted_commands += len(ids)
         self._waiting -= got
         return True
@@ -500,15 +502,11 @@ class TickCoordinator:
         self._k = k
         if self._grouping is None:
             live = tuple(sorted(self._joined - self._dead))
-            by_host: dict[int, list[int]] = {}
-            alone: set[int] = set()
+            by_host: dict[int | None, list[int]] = {}
             for rid in live:
-                h = self._host_of.get(rid)
-                if h is None:
-                    alone.add(rid)
-                else:
-                    by_host.setdefault(h, []).append(rid)
-            self._grouping = (live, {h: tuple(rs) for h, rs in sorted(by_host.items())}, frozenset(alone))
+                by_host.setdefault(self._host_of.get(rid), []).append(rid)
+            alone = frozenset(by_host.pop(None, ()))
+            self._grouping = (live, {h: tuple(rs) for h, rs in sorted(by_host.items())}, alone)  # type: ignore[misc]
         live, batches, frozen_alone = self._grouping
         self._sent_alone, self._sent_hosts = set(frozen_alone), set(batches)
         if self.lockstep:

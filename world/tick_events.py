@@ -10,7 +10,7 @@ Times ``t`` are seconds of a monotonic wall clock whose origin the shell picks; 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -134,11 +134,11 @@ class CommandArrived:
 
 @dataclass(frozen=True)
 class BatchArrived:
-    """A batching host's commands, decoded and verified: ``commands`` is a tuple of
-    ``(robot, tick, command)``."""
+    """A batching host's commands, decoded and verified: ``commands`` is a sequence of
+    ``(robot, tick, command)`` (from columns, a BatchRows that makes them when read)."""
 
     host: int
-    commands: tuple[tuple[int, int, Any], ...]
+    commands: Sequence[tuple[int, int, Any]]
     incarnation: bytes | None
     t: float
     agent_garbage: int = 0

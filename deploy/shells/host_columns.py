@@ -3,8 +3,9 @@
 A host of COLUMNS_FROM robots or more gets its frames as its share of the tick's FrameBatch
 (protocol/columncodec.py) and answers with one CommandBatch; a smaller host gets and sends
 framecodec's lists of frames and Commands, whose fixed cost a tick is lower. A host answers in
-the form it was sent. The tick coordinator files a CommandBatch one robot at a time as CommandRows
-(a row of its host's batch, not yet a Command). At the step, a tick whose commands are all
+the form it was sent. The tick coordinator files a CommandBatch as CommandRows (a row of its
+host's batch, not yet a Command): a BatchRows, whole when it can (docs/decisions.md#d111),
+else one robot at a time. At the step, a tick whose commands are all
 hosts' rows goes to the world as one CommandBatch, the hosts' batches joined in id order;
 any other tick (a lone agent's Command among them, realtime's merging, a view that reads
 Commands) makes the Commands, one call per host batch (docs/decisions.md#d104).
@@ -13,12 +14,14 @@ Commands) makes the Commands, one call per host batch (docs/decisions.md#d104).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from itertools import groupby
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
 
 from dsa.protocol import columncodec, framecodec
-from dsa.protocol.batches import CommandBatch, CommandRow, FrameBatch
+from dsa.protocol.batches import BatchRows, CommandBatch, CommandRow, FrameBatch
 from dsa.protocol.frames import Command
 
 COLUMNS_FROM = 200
@@ -45,12 +48,13 @@ def host_messages(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int,
     return out
 
 
-def host_commands(payload: bytes) -> tuple[tuple[tuple[int, int, Any], ...], int]:
+def host_commands(payload: bytes) -> tuple[Sequence[tuple[int, int, Any]], int]:
     """((robot, tick, command) for each of a host's commands, its garbage count), from either
-    form (a CommandRow for each row of columns); ProtocolError if it is neither."""
+    form (columns: a BatchRows, whose CommandRows are made when read); ProtocolError if it is
+    neither."""
     if columncodec.kind_of(payload) == columncodec.KIND_COMMAND_COLUMNS:
         cb, garbage = columncodec.decode_commands(payload)
-        return tuple((rid, cb.tick, CommandRow(cb, i)) for i, rid in enumerate(cb.ids.tolist())), garbage
+        return BatchRows(cb), garbage
     cmds, garbage = framecodec.decode_command_batch(payload)
     return tuple((c.robot_id, c.tick, c) for c in cmds), garbage
 
@@ -91,19 +95,21 @@ def as_commands(commands: Mapping[int, tuple[Any, ...]]) -> dict[int, tuple[Comm
     return {rid: tuple(one(c) for c in cs) for rid, cs in commands.items()}
 
 
+_batch_of, _row_of = attrgetter("batch"), attrgetter("row")
+
+
 def step_input(commands: Mapping[int, tuple[Any, ...]]) -> Mapping[int, Command] | CommandBatch:
     """Lockstep's one command per robot, as the world takes it: one CommandBatch when every
     command is a host's row, else the Commands by robot id."""
-    first = {rid: cs[0] for rid, cs in commands.items()}
-    rows = sum(type(c) is CommandRow for c in first.values())
-    if rows == 0:
-        return first
-    if rows < len(first):
+    first = [cs[0] for _, cs in sorted(commands.items())]
+    kinds = set(map(type, first))
+    if CommandRow not in kinds:
+        return {rid: cs[0] for rid, cs in commands.items()}
+    if len(kinds) > 1:
         return {rid: cs[0] for rid, cs in as_commands(commands).items()}
     parts: dict[int, tuple[CommandBatch, list[int]]] = {}
-    for rid in sorted(first):
-        row: CommandRow = first[rid]
-        parts.setdefault(id(row.batch), (row.batch, []))[1].append(row.row)
+    for batch, group in groupby(first, key=_batch_of):  # a host's robots: a run of its rows, mostly
+        parts.setdefault(id(batch), (batch, []))[1].extend(map(_row_of, group))
     batches = [b if len(rows) == len(b.ids) else b.take(np.array(rows, np.int64)) for b, rows in parts.values()]
     batches.sort(key=lambda b: int(b.ids[0]))
     return batches[0] if len(batches) == 1 else CommandBatch.concat(batches)

@@ -45,7 +45,7 @@ import msgspec
 
 from dsa.protocol import framecodec, gcpolicy, keys
 from dsa.protocol import seal as sealing
-from dsa.protocol.batches import CommandBatch, CommandsView
+from dsa.protocol.batches import BatchRows, CommandBatch, CommandsView
 from dsa.protocol.errors import SettingsError
 from dsa.protocol.frames import Command
 from dsa.protocol.wire import ProtocolError
@@ -310,7 +310,8 @@ class WorldServer:
         except ProtocolError:
             return None
         if batch:
-            if sealed_tick is not None and any(tick != sealed_tick for _, tick, _ in cmds):
+            if sealed_tick is not None and (cmds.tick != sealed_tick if isinstance(cmds, BatchRows)
+                                            else any(tick != sealed_tick for _, tick, _ in cmds)):
                 return None
             return co.BatchArrived(slot, cmds, sender, t, agent_garbage)
         if cmd.robot_id != slot or (sealed_tick is not None and cmd.tick != sealed_tick):
