@@ -124,9 +124,9 @@ class Swarm:
         if not self._compiled_walk:  # the behaviour objects walk: no leg ends in the arrays
             self.leg_end[:] = math.inf
         self._walk_converged = np.zeros(n, np.bool_)
-        self._walk_stepped = np.zeros(n, np.bool_)
         """The compiled walk's behaviour state ("converged" or "walk") of each robot that has
-        stepped: written into its DsaRW by sync(), not a Python store per robot a tick."""
+        stepped (its t_start is set): written into its DsaRW by sync(), not a Python store
+        per robot a tick."""
         self._has_carriers = p.n_carriers > 0
         self._sigma_v32 = F32(p.sigma_velocity)
         self._sigma_floor32 = F32(p.sigma_odometry_floor)
@@ -217,7 +217,6 @@ class Swarm:
             cmd_vel = self._walk(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws)
             states = ["converged" if c else "walk" for c in converged.tolist()]
             self._walk_converged[rows] = converged
-            self._walk_stepped[rows] = True
         else:
             cmd_vel, states = self._behave(fb, fws, in_view, p_xy, converged, carriers_in_view, t, tick)
 
@@ -513,7 +512,7 @@ class Swarm:
             fw.next_message = float(self.next_message[k])
             if not self._compiled_walk:
                 continue
-            if self._walk_stepped[k]:
+            if not math.isnan(self.t_start[k]):  # it has stepped
                 fw.behaviour.state = "converged" if self._walk_converged[k] else "walk"
             w = fw.behaviour.walk  # type: ignore[attr-defined]  # DsaRW (_compiled_walk)
             w.heading, w._unit = float(self.heading[k]), (float(self.ux[k]), float(self.uy[k]))

@@ -224,11 +224,12 @@ class Radio:
         pb = PacketBatch.join(self._inbox_batches)
         self._inbox_batches = []
         mixed = set()
+        cols = _columns(pb).tolist()
         for dst, (a, b) in pb.spans().items():
             box = self._inbox[dst]
             if box:
                 mixed.add(dst)
-            box.extend(zip(pb.packets(a, b), _columns(pb.select(np.arange(a, b))).tolist()))
+            box.extend(zip(pb.packets(a, b), cols[a:b]))
         for dst in mixed:
             self._inbox[dst].sort(key=lambda e: e[0].src)  # stable: each sender's packets in its order
 
