@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from itertools import repeat
+from itertools import chain, repeat
 from typing import NamedTuple
 
 import numpy as np
@@ -52,6 +52,9 @@ def _csr(counts: list[int], flat: list[tuple[int, float, float]]) -> tuple[np.nd
 def _take_csr(rows: np.ndarray, start: np.ndarray, ids: np.ndarray, rel: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The CSR lists (start, ids, rel) of the rows `rows` only, in their order."""
+    if len(rows) and rows[-1] - rows[0] + 1 == len(rows):  # a run of rows (a host's, mostly): slices
+        lo, hi = int(start[rows[0]]), int(start[rows[-1] + 1])
+        return start[rows[0]:rows[-1] + 2] - lo, ids[lo:hi].astype(np.int64), rel[lo:hi]
     a, b = start[rows], start[rows + 1]
     lengths = b - a
     out = np.zeros(len(rows) + 1, np.int64)
@@ -64,6 +67,9 @@ def _remap(d: Mapping[int, object], rows: np.ndarray) -> dict:
     """A by-row dict for the rows `rows` (ascending), keyed by their new positions."""
     if not d:
         return {}
+    if len(rows) and rows[-1] - rows[0] + 1 == len(rows):  # a run of rows: no index of them
+        lo, hi = int(rows[0]), int(rows[-1])
+        return {r - lo: v for r, v in sorted(d.items()) if lo <= r <= hi}
     new = {r: i for i, r in enumerate(rows.tolist())}
     return {new[r]: v for r, v in sorted(d.items()) if r in new}
 
@@ -211,7 +217,7 @@ class TelemetryBatch:
         """One batch of (row offset, batch) parts, in their order."""
         cols = [np.concatenate([getattr(tb, c) for _, tb in parts]) for c in cls._COLUMNS]
         rows = np.concatenate([tb.rows + off for off, tb in parts])
-        state = [s for _, tb in parts for s in tb.state]
+        state = tuple(chain.from_iterable(tb.state for _, tb in parts))
         carriers = {r + off: v for off, tb in parts for r, v in tb.carriers.items()}
         suspicion = {r + off: v for off, tb in parts for r, v in tb.suspicion.items()}
         return cls._with(rows, cols, state, carriers, suspicion)
@@ -274,7 +280,8 @@ class CommandBatch:
             new = at[tb.rows]
             keep = new >= 0
             tb = tb.select(keep, new[keep]) if keep.any() else None
-        return CommandBatch(self.tick, self.ids[rows], self.cmd_vel[rows], _remap(self.tx, rows), tb)
+        tx = self.tx.take(rows) if isinstance(self.tx, PacketBatch) else _remap(self.tx, rows)
+        return CommandBatch(self.tick, self.ids[rows], self.cmd_vel[rows], tx, tb)
 
     @classmethod
     def concat(cls, parts: Sequence[CommandBatch]) -> CommandBatch:
@@ -285,7 +292,11 @@ class CommandBatch:
         if len(ids) > 1 and not (ids[1:] > ids[:-1]).all():
             raise ValueError("the batches' robot ids must follow each other, ascending")
         offsets = np.cumsum([0] + [len(p.ids) for p in parts[:-1]]).tolist()
-        tx = {off + r: v for off, p in zip(offsets, parts) for r, v in p.tx.items()}
+        tx: Mapping[int, tuple[Packet, ...]]
+        if all(isinstance(p.tx, PacketBatch) for p in parts):  # the hosts' columns: joined as arrays
+            tx = PacketBatch.join([p.tx.moved(off) for off, p in zip(offsets, parts)])  # type: ignore[attr-defined]
+        else:
+            tx = {off + r: v for off, p in zip(offsets, parts) for r, v in p.tx.items()}
         tels = [(off, p.telemetry) for off, p in zip(offsets, parts) if p.telemetry is not None]
         return cls(parts[0].tick, ids, np.concatenate([p.cmd_vel for p in parts]).reshape(-1, 2), tx,
                    TelemetryBatch.concat(tels) if tels else None)

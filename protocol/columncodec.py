@@ -3,18 +3,25 @@
 protocol/framecodec.py carries a host's frames and commands as msgpack arrays of frames,
 which the world builds and the host reads back one object at a time. These two messages
 carry the same batches as protocol/batches.py holds them: each array as one msgpack bin of
-little-endian numbers, the rare ragged parts (packets, contacts, carrier tables, suspicion)
-as msgpack arrays of (row, value) pairs typed like the frames' own fields
-(docs/decisions.md#d104).
+little-endian numbers, the packets as columns too, and the rare ragged parts (contacts,
+carrier tables, suspicion) as msgpack arrays of (row, value) pairs typed like the frames'
+own fields (docs/decisions.md#d104).
 
     [VERSION, KIND_FRAME_COLUMNS, SCHEMA, tick, t, dt, ids u2, v_sense f8 (n, 2),
      robot_start u4 (n+1), robot_id u2, robot_rel f8 (k, 2), carrier_start, carrier_id,
-     carrier_rel, [[row, [packet, ...]], ...], [[row, [x, y]], ...]]
+     carrier_rel, packets, [[row, [x, y]], ...]]
     [VERSION, KIND_COMMAND_COLUMNS, SCHEMA, tick, ids u2, cmd_vel f8 (n, 2),
-     [[row, [packet, ...]], ...], telemetry rows u4, p_robot f8 (r, 2), sigma f8,
+     packets, telemetry rows u4, p_robot f8 (r, 2), sigma f8,
      converged u1, n_met i8, t_met_half f8 (NaN = None), flops i8, damping_ops i8,
      n_variables i8, n_factors i8, [state, ...], protocol_errors i8,
      [[row, [carrier estimate, ...]], ...], [[row, [[id, score], ...]], ...], garbage]
+
+    packets = [row u4 (m), src u2 (m), dst u2 (m), size u4 (m), payloads]
+
+A tick's radio packets travel as a PacketBatch's columns (protocol/packet_batch.py): packet k
+is row row[k]'s, its payload the next size[k] bytes of `payloads` from a 4-byte boundary
+(zero bytes pad each to it), so the receiver reads them where they lie and nobody makes a
+Packet object per packet (docs/decisions.md#d112).
 
 Rules (those of protocol/framecodec.py, for columns):
 1. Exact round trip: a decoded batch holds the same numbers as the one encoded, so its
@@ -23,14 +30,15 @@ Rules (those of protocol/framecodec.py, for columns):
 2. Strict decoding, by array operations: the envelope, the msgpack types and the ragged
    parts by msgspec in C, then the arrays: lengths that agree, ids ascending and each once,
    CSR offsets from 0, non-decreasing, to the end, rows in range and ascending, finite
-   velocities and positions, flags 0 or 1, at most MAX_ITEMS of anything per robot. Anything
-   else raises FrameError (a ProtocolError) and nothing else.
+   velocities and positions, flags 0 or 1, at most MAX_ITEMS of anything per robot, packet
+   rows non-decreasing and payload sizes that fill `payloads` exactly. Anything else raises
+   FrameError (a ProtocolError) and nothing else.
 3. Encoders check what they produce by decoding it (a sender's bug fails at the sender).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from typing import Annotated, Any
 
 import msgspec
@@ -39,13 +47,17 @@ from msgspec import Meta
 
 from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
 from dsa.protocol.framecodec import MAX_MESSAGE_BYTES, SCHEMA, VERSION, FrameError, _Envelope
-from dsa.protocol.frames import MAX_ITEMS, CarrierEstimate, Count, Finite, Id, Packet, Text, Time, Vec2
+from dsa.protocol.frames import MAX_ID, MAX_ITEMS, CarrierEstimate, Count, Finite, Id, Packet, Text, Time, Vec2
+from dsa.protocol.packet_batch import PacketBatch
 
-KIND_FRAME_COLUMNS = 7
-KIND_COMMAND_COLUMNS = 8
+KIND_FRAME_COLUMNS = 9
+KIND_COMMAND_COLUMNS = 10
+"""Kinds 7 and 8 were these messages with their packets as (row, [packet, ...]) pairs: a peer
+of that layout and one of this read each other's batches as garbage, counted (rule 2)."""
 
 _Row = Annotated[int, Meta(ge=0, lt=MAX_ITEMS)]
-_Packets = Annotated[tuple[Packet, ...], Meta(max_length=MAX_ITEMS)]
+_PacketColumns = tuple[bytes, bytes, bytes, bytes, bytes]
+"""(row u4, src u2, dst u2, size u4, payloads): a PacketBatch on the wire."""
 _Many = Meta(max_length=MAX_ITEMS)
 
 
@@ -62,7 +74,7 @@ class _FrameColumns(_Envelope, frozen=True):
     carrier_start: bytes
     carrier_id: bytes
     carrier_rel: bytes
-    rx: Annotated[tuple[tuple[_Row, _Packets], ...], _Many]
+    rx: _PacketColumns
     contact: Annotated[tuple[tuple[_Row, Vec2], ...], _Many]
 
 
@@ -71,7 +83,7 @@ class _CommandColumns(_Envelope, frozen=True):
     tick: Count
     ids: bytes
     cmd_vel: bytes
-    tx: Annotated[tuple[tuple[_Row, _Packets], ...], _Many]
+    tx: _PacketColumns
     tel_rows: bytes
     p_robot: bytes
     sigma: bytes
@@ -136,6 +148,50 @@ def _csr(start_b: bytes, id_b: bytes, rel_b: bytes, n: int, what: str) -> tuple[
     return start, ids, rel
 
 
+def _packets_bin(packets: Mapping[int, Sequence[Packet]]) -> list[bytes]:
+    """A by-row Mapping of packets as the wire's packet columns: in row order, each payload
+    from a 4-byte boundary of one bin, zero-padded to it."""
+    pb = PacketBatch.of(packets)
+    for name, a in (("src", pb.src), ("dst", pb.dst)):
+        if len(a) and (a.min() < 0 or a.max() > MAX_ID):
+            raise FrameError(f"cannot encode a batch: a packet's {name} out of 0..{MAX_ID}")
+    size = pb.size
+    padded = (size + 3) & ~3
+    end = np.cumsum(padded)
+    total = int(end[-1]) if len(end) else 0
+    start = end - padded
+    if (pb.off == start).all() and len(pb.data) == total:
+        data = pb.data  # laid out as the wire's already (PacketBatch.of, join, the kernels' buffers)
+    else:  # a take's or select's packets: gathered, in order, with zero padding
+        src = np.frombuffer(pb.data, np.uint8)
+        within = np.arange(total) - np.repeat(start, padded)
+        at = np.repeat(pb.off, padded) + within
+        real = within < np.repeat(size, padded)
+        out = np.zeros(total, np.uint8)
+        out[real] = src[at[real]]
+        data = out.tobytes()
+    return [_bin(pb.row, _U4), _bin(pb.src, _U2), _bin(pb.dst, _U2), _bin(size, _U4), data]
+
+
+def _packets(cols: _PacketColumns, n: int, what: str) -> PacketBatch:
+    """The PacketBatch of a batch of n rows from its packet columns (rule 2)."""
+    row_b, src_b, dst_b, size_b, data = cols
+    row = _arr(row_b, _U4, f"{what} rows").astype(np.int64)
+    m = len(row)
+    src = _arr(src_b, _U2, f"{what} src", m).astype(np.int64)
+    dst = _arr(dst_b, _U2, f"{what} dst", m).astype(np.int64)
+    size = _arr(size_b, _U4, f"{what} sizes", m).astype(np.int64)
+    if m and ((row[1:] < row[:-1]).any() or row[-1] >= n):
+        raise FrameError(f"{what}: packet rows must be non-decreasing, below {n}")
+    if m and np.bincount(row).max() > MAX_ITEMS:
+        raise FrameError(f"{what}: more than {MAX_ITEMS} packets in a row")
+    padded = (size + 3) & ~3
+    end = np.cumsum(padded)
+    if (int(end[-1]) if m else 0) != len(data):
+        raise FrameError(f"{what}: {len(data)} payload bytes, where the sizes pad to {int(end[-1]) if m else 0}")
+    return PacketBatch(row, src, dst, end - padded, size, data)
+
+
 def _rows(pairs: tuple, n: int, what: str) -> dict:
     rows = [r for r, _ in pairs]
     if rows and (rows != sorted(set(rows)) or rows[-1] >= n):
@@ -176,7 +232,7 @@ def encode_frames(fb: FrameBatch) -> bytes:
     msg = [VERSION, KIND_FRAME_COLUMNS, SCHEMA, fb.tick, fb.t, fb.dt, _ids_bin(fb.ids), _bin(fb.v_sense, _F8),
            _bin(fb.robot_start, _U4), _ids_bin(fb.robot_id), _bin(fb.robot_rel, _F8),
            _bin(fb.carrier_start, _U4), _ids_bin(fb.carrier_id), _bin(fb.carrier_rel, _F8),
-           sorted(fb.rx.items()), sorted(fb.contact.items())]
+           _packets_bin(fb.rx), sorted(fb.contact.items())]
     data = _encoded(msg, "frame batch")
     decode_frames(data)
     return data
@@ -206,7 +262,7 @@ def decode_frames(data: bytes) -> FrameBatch:
     n = len(ids)
     robots = _csr(m.robot_start, m.robot_id, m.robot_rel, n, "robot")
     carriers = _csr(m.carrier_start, m.carrier_id, m.carrier_rel, n, "carrier")
-    return FrameBatch(m.tick, m.t, m.dt, ids, v, *robots, *carriers, _rows(m.rx, n, "rx"),
+    return FrameBatch(m.tick, m.t, m.dt, ids, v, *robots, *carriers, _packets(m.rx, n, "rx"),
                       _rows(m.contact, n, "contact"))
 
 
@@ -221,7 +277,7 @@ def encode_commands(cb: CommandBatch, garbage: int = 0) -> bytes:
     """A CommandBatch, with the host's count of dropped malformed samples (rule 3)."""
     tb = cb.telemetry if cb.telemetry is not None else _NO_TELEMETRY
     msg = [VERSION, KIND_COMMAND_COLUMNS, SCHEMA, cb.tick, _ids_bin(cb.ids), _bin(cb.cmd_vel, _F8),
-           sorted(cb.tx.items()), _bin(tb.rows, _U4), _bin(tb.p_robot, _F8), _bin(tb.sigma, _F8),
+           _packets_bin(cb.tx), _bin(tb.rows, _U4), _bin(tb.p_robot, _F8), _bin(tb.sigma, _F8),
            _bin(tb.converged, _U1), _bin(tb.n_met, _I8), _bin(tb.t_met_half, _F8), _bin(tb.flops, _I8),
            _bin(tb.damping_ops, _I8), _bin(tb.n_variables, _I8), _bin(tb.n_factors, _I8), list(tb.state),
            _bin(tb.protocol_errors, _I8), sorted(tb.carriers.items()), sorted(tb.suspicion.items()), garbage]
@@ -255,4 +311,4 @@ def decode_commands(data: bytes) -> tuple[CommandBatch, int]:
     reporting = set(rows.tolist())
     if not (set(tb.carriers) <= reporting and set(tb.suspicion) <= reporting):
         raise FrameError("carriers and suspicion belong to rows that report telemetry")
-    return CommandBatch(m.tick, ids, v, _rows(m.tx, n, "tx"), tb if r else None), m.garbage
+    return CommandBatch(m.tick, ids, v, _packets(m.tx, n, "tx"), tb if r else None), m.garbage

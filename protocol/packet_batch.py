@@ -109,8 +109,16 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
         return PacketBatch(self.row[k] if row is None else row, self.src[k], self.dst[k], self.off[k], self.size[k],
                            self.data)
 
+    def moved(self, by: int) -> PacketBatch:
+        """The same packets with every row moved by `by` (a part of a longer batch)."""
+        return self if by == 0 else PacketBatch(self.row + by, self.src, self.dst, self.off, self.size, self.data)
+
     def take(self, rows: np.ndarray) -> PacketBatch:
         """The packets of the rows `rows` (ascending) only, keyed by their positions in it."""
+        if len(rows) and rows[-1] - rows[0] + 1 == len(rows):  # a run of rows (a host's, mostly): a slice
+            lo, hi = np.searchsorted(self.row, (rows[0], rows[-1] + 1)).tolist()
+            return PacketBatch(self.row[lo:hi] - rows[0], self.src[lo:hi], self.dst[lo:hi], self.off[lo:hi],
+                               self.size[lo:hi], self.data)
         at = np.full(int(self.row.max()) + 1 if self.n_packets else 0, -1, np.int64)
         keep_rows = rows[rows < len(at)]
         at[keep_rows] = np.flatnonzero(rows < len(at))

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 from dsa.protocol import columncodec as cc
 from dsa.protocol import framecodec as fc
 from dsa.protocol.batches import CommandBatch, CommandRow, FrameBatch
-from dsa.protocol.frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from dsa.protocol.frames import MAX_ITEMS, CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
+from dsa.protocol.packet_batch import PacketBatch
 from dsa.protocol.wire import GbpRequest, ProtocolError, encode
 
 REQ = encode(GbpRequest(0, 0, 0, (1, 2)))
@@ -78,14 +79,24 @@ def test_command_columns_carry_the_commands_of_framecodec(cmds: dict[int, Comman
 
 
 @settings(max_examples=60, deadline=None)
-@given(_commands(), st.data())
-def test_take_concat_and_rows_keep_each_robots_command(cmds: dict[int, Command], data: st.DataObject) -> None:
+@given(_commands(), st.data(), st.booleans())
+def test_take_concat_and_rows_keep_each_robots_command(cmds: dict[int, Command], data: st.DataObject,
+                                                       arrays: bool) -> None:
+    """With tx as a dict (from Commands) and as a PacketBatch (the batched firmware's, and the
+    column decoder's), through the codec too."""
     cb = CommandBatch.from_commands(4, cmds)
+    if arrays:
+        cb.tx = PacketBatch.of(cb.tx)
+        cb = cc.decode_commands(cc.encode_commands(cb))[0]
+        assert isinstance(cb.tx, PacketBatch)
     n = len(cb.ids)
     cut = data.draw(st.integers(0, n))
     parts = [p for p in (cb.take(np.arange(cut)), cb.take(np.arange(cut, n))) if len(p.ids)]
     enc = msgspec.msgpack.encode
-    assert enc(CommandBatch.concat(parts).commands()) == enc(cb.commands())
+    joined = CommandBatch.concat(parts)
+    assert enc(joined.commands()) == enc(cb.commands())
+    assert isinstance(joined.tx, PacketBatch) == arrays or len(parts) < 2
+    assert enc(cc.decode_commands(cc.encode_commands(joined))[0].commands()) == enc(cb.commands())
     keep = sorted(data.draw(st.sets(st.integers(0, n - 1), min_size=1)))
     sub = cb.take(np.array(keep)).commands()
     ids = cb.ids.tolist()
@@ -99,6 +110,9 @@ def test_frame_take_keeps_each_robots_frame() -> None:
                         (Packet(0, r, REQ),) if r % 2 else (), (1.0, 0.0) if r == 2 else None) for r in range(6)]
     fb = FrameBatch.from_frames(frames)
     assert fb.take(np.array([1, 2, 5])).frames() == [frames[1], frames[2], frames[5]]
+    fb.rx = PacketBatch.of(fb.rx)
+    for rows in ([1, 2, 5], [0, 1, 2], [2, 3, 4, 5], [4]):  # runs of rows take slices
+        assert fb.take(np.array(rows)).frames() == [frames[r] for r in rows]
 
 
 def _valid_frames() -> list:
@@ -129,9 +143,7 @@ FRAME_LIES = {
     "offsets past the end": (8, np.array([0, 1, 2], "<u4").tobytes()),
     "offsets going back": (8, np.array([0, 2, 1], "<u4").tobytes()),
     "an infinite position": (10, _f8(math.inf, 0.0)),
-    "rx row out of range": (14, [[5, []]]),
-    "rx rows twice": (14, [[0, []], [0, []]]),
-    "a bad packet": (14, [[0, [[70000, 1, b""]]]]),
+    "packets as objects": (14, [[0, [[1, 1, b""]]]]),
     "a negative tick": (3, -1),
 }
 COMMAND_LIES = {
@@ -141,7 +153,7 @@ COMMAND_LIES = {
     "a flag of 2": (10, b"\x02"),
     "states for no rows": (17, ["walk", "walk"]),
     "carriers of a silent row": (19, [[1, [[1, [0.0, 0.0], 0.1, 1.0]]]]),
-    "a tx row out of range": (6, [[9, []]]),
+    "packets as objects": (6, [[0, [[1, 1, b""]]]]),
     "negative garbage": (21, -1),
 }
 
@@ -155,6 +167,60 @@ def test_a_column_that_lies_is_refused(kind: str, lie: str) -> None:
     msg[k] = v
     with pytest.raises(fc.FrameError):
         (cc.decode_frames if kind == "frames" else cc.decode_commands)(msgspec.msgpack.encode(msg))
+
+
+def _pk(rows: list[int], src: list[int], dst: list[int], sizes: list[int], data: bytes) -> list[bytes]:
+    return [np.array(rows, "<u4").tobytes(), _u2(*src), _u2(*dst), np.array(sizes, "<u4").tobytes(), data]
+
+
+PACKET_LIES = {  # the valid messages have 2 rows
+    "a row out of range": (_pk([2], [1], [2], [4], bytes(4)), "below 2"),
+    "rows going back": (_pk([1, 0], [1, 1], [2, 2], [4, 4], bytes(8)), "non-decreasing"),
+    "sizes past the payloads": (_pk([0], [1], [1], [8], bytes(4)), "pad to 8"),
+    "payloads past the sizes": (_pk([0], [1], [1], [4], bytes(8)), "8 payload bytes"),
+    "a payload not padded": (_pk([0], [1], [1], [3], bytes(3)), "pad to 4"),
+    "a ragged src column": (_pk([0], [1], [1], [4], bytes(4))[:1] + [b"\x01"] + _pk([0], [1], [1], [4], bytes(4))[2:],
+                            "src"),
+    "a short dst column": (_pk([0, 0], [1, 1], [1], [4, 4], bytes(8)), "dst"),
+    "a sizes column of the wrong width": (_pk([0], [1], [1], [], bytes(4))[:3] + [b"\x04\x00"] + [bytes(4)], "sizes"),
+    "too many packets in a row": (_pk([0] * (MAX_ITEMS + 1), [1] * (MAX_ITEMS + 1), [1] * (MAX_ITEMS + 1),
+                                      [0] * (MAX_ITEMS + 1), b""), f"more than {MAX_ITEMS}"),
+    "four columns": (_pk([0], [1], [1], [4], bytes(4))[:4], "columns"),
+}
+
+
+@pytest.mark.parametrize("lie", sorted(PACKET_LIES))
+@pytest.mark.parametrize("kind", ["frames", "commands"])
+def test_packet_columns_that_lie_are_refused_saying_what(kind: str, lie: str) -> None:
+    msg, k, decode = ((_valid_frames(), 14, cc.decode_frames) if kind == "frames"
+                      else (_valid_commands(), 6, cc.decode_commands))
+    cols, says = PACKET_LIES[lie]
+    msg[k] = cols
+    with pytest.raises(fc.FrameError, match=says):
+        decode(msgspec.msgpack.encode(msg))
+
+
+def test_packets_of_a_take_are_laid_out_and_padded_again() -> None:
+    """A host's share of the world's PacketBatch points into the whole tick's payloads: the
+    encoder gathers its own, each zero-padded to a word, and the receiver gets exactly them."""
+    pk = {0: (Packet(3, 0, b"abc"),), 1: (Packet(4, 1, b"0123456789"), Packet(5, 1, b"")), 2: (Packet(6, 2, REQ),),
+          4: (Packet(7, 4, b"\xff" * 5),)}
+    frames = [TickFrame(r, 3, 0.05, 1 / 60, (0.0, 0.0), (), pk.get(r, ())) for r in range(5)]
+    fb = FrameBatch.from_frames(frames)
+    fb.rx = PacketBatch.of(fb.rx)
+    sub = fb.take(np.array([1, 2, 4]))
+    assert not (sub.rx.off == np.array([0, 12, 12, 32])).all()  # not laid out as the wire's
+    data = cc.encode_frames(sub)
+    back = cc.decode_frames(data)
+    assert back.frames() == [frames[1], frames[2], frames[4]]
+    assert isinstance(back.rx, PacketBatch)
+    assert back.rx.off.tolist() == [0, 12, 12, 32] and back.rx.data == b"0123456789\0\0" + REQ + b"\xff" * 5 + bytes(3)
+
+
+def test_a_packet_id_past_the_wire_is_refused_at_the_sender() -> None:
+    bad = CommandBatch(0, np.array([0]), np.zeros((1, 2)), {0: (Packet(0, 70000, REQ),)})
+    with pytest.raises(fc.FrameError, match=r"packet's dst out of 0\.\.65535"):
+        cc.encode_commands(bad)
 
 
 @settings(max_examples=200, deadline=None)

@@ -10,10 +10,11 @@ import json
 import msgspec
 
 from dsa.agent.swarm import Swarm
-from dsa.protocol.batches import CommandRow
+from dsa.protocol.batches import BatchRows, CommandBatch, CommandRow
 from dsa.settings import make_settings
 from dsa.shells.host_columns import as_commands, host_frames, step_input
 from dsa.world.core import World
+from dsa.world.tick_events import StepCommands
 
 ENC = msgspec.msgpack.Encoder()
 HOSTS = {0: (0, 1, 2, 3), 4: (4, 5, 6), 7: (7, 8, 9)}
@@ -35,14 +36,19 @@ def test_hosts_rows_step_the_world_as_their_commands() -> None:
         ref_cmds = ref_sw.step(ref.frames())
         shares = host_frames(w, HOSTS)
         assert [f for h in sorted(shares) for f in shares[h].frames()] == w.frames()
-        filed = {}
+        filed, batches = {}, []
         for h, fb in shares.items():
             cb = hosts[h].step_batch(fb)
+            batches.append(cb)
             filed.update({rid: (CommandRow(cb, i),) for i, rid in enumerate(cb.ids.tolist())})
         made = as_commands(filed)
         assert ENC.encode({r: made[r][0] for r in sorted(made)}) == ENC.encode(ref_cmds)
-        step = step_input(dict(sorted(filed.items(), reverse=True)))  # any filing order
-        assert not isinstance(step, dict)  # all rows: one CommandBatch
+        if k % 2:  # any filing order
+            step = step_input(dict(sorted(filed.items(), reverse=True)))
+        else:  # the hosts' batches filed whole, as the tick coordinator's Step carries them
+            step = step_input(StepCommands({}, [BatchRows(b) for b in reversed(batches)]))
+        assert isinstance(step, CommandBatch)  # all rows: one CommandBatch
+        assert ENC.encode(step.commands()) == ENC.encode(ref_cmds)
         ref.step(ref_cmds)
         w.step(step)
     assert _digest(w) == _digest(ref)
@@ -67,8 +73,9 @@ def test_large_hosts_get_columns_and_small_ones_lists() -> None:
     n = COLUMNS_FROM + 3
     s = make_settings(robots=n, arena=20.0, duration=1.0, seed=1)
     w = World(s.world, s.seed, s.n_ticks)
-    msgs = host_messages(w, {0: tuple(range(COLUMNS_FROM)), COLUMNS_FROM: tuple(range(COLUMNS_FROM, n))})
-    big, small = msgs[0][1], msgs[COLUMNS_FROM][1]
+    msgs = {h: data for h, _, data in host_messages(w, {0: tuple(range(COLUMNS_FROM)),
+                                                          COLUMNS_FROM: tuple(range(COLUMNS_FROM, n))})}
+    big, small = msgs[0], msgs[COLUMNS_FROM]
     assert columncodec.kind_of(big) == columncodec.KIND_FRAME_COLUMNS
     assert columncodec.kind_of(small) == framecodec.KIND_TICK_BATCH
     frames = w.frames()
@@ -87,7 +94,6 @@ def test_a_hosts_columns_are_filed_whole_as_their_rows_one_by_one() -> None:
     by one, and the tick coordinator files it whole with the same decisions and counters as
     the same items given as a tuple (world/coordinator.py `_file_whole`)."""
     from dsa.protocol import columncodec
-    from dsa.protocol.batches import BatchRows, CommandBatch
     from dsa.protocol.frames import Command
     from dsa.shells.host_columns import host_commands
     from dsa.world import coordinator as co
@@ -109,6 +115,7 @@ def test_a_hosts_columns_are_filed_whole_as_their_rows_one_by_one() -> None:
         for k, t in ((0, 0.1), (1, 0.2), (1, 0.3), (2, 0.4)):  # tick 1 again once stepped: stale
             b = BatchRows(batch(k, range(4)))
             out += c.handle(co.BatchArrived(0, tuple(b) if as_tuple else b, None, t))
+            out += c.handle(co.CommandArrived(2, k, None, t, "again"))  # robot 2's second: a duplicate
             out += c.handle(co.CommandArrived(4, k, None, t, f"c4@{k}")) + c.handle(co.CommandArrived(5, k, None, t, "x"))
         steps = [(s.tick, {r: tuple(x.row if hasattr(x, "row") else x for x in v) for r, v in s.commands.items()})
                  for s in out if isinstance(s, co.Step)]
@@ -116,5 +123,6 @@ def test_a_hosts_columns_are_filed_whole_as_their_rows_one_by_one() -> None:
 
     assert run(False) == run(True)
     steps, _, counters = run(False)
-    assert len(steps) == 3 and (counters.stale_commands, counters.accepted_commands) == (6, 18)
+    assert len(steps) == 3 and (counters.stale_commands, counters.accepted_commands) == (7, 18)
+    assert counters.duplicate_commands == 3  # ticks 0, 1 and 2; tick 1 again: stale
     assert steps[0][1][3] == (3,) and steps[2][1][4] == ("c4@2",)

@@ -38,6 +38,9 @@ def test_a_packet_batch_is_the_mapping_of_its_packets(sent):
     assert pb.n_packets == len(sent) and all(r in pb for r in d) and 99 not in pb
     rows = np.array(sorted(d)[::2], np.int64)
     assert dict(pb.take(rows)) == {i: d[r] for i, r in enumerate(rows.tolist())}
+    for lo, hi in ((0, 3), (2, 7), (5, 6)):  # runs of rows, with and without packets: the sliced path
+        run = np.arange(lo, hi)
+        assert dict(pb.take(run)) == {r - lo: d[r] for r in run.tolist() if r in d}
     half = len(sent) // 2
     a, b = PacketBatch.of(_by_sender(sent[:half])), PacketBatch.of(_by_sender(sent[half:]))
     joined = PacketBatch.join([a, b])  # within a row: a's packets, then b's

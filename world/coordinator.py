@@ -148,7 +148,7 @@ class TickCoordinator:
         self._open = False
         """Lockstep: commands for _k are still being collected."""
         self._waiting: set[int] = set()
-        self._got: dict[int, Any] = {}
+        self._got = te.Filed()
         self._deadline = 0.0
         """Lockstep: cmd_timeout deadline of _k; realtime: _k's step time."""
         self._resend_at = 0.0
@@ -386,7 +386,7 @@ class TickCoordinator:
         if len(got) != len(ids) or not got <= self._waiting or not got <= members or \
                 (commands.tick != k if whole else any(tick != k for _, tick, _ in commands)):
             return False  # the robots must be waited for: live, responsive, no command yet
-        self._got.update(zip(ids, commands.rows()) if whole else ((rid, c) for rid, _, c in commands))
+        self._got.file(commands, got, whole)
         self._c.accepted_commands += len(ids)
         self._waiting -= got
         return True
@@ -511,7 +511,7 @@ class TickCoordinator:
         self._sent_alone, self._sent_hosts = set(frozen_alone), set(batches)
         if self.lockstep:
             self._waiting = set(live) - self._unresponsive
-            self._got = {}
+            self._got = te.Filed()
             self._open = True
             self._deadline = t + self.cmd_timeout
             self._resend_at = t + self.resend_after
@@ -549,8 +549,8 @@ class TickCoordinator:
             self._events["frozen"].append({"id": rid, "tick": k, "t_s": self._t_s(), "wall_s": self._wall()})
             out.append(te.DeclareFrozen(rid, k))
         self._waiting = set()
-        got, self._got = self._got, {}
-        self._stepped_to(k, {rid: (cmd,) for rid, cmd in sorted(got.items())}, t, out)
+        got, self._got = self._got, te.Filed()
+        self._stepped_to(k, got.commands(), t, out)
 
     def _step_realtime(self, t: float, out: list[te.Decision]) -> None:
         k = self._k
@@ -573,7 +573,8 @@ class TickCoordinator:
         self._pending.clear()
         self._stepped_to(k, commands, t, out)
 
-    def _stepped_to(self, k: int, commands: dict[int, tuple[Any, ...]], t: float, out: list[te.Decision]) -> None:
+    def _stepped_to(self, k: int, commands: te.StepCommands | dict[int, tuple[Any, ...]], t: float,
+                    out: list[te.Decision]) -> None:
         out.append(te.Step(k, commands))
         self._stepped = True
         self.tick = k + 1

@@ -10,7 +10,7 @@ Times ``t`` are seconds of a monotonic wall clock whose origin the shell picks; 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,6 +29,7 @@ __all__ = [
     "Decision",
     "DeclareFrozen",
     "Event",
+    "Filed",
     "Finish",
     "HostJoined",
     "HostLeft",
@@ -44,6 +45,7 @@ __all__ = [
     "Start",
     "Started",
     "Step",
+    "StepCommands",
     "StepCounters",
     "Stepped",
     "Timer",
@@ -234,6 +236,71 @@ class Step:
     def newest(self) -> dict[int, Any]:
         """robot -> its newest command (lockstep: the only one)."""
         return {r: cs[-1] for r, cs in self.commands.items()}
+
+
+class StepCommands(Mapping[int, tuple[Any, ...]]):
+    """A lockstep Step's commands: robot -> (its command,), in robot order. The hosts' batches
+    filed whole stay whole (`wholes`: BatchRows, protocol/batches.py, with `ids`, `rows()` and
+    `batch`; `loose`: robot -> the command filed alone), so the world server hands them to the
+    world as they came (deploy/shells/host_columns.py step_input); the by-robot mapping is
+    made at the first look at one robot's."""
+
+    __slots__ = ("_by_robot", "loose", "wholes")
+
+    def __init__(self, loose: Mapping[int, Any], wholes: Sequence[Any]) -> None:
+        self.loose, self.wholes = loose, wholes
+        self._by_robot: dict[int, tuple[Any, ...]] | None = None
+
+    def _made(self) -> dict[int, tuple[Any, ...]]:
+        if self._by_robot is None:
+            d = {rid: (c,) for rid, c in self.loose.items()}
+            for w in self.wholes:
+                d.update(zip(w.ids, zip(w.rows())))
+            self._by_robot = dict(sorted(d.items()))
+        return self._by_robot
+
+    def __getitem__(self, rid: int) -> tuple[Any, ...]:
+        return self._made()[rid]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._made())
+
+    def __len__(self) -> int:
+        return len(self.loose) + sum(len(w.ids) for w in self.wholes)
+
+
+class Filed:
+    """Lockstep: the commands filed for the open tick, by robot, one at a time or a host's
+    batch whole (the coordinator's `_file_whole`); `commands()` is the Step's."""
+
+    __slots__ = ("_ids", "_one", "_wholes")
+
+    def __init__(self) -> None:
+        self._one: dict[int, Any] = {}
+        self._wholes: list[Any] = []
+        self._ids: set[int] = set()
+        """The robots of the whole batches."""
+
+    def __setitem__(self, rid: int, command: Any) -> None:
+        self._one[rid] = command
+
+    def file(self, commands: Any, ids: set[int], whole: bool) -> None:
+        """A host's commands for robots `ids` that have none filed yet: (robot, tick, command)
+        items, or (`whole`) a BatchRows, kept as it is."""
+        if whole:
+            self._wholes.append(commands)
+            self._ids |= ids
+        else:
+            self._one.update((rid, c) for rid, _, c in commands)
+
+    def __contains__(self, rid: object) -> bool:
+        return rid in self._one or rid in self._ids
+
+    def __len__(self) -> int:
+        return len(self._one) + len(self._ids)
+
+    def commands(self) -> StepCommands:
+        return StepCommands(dict(sorted(self._one.items())), self._wholes)
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ Commands) makes the Commands, one call per host batch (docs/decisions.md#d104).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from itertools import groupby
 from operator import attrgetter
 from typing import Any
@@ -23,6 +23,7 @@ import numpy as np
 from dsa.protocol import columncodec, framecodec
 from dsa.protocol.batches import BatchRows, CommandBatch, CommandRow, FrameBatch
 from dsa.protocol.frames import Command
+from dsa.world.tick_events import StepCommands
 
 COLUMNS_FROM = 200
 """Hosts of this many robots or more get columns. Timing each side's work for two hosts of K
@@ -32,20 +33,22 @@ against 4.2-6.7 ms at 500, where the hosts' own work is 3.5 against 5.7-9.4 ms
 (docs/decisions.md#d104)."""
 
 
-def host_messages(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int, tuple[int, bytes]]:
-    """Host -> (tick, its message of this tick's frames) for the hosts `batches` (host -> its
-    robots that are sent a frame): columns from COLUMNS_FROM robots, a framecodec list below."""
+def host_messages(world: Any, batches: Mapping[int, Sequence[int]]) -> Iterator[tuple[int, int, bytes]]:
+    """(host, tick, its message of this tick's frames) for the hosts `batches` (host -> its
+    robots that are sent a frame): columns from COLUMNS_FROM robots, a framecodec list below.
+    Made one host at a time, so the world can publish each before it encodes the next."""
     big = {h: rs for h, rs in batches.items() if len(rs) >= COLUMNS_FROM}
-    out = {h: (fb.tick, columncodec.encode_frames(fb)) for h, fb in host_frames(world, big).items()} if big else {}
+    for h, fb in _shares(world, big) if big else ():
+        yield h, fb.tick, columncodec.encode_frames(fb)
     small = {r: h for h, rs in batches.items() if len(rs) < COLUMNS_FROM for r in rs}
     if small:
         lists: dict[int, list] = {}
         for f in world.frames():
-            h = small.get(f.robot_id)
-            if h is not None:
-                lists.setdefault(h, []).append(f)
-        out.update((h, (fs[0].tick, framecodec.encode_tick_batch(fs))) for h, fs in lists.items())
-    return out
+            host = small.get(f.robot_id)
+            if host is not None:
+                lists.setdefault(host, []).append(f)
+        for h, fs in lists.items():
+            yield h, fs[0].tick, framecodec.encode_tick_batch(fs)
 
 
 def host_commands(payload: bytes) -> tuple[Sequence[tuple[int, int, Any]], int]:
@@ -62,13 +65,18 @@ def host_commands(payload: bytes) -> tuple[Sequence[tuple[int, int, Any]], int]:
 def host_frames(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int, FrameBatch]:
     """Each host's share of the tick's FrameBatch: its robots among `batches[host]` that
     live and are sensed this tick (a world.core.World)."""
+    return dict(_shares(world, batches))
+
+
+def _shares(world: Any, batches: Mapping[int, Sequence[int]]) -> Iterator[tuple[int, FrameBatch]]:
     fb: FrameBatch = world.frames_batch()
     ids = fb.ids
     alive = world.alive_ids
     live = np.asarray(alive, np.int64) if len(alive) < len(world.robot_ids) else None
-    out = {}
     for h, members in batches.items():
-        want = np.unique(np.asarray(members, np.int64))  # ascending, each once
+        want = np.asarray(members, np.int64)
+        if len(want) > 1 and not (want[1:] > want[:-1]).all():
+            want = np.unique(want)  # ascending, each once (the coordinator's are already)
         if live is not None:
             want = want[np.isin(want, live)]
         rows = np.searchsorted(ids, want)
@@ -76,8 +84,7 @@ def host_frames(world: Any, batches: Mapping[int, Sequence[int]]) -> dict[int, F
         found[found] = ids[rows[found]] == want[found]
         rows = rows[found]
         if len(rows):
-            out[h] = fb if len(rows) == len(ids) else fb.take(rows)
-    return out
+            yield h, fb if len(rows) == len(ids) else fb.take(rows)
 
 
 def as_commands(commands: Mapping[int, tuple[Any, ...]]) -> dict[int, tuple[Command, ...]]:
@@ -100,7 +107,11 @@ _batch_of, _row_of = attrgetter("batch"), attrgetter("row")
 
 def step_input(commands: Mapping[int, tuple[Any, ...]]) -> Mapping[int, Command] | CommandBatch:
     """Lockstep's one command per robot, as the world takes it: one CommandBatch when every
-    command is a host's row, else the Commands by robot id."""
+    command is a host's row, else the Commands by robot id. A Step whose commands are all
+    hosts' batches filed whole (world/tick_events.py StepCommands) joins those as they are."""
+    if isinstance(commands, StepCommands) and commands.wholes and not commands.loose:
+        whole = sorted((w.batch for w in commands.wholes), key=lambda b: int(b.ids[0]))  # contiguous id ranges
+        return whole[0] if len(whole) == 1 else CommandBatch.concat(whole)
     first = [cs[0] for _, cs in sorted(commands.items())]
     kinds = set(map(type, first))
     if CommandRow not in kinds:

@@ -459,7 +459,7 @@ class WorldServer:
             sent[rid] = data
             n += 1
             nbytes += len(data)
-        for h, (tick, data) in host_messages(self.world, dec.batches).items():  # deploy/shells/host_columns.py
+        for h, tick, data in host_messages(self.world, dec.batches):  # deploy/shells/host_columns.py
             pub = self._host_pubs.get(h)
             if pub is None:
                 assert self.session is not None  # frames are published while the session is open
