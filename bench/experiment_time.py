@@ -57,8 +57,8 @@ import json, sys
 try:
     from dsa.agent import graph_arrays
     graph_arrays.warm()  # compiled before the run, as a sweep worker does
-except ImportError:  # a tree from before the compiled kernels
-    pass
+except (ImportError, AttributeError):  # a tree from before the compiled kernels (an editable
+    pass  # install's finder may hand it today's graph_arrays, which needs today's protocol)
 from dsa.experiments.sweep import run_one
 spec = json.loads(sys.argv[1])
 r = run_one(spec)

@@ -10,7 +10,7 @@ Times ``t`` are seconds of a monotonic wall clock whose origin the shell picks; 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import ItemsView, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -268,6 +268,10 @@ class StepCommands(Mapping[int, tuple[Any, ...]]):
     def __len__(self) -> int:
         return len(self.loose) + sum(len(w.ids) for w in self.wholes)
 
+    def items(self) -> ItemsView[int, tuple[Any, ...]]:
+        """The dict's own view (C speed): a tick of lone agents' commands is read whole."""
+        return self._made().items()
+
 
 class Filed:
     """Lockstep: the commands filed for the open tick, by robot, one at a time or a host's
@@ -300,7 +304,7 @@ class Filed:
         return len(self._one) + len(self._ids)
 
     def commands(self) -> StepCommands:
-        return StepCommands(dict(sorted(self._one.items())), self._wholes)
+        return StepCommands(self._one, self._wholes)
 
 
 @dataclass(frozen=True)
