@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .frames import CarrierEstimate, Command, ObjectKind, Packet, Sighting, Telemetry, TickFrame
-from .packet_batch import PacketBatch
+from .packet_batch import PacketBatch, is_run
 
 _ROBOT, _CARRIER = ObjectKind.ROBOT, ObjectKind.CARRIER
 _EMPTY: tuple = ()
@@ -52,7 +52,7 @@ def _csr(counts: list[int], flat: list[tuple[int, float, float]]) -> tuple[np.nd
 def _take_csr(rows: np.ndarray, start: np.ndarray, ids: np.ndarray, rel: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The CSR lists (start, ids, rel) of the rows `rows` only, in their order."""
-    if len(rows) and rows[-1] - rows[0] + 1 == len(rows):  # a run of rows (a host's, mostly): slices
+    if is_run(rows):
         lo, hi = int(start[rows[0]]), int(start[rows[-1] + 1])
         return start[rows[0]:rows[-1] + 2] - lo, ids[lo:hi].astype(np.int64), rel[lo:hi]
     a, b = start[rows], start[rows + 1]
@@ -67,7 +67,7 @@ def _remap(d: Mapping[int, object], rows: np.ndarray) -> dict:
     """A by-row dict for the rows `rows` (ascending), keyed by their new positions."""
     if not d:
         return {}
-    if len(rows) and rows[-1] - rows[0] + 1 == len(rows):  # a run of rows: no index of them
+    if is_run(rows):
         lo, hi = int(rows[0]), int(rows[-1])
         return {r - lo: v for r, v in sorted(d.items()) if lo <= r <= hi}
     new = {r: i for i, r in enumerate(rows.tolist())}

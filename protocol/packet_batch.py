@@ -33,6 +33,12 @@ from .frames import Packet
 _EMPTY_I = np.zeros(0, np.int64)
 
 
+def is_run(rows: np.ndarray) -> bool:
+    """Whether ascending, distinct `rows` are one run lo, lo+1, ..., hi (a host's robots, mostly):
+    a take of them is a slice."""
+    return bool(len(rows)) and int(rows[-1]) - int(rows[0]) + 1 == len(rows)
+
+
 class PacketBatch(Mapping[int, tuple[Packet, ...]]):
     """Packets by row, as arrays (rules 1-3)."""
 
@@ -115,7 +121,7 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
 
     def take(self, rows: np.ndarray) -> PacketBatch:
         """The packets of the rows `rows` (ascending) only, keyed by their positions in it."""
-        if len(rows) and rows[-1] - rows[0] + 1 == len(rows):  # a run of rows (a host's, mostly): a slice
+        if is_run(rows):
             lo, hi = np.searchsorted(self.row, (rows[0], rows[-1] + 1)).tolist()
             return PacketBatch(self.row[lo:hi] - rows[0], self.src[lo:hi], self.dst[lo:hi], self.off[lo:hi],
                                self.size[lo:hi], self.data)
