@@ -241,7 +241,8 @@ class Firmware:
         if not candidates:
             return None
         peer = candidates[self._draws.below(len(candidates))]
-        self.last_request[peer] = t
+        if dwell > 0:  # read only then (the batched step keeps none without it)
+            self.last_request[peer] = t
         return peer
 
     def _request(self, in_view: Iterable[int], t: float, tx: list[Packet]) -> None:

@@ -19,6 +19,10 @@ Rules:
    runs anyway, with the same results, slower.
 5. The cache is numba's, in __pycache__ beside this package's modules, keyed by the source
    and the CPU: like a .pyc it is a build artefact, not firmware state.
+6. A `native` is a primitive kernels call that numba cannot compile from Python (a call
+   through a C function pointer, agent/draws.py): its Python form runs interpreted, and
+   `compile_kernels` swaps in the compiled form its factory builds (numba imported there
+   only), before any kernel that calls it compiles.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ F = TypeVar("F", bound=Callable)
 AVAILABLE: bool = importlib.util.find_spec("numba") is not None
 """Whether numba is installed (found, not imported)."""
 _KERNELS: list[Callable] = []
+_NATIVES: list[tuple[Callable, Callable[[], Callable]]] = []
 _compiled = False
 
 
@@ -41,6 +46,15 @@ def kernel(fn: F) -> F:
     compiled form when defined after it."""
     _KERNELS.append(fn)
     return _njit(fn) if _compiled else fn
+
+
+def native(factory: Callable[[], Callable]) -> Callable[[F], F]:
+    """Register the decorated Python function as a native (rule 6): `factory()` builds its
+    compiled form, called by compile_kernels only."""
+    def register(fn: F) -> F:
+        _NATIVES.append((fn, factory))
+        return factory() if _compiled and compiled() else fn  # type: ignore[return-value]
+    return register
 
 
 def _njit(fn: F) -> F:
@@ -57,6 +71,11 @@ def compile_kernels() -> bool:
     if not AVAILABLE:
         return False
     if not _compiled:
+        import numba
+
+        if not getattr(numba.config, "DISABLE_JIT", False):  # interpreted kernels call the Python forms
+            for fn, factory in _NATIVES:
+                setattr(sys.modules[fn.__module__], fn.__name__, factory())
         for fn in _KERNELS:
             setattr(sys.modules[fn.__module__], fn.__name__, _njit(fn))
         _compiled = True

@@ -1,15 +1,17 @@
 """Every robot of a process in one step: the firmware's tick over arrays (`Swarm.step`).
 
 The robots' graphs are the rows of one GraphBatch (agent/graph_arrays.py), and the
-per-tick state the firmware keeps per robot (odometry, timing, the random walk) is an array
-over the robots, stepped by the compiled loops of agent/tick_kernels.py; one call steps
-them all. What is rare stays per robot, in each robot's own Firmware object and with its own
-generator: the draws of a GBP iteration (which factor fires, which robot is asked; the fires
-and the requests' encoding are one kernel call each), a packet the radio kernel leaves
-(agent/radio_intake.py), a new leg of the walk, a carrier sighting; and every behaviour but
-DSA-RW's compiled walk. So the draws, their order and
-every float32 operation are those of `Firmware.step`, and a robot's Commands are the same
-bits in a swarm of any size as alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
+per-tick state the firmware keeps per robot (odometry, timing, who it has met, the random
+walk) is an array over the robots, stepped by the compiled loops of agent/tick_kernels.py;
+one call steps them all. The GBP iterations of the due robots are one kernel call too (the
+fires, and each robot's draws of a factor and a peer, made on its own numpy Generator's
+stream from inside the kernel: agent/draws.py), then one for the requests' encoding. What is
+rare stays per robot, in each robot's own Firmware object and with its own generator: a
+packet the radio kernel leaves (agent/radio_intake.py), a new leg of the walk, a carrier
+sighting and its knowledge requests, a peer picked under comms_dwell; and every behaviour
+but DSA-RW's compiled walk. So the draws, their order and every float32 operation are those
+of `Firmware.step`, and a robot's Commands are the same bits in a swarm of any size as
+alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
 Rules:
 1. `Swarm.supports(params, adversaries)` says when the batched step applies: a built-in
@@ -55,10 +57,12 @@ from . import graph_kernels as K
 from . import tick_kernels as TK
 from .adversaries import ADVERSARIES, Adversary, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
 from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
+from .draws import stream
 from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
 from .gaussian import F32
 from .graph_arrays import GraphBatch, suspicion_reports
+from .met_bits import MetBits
 
 _EMPTY: tuple = ()
 _NOTHING: frozenset[int] = frozenset()
@@ -128,18 +132,49 @@ class Swarm:
         stepped (its t_start is set): written into its DsaRW by sync(), not a Python store
         per robot a tick."""
         self._has_carriers = p.n_carriers > 0
+        streams = [stream(fw.rng) for fw in self._fw]
+        self._compiled_iteration = not self._has_carriers and p.comms_dwell <= 0 and None not in streams \
+            and len({s[0] for s in streams if s is not None}) <= 1
+        """Step 6 is one kernel call (TK.iterate, each robot's draws in it): no carriers (their
+        knowledge requests are each robot's own), no comms_dwell (each robot's last_request)."""
+        self._fn32 = streams[0][0] if self._compiled_iteration and streams and streams[0] else 0
+        self._streams = np.array([s[1] if s else 0 for s in streams], np.int64)
+        """Each row's PCG64 state address (agent/draws.py rule 1: its Firmware holds the Generator)."""
+        self.seq = np.array([fw.seq for fw in self._fw], np.int64)
+        """Each robot's last sequence number, while step 6 is compiled (sync writes it back)."""
+        self._compiled_senses = self._compiled_walk and self._compiled_iteration
+        """Step 2 is one kernel call (TK.meet): nothing asks for the robots in view by robot."""
+        self._met = MetBits(n)
+        """Each robot's met set, while step 2 is compiled (agent/met_bits.py; sync writes the sets)."""
+        known = [p.n_robots - 1, *self.ids, *(j for fw in self._fw for j in fw.met)]
+        if self._compiled_senses and self._met.room(min(known), max(known)):
+            for r, fw in enumerate(self._fw):
+                self._met.add(r, fw.met)
+        else:
+            self._compiled_senses = False
         self._sigma_v32 = F32(p.sigma_velocity)
         self._sigma_floor32 = F32(p.sigma_odometry_floor)
         self._warm()
+
+    def __setstate__(self, state: dict) -> None:
+        """A copy (deepcopy, pickle) draws on its own robots' generators: their addresses anew."""
+        self.__dict__.update(state)
+        self._streams = np.array([s[1] if (s := stream(fw.rng)) else 0 for fw in self._fw], np.int64)
 
     def _warm(self) -> None:
         """Compile (or load) the tick kernels now, on no robots, not inside the first tick."""
         none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
         TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.batch.st,
                     self.batch.var_ts, self.next_message, self.leg_end, none.copy(), np.empty((3, 0), np.int64))
+        TK.meet(none, np.zeros(1, np.int64), none, none, self._met.bits, self.n_met, self.t_met_half, self.t_start, 0.0, 1.0)
         TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start,
                     self.t_met_half, 1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
         TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
+        if self._compiled_iteration:
+            bt = self.batch
+            TK.iterate(none, none, 0.0, 1.0, self.next_message, self._fn32, self._streams, np.zeros(1, np.int64), none,
+                       none, self.seq, bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg,
+                       bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, none, none.copy(), none.copy())
 
     @staticmethod
     def supports(params: FirmwareParams, adversaries: Mapping[int, str]) -> bool:
@@ -191,7 +226,16 @@ class Swarm:
                                             bt.st, bt.var_ts, self.next_message, self.leg_end, flags, events)
 
         # 2. senses: the robots in view (ids by row, for the rows that see one), and who is new
-        in_view = self._sense(fb, rl, fws, t)
+        if self._compiled_senses and len(fb.robot_id) and \
+                not self._met.room(int(fb.robot_id.min()), int(fb.robot_id.max())):
+            self._write_met()  # an id past the wire's: the robots' own sets from now on
+            self._compiled_senses = False
+        if self._compiled_senses:
+            in_view: dict[int, list[int]] = {}  # no one reads it
+            TK.meet(rows, fb.robot_start, fb.robot_id, fb.ids, self._met.bits, self.n_met, self.t_met_half, self.t_start,
+                    t, self.p.n_robots / 2)
+        else:
+            in_view = self._sense(fb, rl, fws, t)
 
         # 3. timestep boundary: new variable, odometry factor, outward factors
         if n_cross:
@@ -204,8 +248,13 @@ class Swarm:
         answers, loose, received = radio_intake.intake(bt, fb.rx, rows, fb.ids, rl, fws, p.eager)  # by index
         for i in received:  # only a robot's own _receive counts errors
             self.protocol_errors[rl[i]] = fws[i].protocol_errors
-        asked = self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, loose) if n_due else None
-        tx = PacketBatch.join([answers, PacketBatch.of(loose), *([asked] if asked is not None else [])])
+        if not n_due:
+            asked = None
+        elif self._compiled_iteration:
+            asked = self._iterate(fb, rows, events[1, :n_due], t)
+        else:
+            asked = self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, loose)
+        tx = PacketBatch.join([answers, *([PacketBatch.of(loose)] if loose else []), *([asked] if asked is not None else [])])
 
         # 7. the estimate, the proxy and the behaviour
         p_xy = np.empty((2, n))  # rows x and y, contiguous for the kernel; p_xy.T is (n, 2)
@@ -286,24 +335,38 @@ class Swarm:
             seen = in_view.get(i)
             if seen and (peer := fws[i]._pick_peer(seen, t)) is not None:
                 asks.append((i, peer, fws[i]._next_seq()))
-        return self._ask(asks, rl, fws) if asks else None
+        if not asks:
+            return None
+        index, dst, seq = (np.array(c, np.int64) for c in zip(*asks))
+        rows = np.array(rl, np.int64)[index]
+        return self._ask(index, rows, np.array([fws[i].id for i in index.tolist()], np.int64), dst, seq)
 
-    def _ask(self, asks: list[tuple[int, int, int]], rl: list[int], fws: list[Firmware]) -> PacketBatch:
-        """The GBP requests (index, peer, seq) of `Firmware._request`, encoded in one kernel
-        call (agent/exchange_kernels.py `requests`: the wire's bytes)."""
-        bt, m = self.batch, len(asks)
-        rows = np.fromiter((rl[i] for i, _, _ in asks), np.int64, m)
-        src = np.fromiter((fws[i].id for i, _, _ in asks), np.int64, m)
-        dst = np.fromiter((peer for _, peer, _ in asks), np.int64, m)
-        seq = np.fromiter((s for _, _, s in asks), np.int64, m)
+    def _iterate(self, fb: FrameBatch, rows: np.ndarray, due: np.ndarray, t: float) -> PacketBatch | None:
+        """Step 6 of Firmware.step for the due robots in one kernel call (TK.iterate: fires,
+        draws and picks), then their requests in another (`_ask`)."""
+        bt, m = self.batch, len(due)
+        bt.ensure_suspects(rows[due], 1)
+        ask_i, ask_peer, ask_seq = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
+        n = TK.iterate(due, rows, t, self.p.t_message, self.next_message, self._fn32, self._streams,
+                       fb.robot_start, fb.robot_id, fb.ids, self.seq, bt.var_ts, bt.var_bel, bt.st, bt.fac_i,
+                       bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests,
+                       ask_i, ask_peer, ask_seq)
+        return self._ask(ask_i[:n], rows[ask_i[:n]], fb.ids[ask_i[:n]], ask_peer[:n], ask_seq[:n]) if n else None
+
+    def _ask(self, index: np.ndarray, rows: np.ndarray, src: np.ndarray, dst: np.ndarray,
+             seq: np.ndarray) -> PacketBatch:
+        """The GBP requests of `Firmware._request` (frame index, row, from, to, sequence
+        number), encoded in one kernel call (agent/exchange_kernels.py `requests`: the wire's
+        bytes)."""
+        bt, m = self.batch, len(index)
         out = np.empty(int((bt.st[rows, K.NFAC] + 3).sum()), np.dtype("<u4"))
         out_start = np.empty(m + 1, np.int64)
         fits = X.requests(bt.st, bt.fac_i, rows, src, dst, seq, out, out_start)
         if not (fits and min(src.min(), dst.min()) >= 0 and max(src.max(), dst.max()) <= wire.MAX_ID):
-            for i, peer, s in asks:  # the wire says what does not fit, as Firmware.step's encoding would
-                wire.encode(exchange.make_request(fws[i].graph, fws[i].id, peer, s))
-        return PacketBatch(np.fromiter((i for i, _, _ in asks), np.int64, m), src, dst, out_start[:m] << 2,
-                           np.diff(out_start) << 2, out[:out_start[m]].tobytes())
+            for r, a, b, s in zip(rows.tolist(), src.tolist(), dst.tolist(), seq.tolist()):
+                # the wire says what does not fit, as Firmware.step's encoding would
+                wire.encode(exchange.make_request(self._fw[r].graph, a, b, s))
+        return PacketBatch(index, src, dst, out_start[:m] << 2, np.diff(out_start) << 2, out[:out_start[m]].tobytes())
 
     def _rows_of(self, ids: np.ndarray) -> np.ndarray:
         """The swarm's rows of the robots ids (KeyError for a robot it does not hold)."""
@@ -311,6 +374,12 @@ class Swarm:
             return self._every_row
         row = self.row
         return np.fromiter((row[i] for i in ids.tolist()), np.int64, len(ids))
+
+    def _write_met(self) -> None:
+        """The met bits into each robot's Firmware.met, and its t_met_half."""
+        for k, (fw, met) in enumerate(zip(self._fw, self._met.sets())):
+            fw.met = met
+            fw.t_met_half = None if math.isnan(self.t_met_half[k]) else float(self.t_met_half[k])
 
     def _sense(self, fb: FrameBatch, rl: list[int], fws: list[Firmware], t: float) -> dict[int, list[int]]:
         """Step 2 of Firmware.step: every row's robots in view, by row (for the rows that see
@@ -502,14 +571,19 @@ class Swarm:
     # --- rule 2 -------------------------------------------------------------------------------
 
     def sync(self) -> None:
-        """Write the per-robot state back into the Firmware objects (their odometry, clock and
-        the compiled walk), so that code reading a robot's Firmware after the run sees what it
-        would. The knowledge, and any other behaviour, live in the objects throughout."""
+        """Write the per-robot state back into the Firmware objects (their odometry, clock,
+        sequence numbers, met sets and the compiled walk), so that code reading a robot's
+        Firmware after the run sees what it would. The knowledge, and any other behaviour,
+        live in the objects throughout."""
+        if self._compiled_senses:
+            self._write_met()
         for k, fw in enumerate(self._fw):
             fw.graph.refresh()
             fw.odom_x, fw.odom_y, fw.path = self.odom_x[k], self.odom_y[k], self.path[k]
             fw.t_start = None if math.isnan(self.t_start[k]) else float(self.t_start[k])
             fw.next_message = float(self.next_message[k])
+            if self._compiled_iteration:
+                fw.seq = int(self.seq[k])
             if not self._compiled_walk:
                 continue
             if not math.isnan(self.t_start[k]):  # it has stepped

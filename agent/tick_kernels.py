@@ -5,7 +5,10 @@ cross a timestep boundary, are due for a GBP iteration or end a leg of the walk,
 the newest belief into p_robot, sigma and the convergence proxy, and the walk's heading into
 a velocity. Firmware.step does the same per robot in float32 scalars; these are the same
 IEEE operations in the same order (agent/jit.py rule 3), so the bits are the same
-(tests/test_swarm.py). The rare parts (draws, turns, graph changes) stay in Python.
+(tests/test_swarm.py). And every t_message, on each robot's own phase, a GBP iteration
+(`iterate`): one factor fired and one robot in view asked, at each robot's own draws from
+its own generator (agent/draws.py), in the order Firmware.step draws them. The rare parts
+(turns, new variables) stay in Python.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import math
 
 import numpy as np
 
+from . import draws as D
 from . import graph_kernels as K
 from .jit import kernel
 
@@ -58,6 +62,29 @@ def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, st, var_ts, n
 
 
 @kernel
+def meet(rows, robot_start, robot_id, ids, met, n_met, t_met_half, t_start, t, half):
+    """Step 2 of Firmware.step: each robot in view but itself into the robot's met set (bit
+    j of met[r] for robot j), n_met counting them, t_met_half = t - t_start when the count
+    first exceeds `half` (n_robots / 2). Every id must be below 64 * met.shape[1]."""
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        me = ids[i]
+        k = n_met[r]
+        for a in range(robot_start[i], robot_start[i + 1]):
+            j = robot_id[a]
+            if j == me:
+                continue
+            w, bit = j >> 6, np.uint64(1) << np.uint64(j & 63)
+            if not met[r, w] & bit:
+                met[r, w] |= bit
+                k += 1
+        if k != n_met[r]:
+            n_met[r] = k
+            if k > half and math.isnan(t_met_half[r]):
+                t_met_half[r] = t - t_start[r]
+
+
+@kernel
 def estimate(rows, st, var_bel, odom_x, odom_y, t, t_start, t_met_half, beta, p_x, p_y, sigma, converged):
     """p_robot = mu(x_ts) + p_odom (float32), sigma = 1 / sqrt(lam) (float32, via a double
     square root, as agent/gaussian.sqrt32), converged = elapsed > beta * t_met_half."""
@@ -94,3 +121,54 @@ def walk(rows, flags, t, v_fast, rw_settle, v_near_max, ux, uy, speed, settled_a
         if math.hypot(cx, cy) > v_near_max:
             near += 1
     return near
+
+
+@kernel
+def iterate(due, rows, t, t_message, next_message, fn32, states, robot_start, robot_id, ids, seq, var_ts, var_bel,
+            st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, ask_i, ask_peer, ask_seq):
+    """Step 6 of Firmware.step for the due robots (indices `due` of the frame batch, rows
+    `rows[due]`), with comms_dwell 0 and no carriers: the next t_message of its phase, one
+    random factor fired (a draw below its factor count), then one random robot of those in
+    view but itself, taken in ascending id order (a draw below their count), asked with the
+    robot's next sequence number. The asks go to ask_i (frame index), ask_peer, ask_seq:
+    their count is returned. `states[r]` is row r's stream, `fn32` numpy's next_uint32."""
+    m = 0
+    width = 0
+    for j in range(due.shape[0]):
+        i = due[j]
+        width = max(width, robot_start[i + 1] - robot_start[i])
+    view = np.empty(width, np.int64)
+    for j in range(due.shape[0]):
+        i = due[j]
+        r = rows[i]
+        nm = next_message[r]
+        while nm <= t:
+            nm += t_message
+        next_message[r] = nm
+        nf = st[r, K.NFAC]
+        if nf:
+            K.fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, r,
+                   D.below(fn32, states[r], nf))
+        c = 0  # the ids in view but its own, ascending and each once (Firmware._pick_peer's sorted set)
+        me = ids[i]
+        for a in range(robot_start[i], robot_start[i + 1]):
+            peer = robot_id[a]
+            if peer == me:
+                continue
+            k = c
+            while k > 0 and view[k - 1] > peer:
+                k -= 1
+            if k > 0 and view[k - 1] == peer:
+                continue
+            for q in range(c, k, -1):
+                view[q] = view[q - 1]
+            view[k] = peer
+            c += 1
+        if c:
+            s = (seq[r] + 1) & 0xFFFF
+            seq[r] = s
+            ask_i[m] = i
+            ask_peer[m] = view[D.below(fn32, states[r], c)]
+            ask_seq[m] = s
+            m += 1
+    return m

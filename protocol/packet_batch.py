@@ -59,6 +59,8 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
         """The arrays of a by-row dict of Packets (itself, if it is one already)."""
         if isinstance(packets, PacketBatch):
             return packets
+        if not packets:
+            return cls.empty()
         flat = [(r, pk) for r in sorted(packets) for pk in packets[r]]
         m = len(flat)
         payloads = [bytes(pk.payload) for _, pk in flat]

@@ -161,3 +161,97 @@ def test_a_request_the_wire_cannot_carry_raises_the_wire_error_as_firmware_step(
     ref = first_error(lambda frames: [fws[f.robot_id].step(f) for f in frames])
     assert ref == first_error(Swarm(ids, s.seed, s.firmware).step)
     assert "does not fit" in ref[1]
+
+
+def _frames_with_a_stranger(tick: int) -> list[TickFrame]:
+    """Robots 0 and 1 in view of each other, and at tick 50 robot 0 also sees robot 70 000:
+    an id past the wire's, which only the robots' own met sets can hold."""
+    frames = _frames_of_two(0, 1, tick)
+    if tick == 50:
+        f = frames[0]
+        far = Sighting(ObjectKind.ROBOT, wire.MAX_ID + 4465, (0.3, -0.1))
+        frames[0] = TickFrame(f.robot_id, f.tick, f.t, f.dt, f.v_sense, (*f.sightings, far))
+    return frames
+
+
+def _outcome(step, frames) -> bytes | str:
+    try:
+        return ENC.encode(step(frames))
+    except wire.ProtocolError as e:  # robot 0 asked the stranger: the wire cannot carry its id
+        return str(e)
+
+
+def test_met_sets_as_bits_then_as_sets_when_an_id_outgrows_them() -> None:
+    """The batched step keeps who each robot met as bits (TK.meet) and writes them into the
+    robots' sets at sync; a frame with an id past the bits' range moves them into the sets
+    for good, mid-run. Either way the Commands and the sets are Firmware.step's, and a sync
+    in the middle of a run changes nothing."""
+    s = make_settings(robots=2, arena=2.0, duration=5.0, seed=5)
+    fws = {i: Firmware(i, s.seed, s.firmware) for i in (0, 1)}
+    sw = Swarm([0, 1], s.seed, s.firmware)
+    assert sw._compiled_senses and sw._compiled_iteration
+    for k in range(120):
+        frames = _frames_with_a_stranger(k)
+        got = _outcome(sw.step, frames)
+        assert got == _outcome(lambda fs: {f.robot_id: fws[f.robot_id].step(f) for f in fs}, frames), k
+        if k == 30:
+            sw.sync()
+            assert [fw.met for fw in sw.firmware.values()] == [{1}, {0}] == [fws[0].met, fws[1].met]
+        assert sw._compiled_senses == (k < 50)
+        if isinstance(got, str):
+            assert k == 50 and "does not fit" in got
+            break
+    sw.sync()
+    assert sw.firmware[0].met == fws[0].met == {1, wire.MAX_ID + 4465}
+    for i, fw in sw.firmware.items():
+        assert (fw.t_met_half, fw.seq, fw.next_message) == (fws[i].t_met_half, fws[i].seq, fws[i].next_message)
+        assert json.dumps(fw.export_graph()) == json.dumps(fws[i].export_graph())
+
+
+_INTERPRETED = """
+import sys
+sys.path.insert(0, {tests!r})
+from dsa.agent import graph_arrays
+assert not graph_arrays.warm(), "NUMBA_DISABLE_JIT=1 should keep the kernels Python"
+from test_swarm import _run
+from dsa.settings import make_settings
+s = make_settings(robots=6, arena=1.5, duration=12.0, seed=8)
+ref, _ = _run(s, None)
+got, swarm_fws = _run(s, "arrays")
+assert got == ref
+print("same", sum(fw.seq for fw in swarm_fws.values()))
+"""
+
+
+def test_interpreted_batched_step_matches_firmware() -> None:
+    """With the kernels as Python (no compiler: NUMBA_DISABLE_JIT=1) the batched step draws
+    through ctypes instead of the compiled pointer call (agent/draws.py rule 2): the same
+    Commands as Firmware.step, with requests sent."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", _INTERPRETED.format(tests=str(Path(__file__).parent))], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    word, asked = out.stdout.split()
+    assert word == "same" and int(asked) > 20
+
+
+def test_a_copied_swarm_draws_on_its_own_generators() -> None:
+    """The kernels draw through each robot's generator's address (agent/draws.py): a deepcopy
+    of a Swarm must draw on the copies, leaving the original's streams where they were."""
+    import copy
+
+    s = make_settings(robots=2, arena=2.0, duration=5.0, seed=5)
+    sw = Swarm([0, 1], s.seed, s.firmware)
+    for k in range(20):
+        sw.step(_frames_of_two(0, 1, k))
+    twin = copy.deepcopy(sw)
+    kept = [fw.rng.bit_generator.state for fw in sw.firmware.values()]
+    later = [ENC.encode(twin.step(_frames_of_two(0, 1, k))) for k in range(20, 120)]
+    assert [fw.rng.bit_generator.state for fw in sw.firmware.values()] == kept
+    assert [ENC.encode(sw.step(_frames_of_two(0, 1, k))) for k in range(20, 120)] == later
+    assert [fw.rng.bit_generator.state for fw in sw.firmware.values()] != kept  # it drew
