@@ -20,11 +20,14 @@ Rules:
    address and the state address of its `bit_generator.ctypes` interface (`stream`). So a
    draw in a kernel and a draw in Python consume the one stream, the kept half included,
    with nothing to copy or write back.
-2. `below` is a kernel (agent/jit.py): the same Lemire loop for the compiled step and for
-   Python; `next_uint32` is a native (agent/jit.py rule 6): a ctypes call when interpreted,
-   a call through the pointer when compiled.
+2. `below` is a kernel (agent/jit.py), the one Lemire loop: the batched step's kernels call
+   it, and so does Firmware.step (through BoundedDraws). `next_uint32` is a native
+   (agent/jit.py rule 6): a ctypes call when interpreted, a call through the pointer when
+   compiled.
 3. A stream's addresses are good while its Generator lives: whoever holds them (a Swarm)
-   holds the Generators too (each robot's Firmware.rng).
+   holds the Generators too (each robot's Firmware.rng), and a copy takes its own copies'
+   (BoundedDraws.__reduce__, Swarm.__setstate__). numpy's lock is not taken: a robot's
+   generator is drawn on by its own firmware only, one step at a time.
 
 The firmware's draws are spelled out here on purpose too: a C port on a DOTS robot needs
 exactly this to reproduce the same runs. tests/test_draws.py checks it against numpy.
@@ -107,32 +110,24 @@ def below(fn, state, n):
 
 
 class BoundedDraws:
-    """Draws in [0, n) from `rng`, exactly as `int(rng.integers(n))` would give them."""
+    """Draws in [0, n) from `rng`, exactly as `int(rng.integers(n))` would give them: the
+    kernel `below` on its stream (compiled, a call from Python costs less than numpy's
+    argument handling), numpy itself for another bit generator or a bound past 2**32."""
 
-    __slots__ = ("_fallback", "_next32", "_rng", "_state")
+    __slots__ = ("_fallback", "_fn", "_rng", "_state")
 
     def __init__(self, rng: np.random.Generator) -> None:
         self._rng = rng
         self._fallback = rng.integers
         s = stream(rng)
-        self._next32 = _call32(s[0]) if s is not None else None
-        self._state = s[1] if s is not None else 0
+        self._fn, self._state = s if s is not None else (0, 0)
 
     def __reduce__(self) -> tuple:
         """A copy or a pickle draws from the copy of the generator (the addresses are this one's)."""
         return BoundedDraws, (self._rng,)
 
     def below(self, n: int) -> int:
-        """A uniform integer in [0, n), n >= 1 (`below`, in Python ints: no numpy scalars)."""
-        next32 = self._next32
-        if next32 is None or not 1 <= n <= 1 << 32:
+        """A uniform integer in [0, n), n >= 1."""
+        if not self._fn or not 1 <= n <= 1 << 32:
             return int(self._fallback(n))
-        if n == 1:
-            return 0
-        state = self._state
-        m = next32(state) * n
-        if m & _MASK32 < n:
-            threshold = ((1 << 32) - n) % n
-            while m & _MASK32 < threshold:
-                m = next32(state) * n
-        return m >> 32
+        return int(below(self._fn, self._state, n))

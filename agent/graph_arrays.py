@@ -22,6 +22,7 @@ from . import exchange_kernels as X
 from . import graph_kernels as K
 from . import jit
 from . import robust as R
+from .draws import BoundedDraws
 from .firmware_params import FirmwareParams
 from .gaussian import F32, ONE32, Gaussian
 from .robust import IMPOSSIBLE_MARGIN, REPORT_FLOOR
@@ -462,4 +463,5 @@ def warm() -> bool:
     # and its requests (agent/swarm.py `_ask`)
     X.requests(bt.st, bt.fac_i, one, one, one + 1, one, np.empty(3 + int(bt.st[0, K.NFAC]), _WORD),
                np.empty(2, np.int64))
+    BoundedDraws(np.random.default_rng(0)).below(3)  # Firmware.step's draws (agent/draws.py `below`)
     return compiled
