@@ -47,8 +47,6 @@ class MetBits:
             self.bits[row, j >> 6] |= np.uint64(1 << (j & 63))
 
     def sets(self) -> list[set[int]]:
-        """Each row's set of ids."""
-        out = []
-        for words in self.bits:
-            out.append({64 * w + b for w in np.flatnonzero(words).tolist() for b in range(64) if int(words[w]) >> b & 1})
-        return out
+        """Each row's set of ids (bit j of a row's little-endian words is robot j)."""
+        return [set(np.flatnonzero(np.unpackbits(words.astype("<u8").view(np.uint8), bitorder="little")).tolist())
+                for words in self.bits]

@@ -15,6 +15,8 @@ import json
 
 import msgspec
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dsa.agent.firmware import Firmware
 from dsa.agent.firmware_params import FirmwareParams
@@ -255,3 +257,25 @@ def test_a_copied_swarm_draws_on_its_own_generators() -> None:
     assert [fw.rng.bit_generator.state for fw in sw.firmware.values()] == kept
     assert [ENC.encode(sw.step(_frames_of_two(0, 1, k))) for k in range(20, 120)] == later
     assert [fw.rng.bit_generator.state for fw in sw.firmware.values()] != kept  # it drew
+
+
+@settings(max_examples=25, deadline=None)
+@given(views=st.lists(st.lists(st.lists(st.integers(0, 5), max_size=6), min_size=3, max_size=3),
+                      min_size=20, max_size=60))
+def test_any_view_picks_the_peer_and_the_met_sets_as_firmware_step(views) -> None:
+    """Views with repeats, the robot itself and robots that are not in the swarm: the compiled
+    iteration's pick (ascending, each id once, never itself) and the met bits give
+    Firmware.step's Commands every tick, and its sets after."""
+    s = make_settings(robots=3, arena=2.0, duration=5.0, seed=9)
+    ids = [0, 1, 2]
+    fws = {i: Firmware(i, s.seed, s.firmware) for i in ids}
+    sw = Swarm(ids, s.seed, s.firmware)
+    assert sw._compiled_iteration and sw._compiled_senses
+    for k, view in enumerate(views * 3):
+        frames = [TickFrame(me, k, k / 60, 1 / 60, (0.01, -0.02),
+                            tuple(Sighting(ObjectKind.ROBOT, j, (0.1 * (j + 1), 0.05)) for j in seen))
+                  for me, seen in zip(ids, view)]
+        assert ENC.encode(sw.step(frames)) == ENC.encode({f.robot_id: fws[f.robot_id].step(f) for f in frames}), k
+    sw.sync()
+    for i, fw in sw.firmware.items():
+        assert (fw.met, fw.seq, fw.t_met_half) == (fws[i].met, fws[i].seq, fws[i].t_met_half)
