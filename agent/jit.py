@@ -18,7 +18,11 @@ Rules:
    the two forms; tests/test_graph_arrays.py does); on a robot without numba that is what
    runs anyway, with the same results, slower.
 5. The cache is numba's, in __pycache__ beside this package's modules, keyed by the source
-   and the CPU: like a .pyc it is a build artefact, not firmware state.
+   and the CPU: like a .pyc it is a build artefact, not firmware state. The key is the
+   kernel's own module: a kernel that calls another module's (tick_kernels -> draws,
+   exchange_kernels -> graph_kernels -> robust) keeps its compiled copy of the callee when
+   only the callee's module changes. An install or a clean checkout compiles afresh; after
+   editing a callee in place, delete agent/__pycache__.
 6. A `native` is a primitive kernels call that numba cannot compile from Python (a call
    through a C function pointer, agent/draws.py): its Python form runs interpreted, and
    `compile_kernels` swaps in the compiled form its factory builds (numba imported there
