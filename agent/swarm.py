@@ -254,7 +254,7 @@ class Swarm:
             asked = self._iterate(fb, rows, events[1, :n_due], t)
         else:
             asked = self._exchange(events[1, :n_due].tolist(), rl, fws, in_view, t, loose)
-        tx = PacketBatch.join([answers, *([PacketBatch.of(loose)] if loose else []), *([asked] if asked is not None else [])])
+        tx = PacketBatch.join([answers, PacketBatch.of(loose), *([asked] if asked is not None else [])])
 
         # 7. the estimate, the proxy and the behaviour
         p_xy = np.empty((2, n))  # rows x and y, contiguous for the kernel; p_xy.T is (n, 2)

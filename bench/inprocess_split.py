@@ -39,7 +39,8 @@ PARTS = {
 """The calls --parts times, by the part of the tick they are in."""
 
 
-def _time_calls(parts: dict[str, float], owner: object, name: str, label: str) -> None:
+def _time_calls(parts: dict[str, float], owner: object, name: str, label: str) -> Callable:
+    """Put a timer around owner.name; returns the call it wraps."""
     fn = getattr(owner, name)
 
     def timed(*args: object, **kw: object) -> object:
@@ -50,6 +51,7 @@ def _time_calls(parts: dict[str, float], owner: object, name: str, label: str) -
             parts[label] += time.perf_counter() - t0
     parts[label] = 0.0
     setattr(owner, name, timed)
+    return fn
 
 
 def _install(parts: dict[str, float], w: World, swarm: Swarm | None) -> Callable[[], None]:
@@ -57,11 +59,12 @@ def _install(parts: dict[str, float], w: World, swarm: Swarm | None) -> Callable
     the methods on the objects themselves); returns what takes the module ones off again."""
     owners = {"TK": TK, "radio_intake": radio_intake, "Swarm": swarm, "World": w, "Metrics": w._metrics,
               "Arena": w._arena}
-    saved = [(TK, n, getattr(TK, n)) for n in ("odometry", "meet", "iterate", "estimate")]
-    saved.append((radio_intake, "intake", radio_intake.intake))
+    saved = []
     for label in (PARTS["swarm"] if swarm is not None else ()) + PARTS["world"]:
         owner, name = label.split(".")
-        _time_calls(parts, owners[owner], name, label)
+        fn = _time_calls(parts, owners[owner], name, label)
+        if owner in ("TK", "radio_intake"):  # modules outlive the run: their calls go back
+            saved.append((owners[owner], name, fn))
 
     def remove() -> None:
         for mod, name, fn in saved:

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from bench.inprocess_split import PARTS, main, split
-from dsa.agent import radio_intake
+from dsa.agent import graph_arrays, radio_intake
 from dsa.agent import tick_kernels as TK
 
 
 def test_parts_are_timed_inside_their_part_and_taken_off_after() -> None:
+    graph_arrays.warm()  # the kernels compiled first: compiling replaces the module functions itself
     before = (TK.iterate, TK.meet, radio_intake.intake)
     parts: dict[str, float] = {}
     r = split(30, 8.66, 3.0, 1, batched=True, parts=parts)
