@@ -293,6 +293,56 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
     out_start[n] = o
 
 
+@kernel
+def intake_packets(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
+                   rows, ids, at, src, dst, off, size, words, eager):
+    """`intake` on a tick's packets as the radio's columns (protocol/packet_batch.py): packet
+    k is for index at[k] of the batch (row rows[at[k]], robot ids[at[k]]), its payload
+    words[off[k] / 4:(off[k] + size[k]) / 4]. A payload that is not whole words, or not for
+    that robot, is SLOW. Returns the answers as columns (index, from, to, byte offset, byte
+    size) over the returned words, and the SLOW packets' numbers: so a tick's intake is one
+    call, with no array made per tick in Python (what made the batched step dear at small
+    batches)."""
+    n = at.shape[0]
+    b_rows = np.empty(n, np.int64)
+    me = np.empty(n, np.int64)
+    begin = np.zeros(n, np.int64)
+    end = np.zeros(n, np.int64)
+    room = 0
+    for k in range(n):
+        i = at[k]
+        b_rows[k] = rows[i]
+        me[k] = ids[i]
+        if (off[k] | size[k]) & 3 == 0 and dst[k] == me[k] and size[k] > 0:
+            begin[k] = off[k] >> 2
+            end[k] = (off[k] + size[k]) >> 2
+        room += end[k] - begin[k] + 4 * st[b_rows[k], NFAC] + 3  # room for every answer
+    out = np.empty(room, np.uint32)
+    out_start = np.empty(n + 1, np.int64)
+    status = np.empty(n, np.int64)
+    intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
+           b_rows, me, src, words, begin, end, eager, out, out_start, status)
+    n_ans = n_slow = 0
+    for k in range(n):
+        if status[k] == ANSWERED:
+            n_ans += 1
+        elif status[k] == SLOW:
+            n_slow += 1
+    a_at, a_src, a_dst = np.empty(n_ans, np.int64), np.empty(n_ans, np.int64), np.empty(n_ans, np.int64)
+    a_off, a_size = np.empty(n_ans, np.int64), np.empty(n_ans, np.int64)
+    slow = np.empty(n_slow, np.int64)
+    j = q = 0
+    for k in range(n):
+        if status[k] == ANSWERED:
+            a_at[j], a_src[j], a_dst[j] = at[k], me[k], src[k]
+            a_off[j], a_size[j] = out_start[k] << 2, (out_start[k + 1] - out_start[k]) << 2  # bytes
+            j += 1
+        elif status[k] == SLOW:
+            slow[q] = k
+            q += 1
+    return a_at, a_src, a_dst, a_off, a_size, out[:out_start[n]], slow
+
+
 _MAX_TIMESTEP = INVALID_FLAG - 1  # protocol.wire.MAX_TIMESTEP
 _MAX_COUNT = 0xFFFF  # protocol.wire.MAX_COUNT
 
@@ -323,3 +373,26 @@ def requests(st, fac_i, rows, src, dst, seq, out_words, out_start):
         o += 3 + n
     out_start[rows.shape[0]] = o
     return fits
+
+
+@kernel
+def request_packets(st, fac_i, rows, src, dst, seq, max_id):
+    """`requests` with its room made here: the words, each request's byte offset and size in
+    them, and whether every id (0..max_id), timestep and count fits the wire."""
+    m = rows.shape[0]
+    room = 0
+    fits = True
+    for k in range(m):
+        room += 3 + st[rows[k], NFAC]
+        if src[k] < 0 or dst[k] < 0 or src[k] > max_id or dst[k] > max_id:
+            fits = False
+    out = np.empty(room, np.uint32)
+    out_start = np.empty(m + 1, np.int64)
+    if not requests(st, fac_i, rows, src, dst, seq, out, out_start):
+        fits = False
+    off = np.empty(m, np.int64)
+    size = np.empty(m, np.int64)
+    for k in range(m):
+        off[k] = out_start[k] << 2
+        size[k] = (out_start[k + 1] - out_start[k]) << 2
+    return out[:out_start[m]], off, size, fits

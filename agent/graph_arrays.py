@@ -448,11 +448,10 @@ def warm() -> bool:
     req = wire.encode(wire.GbpRequest(1, 0, 1, (2,)))
     resp = g.answer_payload(1, 0, 2, (2,))
     words = np.frombuffer(req + resp, _WORD)
-    n_req = len(req) // 4
-    X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
-             bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(2, np.int64), np.zeros(2, np.int64),
-             np.ones(2, np.int64), words, np.array([0, n_req], np.int64), np.array([n_req, len(words)], np.int64),
-             False, np.empty(64, _WORD), np.empty(3, np.int64), np.empty(2, np.int64))
+    two = np.zeros(2, np.int64)
+    X.intake_packets(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
+                     bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
+                     np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
     one = np.zeros(1, np.int64)  # a boundary's variables and observations (agent/swarm.py `_boundary`)
     bt.ensure_factors(one, 2)
     K.add_variable_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
@@ -461,7 +460,6 @@ def warm() -> bool:
     K.add_observation_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32, one, one + 2,
                            np.zeros(1), np.zeros(1))
     # and its requests (agent/swarm.py `_ask`)
-    X.requests(bt.st, bt.fac_i, one, one, one + 1, one, np.empty(3 + int(bt.st[0, K.NFAC]), _WORD),
-               np.empty(2, np.int64))
+    X.request_packets(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)
     BoundedDraws(np.random.default_rng(0)).below(3)  # Firmware.step's draws (agent/draws.py `below`)
     return compiled

@@ -23,7 +23,6 @@ from dsa.protocol.frames import Packet
 from dsa.protocol.packet_batch import PacketBatch
 
 from . import exchange_kernels as X
-from . import graph_kernels as K
 from .firmware import Firmware
 from .graph_arrays import GraphBatch
 
@@ -53,25 +52,14 @@ def intake(bt: GraphBatch, rx: Mapping[int, Sequence[Packet]], rows: np.ndarray,
     if not n:
         return PacketBatch.empty(), loose, received
     at = pb.row
-    me = ids[at]
-    # a payload that is not whole words, or not for this robot, goes to its _receive
-    whole = ((pb.off | pb.size) & 3 == 0) & (pb.dst == me) & (pb.size > 0)
+    if bt.robust:  # a response per packet, each may test a new peer
+        bt.ensure_suspects(rows[at], int(np.bincount(at).max()))
     data = pb.data + bytes(-len(pb.data) % 4)
-    words = np.frombuffer(data, _WORD)
-    begin = np.where(whole, pb.off >> 2, 0)
-    end = np.where(whole, (pb.off + pb.size) >> 2, 0)
-    b_rows = rows[at]
-    bt.ensure_suspects(b_rows, int(np.bincount(at).max()))  # a response per packet, each may test a new peer
-    out = np.empty(int((end - begin + 4 * bt.st[b_rows, K.NFAC] + 3).sum()), _WORD)  # room for every answer
-    out_start = np.empty(n + 1, np.int64)
-    status = np.empty(n, np.int64)
-    X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
-             bt.prm32, bt.sus_score, bt.sus_tests, b_rows, me, pb.src, words, begin, end, bool(eager), out, out_start,
-             status)
-    ans = np.flatnonzero(status == X.ANSWERED)
-    answers = PacketBatch(at[ans], me[ans], pb.src[ans], out_start[ans] << 2, (out_start[ans + 1] - out_start[ans]) << 2,
-                          out[:out_start[n]].tobytes())
-    slow = np.flatnonzero(status == X.SLOW)
+    a_at, a_src, a_dst, a_off, a_size, out, slow = X.intake_packets(
+        bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64, bt.prm32,
+        bt.sus_score, bt.sus_tests, rows, ids, at, pb.src, pb.dst, pb.off, pb.size, np.frombuffer(data, _WORD),
+        bool(eager))
+    answers = PacketBatch(a_at, a_src, a_dst, a_off, a_size, out.tobytes())
     if len(slow):
         for k, pkt in zip(slow.tolist(), pb.select(slow).packets() if given is None else [given[k] for k in slow.tolist()]):
             i = int(at[k])

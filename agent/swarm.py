@@ -226,15 +226,8 @@ class Swarm:
                                             bt.st, bt.var_ts, self.next_message, self.leg_end, flags, events)
 
         # 2. senses: the robots in view (ids by row, for the rows that see one), and who is new
-        if self._compiled_senses and len(fb.robot_id) and \
-                not self._met.room(int(fb.robot_id.min()), int(fb.robot_id.max())):
-            self._write_met()  # an id past the wire's: the robots' own sets from now on
-            self._compiled_senses = False
-        if self._compiled_senses:
-            in_view: dict[int, list[int]] = {}  # no one reads it
-            TK.meet(rows, fb.robot_start, fb.robot_id, fb.ids, self._met.bits, self.n_met, self.t_met_half, self.t_start,
-                    t, self.p.n_robots / 2)
-        else:
+        in_view: dict[int, list[int]] = {}  # no one reads it while step 2 is compiled
+        if not (self._compiled_senses and self._meet(fb, rows, t)):
             in_view = self._sense(fb, rl, fws, t)
 
         # 3. timestep boundary: new variable, odometry factor, outward factors
@@ -358,22 +351,33 @@ class Swarm:
         """The GBP requests of `Firmware._request` (frame index, row, from, to, sequence
         number), encoded in one kernel call (agent/exchange_kernels.py `requests`: the wire's
         bytes)."""
-        bt, m = self.batch, len(index)
-        out = np.empty(int((bt.st[rows, K.NFAC] + 3).sum()), np.dtype("<u4"))
-        out_start = np.empty(m + 1, np.int64)
-        fits = X.requests(bt.st, bt.fac_i, rows, src, dst, seq, out, out_start)
-        if not (fits and min(src.min(), dst.min()) >= 0 and max(src.max(), dst.max()) <= wire.MAX_ID):
+        bt = self.batch
+        out, off, size, fits = X.request_packets(bt.st, bt.fac_i, rows, src, dst, seq, wire.MAX_ID)
+        if not fits:
             for r, a, b, s in zip(rows.tolist(), src.tolist(), dst.tolist(), seq.tolist()):
                 # the wire says what does not fit, as Firmware.step's encoding would
                 wire.encode(exchange.make_request(self._fw[r].graph, a, b, s))
-        return PacketBatch(index, src, dst, out_start[:m] << 2, np.diff(out_start) << 2, out[:out_start[m]].tobytes())
+        return PacketBatch(index, src, dst, off, size, out.tobytes())
 
     def _rows_of(self, ids: np.ndarray) -> np.ndarray:
         """The swarm's rows of the robots ids (KeyError for a robot it does not hold)."""
-        if len(ids) == len(self.ids) and self._ids_array is not None and np.array_equal(ids, self._ids_array):
+        every = self._ids_array
+        if every is not None and ids.shape == every.shape and not (ids != every).any():
             return self._every_row
         row = self.row
         return np.fromiter((row[i] for i in ids.tolist()), np.int64, len(ids))
+
+    def _meet(self, fb: FrameBatch, rows: np.ndarray, t: float) -> bool:
+        """Step 2 in one kernel call (TK.meet), room made first for an id past the bits' (rare);
+        False for an id past the wire's: the robots' own sets from now on (`_sense`)."""
+        args = (rows, fb.robot_start, fb.robot_id, fb.ids)
+        if TK.meet(*args, self._met.bits, self.n_met, self.t_met_half, self.t_start, t, self.p.n_robots / 2):
+            return True
+        if self._met.room(int(fb.robot_id.min()), int(fb.robot_id.max())):
+            return bool(TK.meet(*args, self._met.bits, self.n_met, self.t_met_half, self.t_start, t, self.p.n_robots / 2))
+        self._write_met()
+        self._compiled_senses = False
+        return False
 
     def _write_met(self) -> None:
         """The met bits into each robot's Firmware.met, and its t_met_half."""

@@ -65,7 +65,12 @@ def odometry(rows, vx, vy, hyp, dt32, t, ts, odom_x, odom_y, path, st, var_ts, n
 def meet(rows, robot_start, robot_id, ids, met, n_met, t_met_half, t_start, t, half):
     """Step 2 of Firmware.step: each robot in view but itself into the robot's met set (bit
     j of met[r] for robot j), n_met counting them, t_met_half = t - t_start when the count
-    first exceeds `half` (n_robots / 2). Every id must be below 64 * met.shape[1]."""
+    first exceeds `half` (n_robots / 2). False, with nothing changed, when an id in view is
+    not one the bits hold (below 0, or from 64 * met.shape[1]): the caller makes room first."""
+    cap = 64 * met.shape[1]
+    for a in range(robot_id.shape[0]):
+        if robot_id[a] < 0 or robot_id[a] >= cap:
+            return False
     for i in range(rows.shape[0]):
         r = rows[i]
         me = ids[i]
@@ -82,6 +87,7 @@ def meet(rows, robot_start, robot_id, ids, met, n_met, t_met_half, t_start, t, h
             n_met[r] = k
             if k > half and math.isnan(t_met_half[r]):
                 t_met_half[r] = t - t_start[r]
+    return True
 
 
 @kernel

@@ -52,6 +52,9 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
 
     @classmethod
     def empty(cls) -> PacketBatch:
+        """No packets (one shared instance: a batch is never changed once made)."""
+        if cls is PacketBatch:
+            return _NO_PACKETS
         return cls(_EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_I, b"")
 
     @classmethod
@@ -73,6 +76,9 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
 
     def __len__(self) -> int:
         return len(self.spans())
+
+    def __bool__(self) -> bool:  # any packet (a row with packets): without making the spans
+        return len(self.row) > 0
 
     def __iter__(self) -> Iterator[int]:
         return iter(self.spans())
@@ -151,3 +157,7 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
         return PacketBatch(row[order], cat([p.src for p in parts])[order], cat([p.dst for p in parts])[order],
                            cat([p.off + b for p, b in zip(parts, base.tolist())])[order],
                            cat([p.size for p in parts])[order], b"".join(datas))
+
+
+_NO_PACKETS = PacketBatch(_EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_I, b"")
+"""PacketBatch.empty() (rule 3: shared, never changed)."""
