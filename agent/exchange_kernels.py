@@ -241,26 +241,49 @@ _GBP_REQUEST, _GBP_RESPONSE = 1, 2  # protocol.wire.MessageType
 
 @kernel
 def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
-           rows, me, src, words, begin, end, eager, out_words, out_start, status):
-    """A tick's radio packets for many robots in one call (agent/radio_intake.py): packet k is
-    robot row rows[k]'s, payload words[begin[k]:end[k]] (rule 1: u32 words, header included),
-    from src[k] to me[k]; a row's packets are consecutive, in arrival order.
+           rows, ids, at, src, dst, off, size, words, eager):
+    """A tick's radio packets for many robots in one call (agent/radio_intake.py), as the
+    radio's columns (protocol/packet_batch.py): packet k is for index at[k] of the batch (row
+    rows[at[k]], robot ids[at[k]]), from src[k], its payload words[off[k] / 4:(off[k] +
+    size[k]) / 4] (rule 1: u32 words, header included); an index's packets are consecutive,
+    in arrival order.
 
     A GBP response that the wire and the firmware accept is applied (APPLIED); a GBP request
-    they accept is answered into out_words[out_start[k]:out_start[k + 1]] (ANSWERED, header and
-    items). Anything else (a knowledge message, any fault the robot's own intake would count,
-    arrays without room) is SLOW, and so is every later packet of that row: the caller gives
-    them to the robot's `_receive` in order, which counts and grows as it always has. Nothing
-    is changed for a SLOW packet before its verdict, so the robot's own intake sees its graph
-    as it would have."""
-    n = rows.shape[0]
+    they accept is answered (ANSWERED, header and items). Anything else (a payload that is not
+    whole words or not for that robot, a knowledge message, any fault the robot's own intake
+    would count, arrays without room) is SLOW, and so is every later packet of that robot:
+    the caller gives them to the robot's `_receive` in order, which counts and grows as it
+    always has. Nothing is changed for a SLOW packet before its verdict, so the robot's own
+    intake sees its graph as it would have.
+
+    Returns the answers as columns (index, from, to, byte offset, byte size) over the
+    returned words, and the SLOW packets' numbers: one call a tick, with no array made per
+    tick in Python (what made the batched step dear at small batches), and one kernel to
+    compile."""
+    n = at.shape[0]
+    b_rows = np.empty(n, np.int64)
+    me = np.empty(n, np.int64)
+    begin = np.zeros(n, np.int64)
+    end = np.zeros(n, np.int64)
+    n_words = 0
+    for k in range(n):
+        i = at[k]
+        b_rows[k] = rows[i]
+        me[k] = ids[i]
+        if (off[k] | size[k]) & 3 == 0 and dst[k] == me[k] and size[k] > 0:
+            begin[k] = off[k] >> 2
+            end[k] = (off[k] + size[k]) >> 2
+        n_words += end[k] - begin[k] + 4 * st[b_rows[k], NFAC] + 3  # room for every answer
+    out_words = np.empty(n_words, np.uint32)
+    out_start = np.empty(n + 1, np.int64)
+    status = np.empty(n, np.int64)
     o = 0
     slow_row = -1
     robust = prm64[P_ROBUST] != 0.0
     for k in range(n):
         out_start[k] = o
         status[k] = SLOW
-        b = rows[k]
+        b = b_rows[k]
         if b == slow_row:
             continue
         a, e = begin[k], end[k]
@@ -272,8 +295,7 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
                 if kind == _GBP_RESPONSE and e - a == 3 + 4 * (na + nb):
                     room = rem_n[b].max() + nb <= rem_peer.shape[2] and (not robust or R.slot(sus_tests, b, s)[0] >= 0)
                     if room and apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32,
-                                      sus_score, sus_tests, b, s, na, np.ascontiguousarray(words[a + 3:e]), eager,
-                                      True):
+                                      sus_score, sus_tests, b, s, na, words[a + 3:e], eager, np.bool_(True)):
                         status[k] = APPLIED
                 elif kind == _GBP_REQUEST and nb == 0 and e - a == 3 + na:
                     n_max = na + st[b, NFAC]
@@ -291,37 +313,6 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
         if status[k] == SLOW:
             slow_row = b
     out_start[n] = o
-
-
-@kernel
-def intake_packets(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
-                   rows, ids, at, src, dst, off, size, words, eager):
-    """`intake` on a tick's packets as the radio's columns (protocol/packet_batch.py): packet
-    k is for index at[k] of the batch (row rows[at[k]], robot ids[at[k]]), its payload
-    words[off[k] / 4:(off[k] + size[k]) / 4]. A payload that is not whole words, or not for
-    that robot, is SLOW. Returns the answers as columns (index, from, to, byte offset, byte
-    size) over the returned words, and the SLOW packets' numbers: so a tick's intake is one
-    call, with no array made per tick in Python (what made the batched step dear at small
-    batches)."""
-    n = at.shape[0]
-    b_rows = np.empty(n, np.int64)
-    me = np.empty(n, np.int64)
-    begin = np.zeros(n, np.int64)
-    end = np.zeros(n, np.int64)
-    room = 0
-    for k in range(n):
-        i = at[k]
-        b_rows[k] = rows[i]
-        me[k] = ids[i]
-        if (off[k] | size[k]) & 3 == 0 and dst[k] == me[k] and size[k] > 0:
-            begin[k] = off[k] >> 2
-            end[k] = (off[k] + size[k]) >> 2
-        room += end[k] - begin[k] + 4 * st[b_rows[k], NFAC] + 3  # room for every answer
-    out = np.empty(room, np.uint32)
-    out_start = np.empty(n + 1, np.int64)
-    status = np.empty(n, np.int64)
-    intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
-           b_rows, me, src, words, begin, end, eager, out, out_start, status)
     n_ans = n_slow = 0
     for k in range(n):
         if status[k] == ANSWERED:
@@ -340,7 +331,7 @@ def intake_packets(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, 
         elif status[k] == SLOW:
             slow[q] = k
             q += 1
-    return a_at, a_src, a_dst, a_off, a_size, out[:out_start[n]], slow
+    return a_at, a_src, a_dst, a_off, a_size, out_words[:out_start[n]], slow
 
 
 _MAX_TIMESTEP = INVALID_FLAG - 1  # protocol.wire.MAX_TIMESTEP
@@ -348,17 +339,25 @@ _MAX_COUNT = 0xFFFF  # protocol.wire.MAX_COUNT
 
 
 @kernel
-def requests(st, fac_i, rows, src, dst, seq, out_words, out_start):
+def requests(st, fac_i, rows, src, dst, seq, max_id):
     """Many robots' GBP requests in one call: request k, robot row rows[k]'s from src[k] to
-    dst[k] with sequence number seq[k], into out_words[out_start[k]:out_start[k + 1]] as the
-    wire's u32 words: the header, then the timesteps of the row's outward factors that point
-    at dst[k], ascending (agent/exchange.py make_request, encoded as protocol/wire.py does).
-    Room: 3 + NFAC words a request. Whether every timestep and count fits the wire (the
-    caller checks the ids and lets the wire raise its error otherwise)."""
-    o = 0
+    dst[k] with sequence number seq[k], as the wire's u32 words: the header, then the
+    timesteps of the row's outward factors that point at dst[k], ascending (agent/exchange.py
+    make_request, encoded as protocol/wire.py does). Returns the words, each request's byte
+    offset and size in them, and whether every id (0..max_id), timestep and count fits the
+    wire (if not, the caller lets the wire raise its error)."""
+    m = rows.shape[0]
+    n_words = 0
     fits = True
-    for k in range(rows.shape[0]):
-        out_start[k] = o
+    for k in range(m):
+        n_words += 3 + st[rows[k], NFAC]
+        if src[k] < 0 or dst[k] < 0 or src[k] > max_id or dst[k] > max_id:
+            fits = False
+    out_words = np.empty(n_words, np.uint32)
+    off = np.empty(m, np.int64)
+    size = np.empty(m, np.int64)
+    o = 0
+    for k in range(m):
         ts = outward_timesteps(st, fac_i, rows[k], dst[k])
         n = ts.shape[0]
         if n > _MAX_COUNT:
@@ -370,29 +369,7 @@ def requests(st, fac_i, rows, src, dst, seq, out_words, out_start):
             if ts[i] < 0 or ts[i] > _MAX_TIMESTEP:
                 fits = False
             out_words[o + 3 + i] = ts[i]
+        off[k] = o << 2
+        size[k] = (3 + n) << 2
         o += 3 + n
-    out_start[rows.shape[0]] = o
-    return fits
-
-
-@kernel
-def request_packets(st, fac_i, rows, src, dst, seq, max_id):
-    """`requests` with its room made here: the words, each request's byte offset and size in
-    them, and whether every id (0..max_id), timestep and count fits the wire."""
-    m = rows.shape[0]
-    room = 0
-    fits = True
-    for k in range(m):
-        room += 3 + st[rows[k], NFAC]
-        if src[k] < 0 or dst[k] < 0 or src[k] > max_id or dst[k] > max_id:
-            fits = False
-    out = np.empty(room, np.uint32)
-    out_start = np.empty(m + 1, np.int64)
-    if not requests(st, fac_i, rows, src, dst, seq, out, out_start):
-        fits = False
-    off = np.empty(m, np.int64)
-    size = np.empty(m, np.int64)
-    for k in range(m):
-        off[k] = out_start[k] << 2
-        size[k] = (out_start[k + 1] - out_start[k]) << 2
-    return out[:out_start[m]], off, size, fits
+    return out_words[:o], off, size, fits

@@ -449,9 +449,9 @@ def warm() -> bool:
     resp = g.answer_payload(1, 0, 2, (2,))
     words = np.frombuffer(req + resp, _WORD)
     two = np.zeros(2, np.int64)
-    X.intake_packets(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
-                     bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
-                     np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
+    X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
+             bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
+             np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
     one = np.zeros(1, np.int64)  # a boundary's variables and observations (agent/swarm.py `_boundary`)
     bt.ensure_factors(one, 2)
     K.add_variable_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
@@ -460,6 +460,6 @@ def warm() -> bool:
     K.add_observation_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32, one, one + 2,
                            np.zeros(1), np.zeros(1))
     # and its requests (agent/swarm.py `_ask`)
-    X.request_packets(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)
+    X.requests(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)
     BoundedDraws(np.random.default_rng(0)).below(3)  # Firmware.step's draws (agent/draws.py `below`)
     return compiled

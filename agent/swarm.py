@@ -352,7 +352,7 @@ class Swarm:
         number), encoded in one kernel call (agent/exchange_kernels.py `requests`: the wire's
         bytes)."""
         bt = self.batch
-        out, off, size, fits = X.request_packets(bt.st, bt.fac_i, rows, src, dst, seq, wire.MAX_ID)
+        out, off, size, fits = X.requests(bt.st, bt.fac_i, rows, src, dst, seq, wire.MAX_ID)
         if not fits:
             for r, a, b, s in zip(rows.tolist(), src.tolist(), dst.tolist(), seq.tolist()):
                 # the wire says what does not fit, as Firmware.step's encoding would

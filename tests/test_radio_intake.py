@@ -71,7 +71,7 @@ def test_the_intake_counts_answers_and_applies_as_each_robot_would(defence, arra
     fws = {i: Firmware(i, s.seed, s.firmware) for i in wa.robot_ids}
     swarm = Swarm(wb.robot_ids, s.seed, s.firmware)
     seen: collections.Counter = collections.Counter()
-    original = X.intake_packets
+    original = X.intake
 
     def counted(*args):
         out = original(*args)
@@ -79,7 +79,7 @@ def test_the_intake_counts_answers_and_applies_as_each_robot_would(defence, arra
         seen.update({X.ANSWERED: answered, X.SLOW: slow, X.APPLIED: n - answered - slow})
         return out
 
-    monkeypatch.setattr(radio_intake.X, "intake_packets", counted)
+    monkeypatch.setattr(radio_intake.X, "intake", counted)
     rng = np.random.default_rng(4)
     as_arrays = 0
     for k in range(s.n_ticks):
