@@ -166,12 +166,13 @@ def test_a_request_the_wire_cannot_carry_raises_the_wire_error_as_firmware_step(
 
 
 def _frames_with_a_stranger(tick: int) -> list[TickFrame]:
-    """Robots 0 and 1 in view of each other, and at tick 50 robot 0 also sees robot 70 000:
-    an id past the wire's, which only the robots' own met sets can hold."""
+    """Robots 0 and 1 in view of each other; at tick 20 robot 0 also sees robot 1000, past the
+    bits a swarm of two starts with (they grow), and at tick 50 robot 70 000: an id past the
+    wire's, which only the robots' own met sets can hold."""
     frames = _frames_of_two(0, 1, tick)
-    if tick == 50:
+    if tick in (20, 50):
         f = frames[0]
-        far = Sighting(ObjectKind.ROBOT, wire.MAX_ID + 4465, (0.3, -0.1))
+        far = Sighting(ObjectKind.ROBOT, 1000 if tick == 20 else wire.MAX_ID + 4465, (0.3, -0.1))
         frames[0] = TickFrame(f.robot_id, f.tick, f.t, f.dt, f.v_sense, (*f.sightings, far))
     return frames
 
@@ -191,20 +192,21 @@ def test_met_sets_as_bits_then_as_sets_when_an_id_outgrows_them() -> None:
     s = make_settings(robots=2, arena=2.0, duration=5.0, seed=5)
     fws = {i: Firmware(i, s.seed, s.firmware) for i in (0, 1)}
     sw = Swarm([0, 1], s.seed, s.firmware)
-    assert sw._compiled_senses and sw._compiled_iteration
+    assert sw._compiled_senses and sw._compiled_iteration and sw._met.bits.shape[1] == 1  # ids 0..63
     for k in range(120):
         frames = _frames_with_a_stranger(k)
         got = _outcome(sw.step, frames)
         assert got == _outcome(lambda fs: {f.robot_id: fws[f.robot_id].step(f) for f in fs}, frames), k
         if k == 30:
             sw.sync()
-            assert [fw.met for fw in sw.firmware.values()] == [{1}, {0}] == [fws[0].met, fws[1].met]
+            assert [fw.met for fw in sw.firmware.values()] == [{1, 1000}, {0}] == [fws[0].met, fws[1].met]
+            assert sw._met.bits.shape[1] > 1  # grown for robot 1000
         assert sw._compiled_senses == (k < 50)
         if isinstance(got, str):
             assert k == 50 and "does not fit" in got
             break
     sw.sync()
-    assert sw.firmware[0].met == fws[0].met == {1, wire.MAX_ID + 4465}
+    assert sw.firmware[0].met == fws[0].met == {1, 1000, wire.MAX_ID + 4465}
     for i, fw in sw.firmware.items():
         assert (fw.t_met_half, fw.seq, fw.next_message) == (fws[i].t_met_half, fws[i].seq, fws[i].next_message)
         assert json.dumps(fw.export_graph()) == json.dumps(fws[i].export_graph())
