@@ -115,10 +115,14 @@ def test_sigstop_agent_world_proceeds_after_timeout_and_reports_it(procs, tmp_pa
 
 
 def test_late_agent_joins_and_is_driven_from_then_on(procs, tmp_path):
+    """Robot 4's agent starts only after the world has started without it; the others have
+    the join timeout to come up (15 s: an agent's start, numba's import and cache load
+    included, takes several seconds on a loaded machine, and one that missed it would be
+    absent too)."""
     ep = endpoint()
     out = tmp_path / "out"
     world = procs.world(tmp_path, ep, "--robots", "5", "--duration", "90", "--seed", "6",
-                        "--join-timeout", "3", "--out", str(out))
+                        "--join-timeout", "15", "--out", str(out))
     for i in range(4):
         procs.agent(tmp_path, ep, str(i))
     wait_for(lambda: "world: starting" in world.stderr(), 240, "the world to start without robot 4")
