@@ -1,0 +1,26 @@
+"""bench/first_compile.py: fresh processes on a cache directory of their own, removed after."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+from bench import first_compile as fc
+
+
+def test_each_repeat_times_two_processes_on_its_own_cache_and_removes_it(monkeypatch, capsys) -> None:
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")  # the plumbing, not a 20 s compile: the kernels stay Python
+    made: list[str] = []
+    real = tempfile.mkdtemp
+
+    def mkdtemp(**kw) -> str:
+        made.append(real(**kw))
+        return made[-1]
+
+    monkeypatch.setattr(fc.tempfile, "mkdtemp", mkdtemp)
+    r = fc.first_compile(2)
+    assert len(made) == 2 and len(set(made)) == 2 and not any(os.path.exists(d) for d in made)
+    assert r["compiled"] is False and len(r["compile_s"]) == len(r["load_s"]) == 2
+    assert all(0 < s < 120 for s in r["compile_s"] + r["load_s"])
+    assert fc.main(["--repeats", "1"]) == 0
+    assert "no compiler" in capsys.readouterr().out
