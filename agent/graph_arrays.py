@@ -420,12 +420,15 @@ def _flat(buf: bytearray, n: int) -> list:
     return flat
 
 
-def warm() -> bool:
+def warm(batched: bool = True) -> bool:
     """Compile (or load from numba's cache) every kernel the firmware calls, on a throwaway
     graph (agent/jit.py rule 1): the shells call it before a run starts, so no robot pays
     the compile inside a tick, and a launcher calls it before it starts agent processes, so
     they load the cache rather than all compile at once. Without numba it costs a few
-    milliseconds and the kernels stay Python. Whether they are compiled."""
+    milliseconds and the kernels stay Python. `batched`: also the kernels only the batched
+    step calls (agent/swarm.py; a Swarm warms them, and its own, when made), which a process
+    that steps each robot's Firmware never needs: about half of a first compile. Whether
+    they are compiled."""
     compiled = jit.compile_kernels()
     g = RowGraph.alone(FirmwareParams(n_window=2))
     g.add_first_variable(0)
@@ -433,9 +436,6 @@ def warm() -> bool:
     g.add_variable(1, (0.1, 0.0), 0.05)
     g.add_variable(2, (0.1, 0.0), 0.05)  # prunes: the window of 2 is full
     g.fire_at(0)
-    bt = g.batch
-    K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
-                bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), np.zeros(1, np.int64))
     g.refresh()
     g.apply_payload(1, 0, g.answer_payload(0, 1, 0, g.outward_timesteps(1)), False)  # the wire's bytes, read-only
     g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)  # the same kernel on writable arrays
@@ -444,7 +444,18 @@ def warm() -> bool:
     d = RowGraph.alone(FirmwareParams(n_window=2, defence="robust"))  # the detector's own kernel
     d.add_first_variable(0)
     d.named(1)
-    # the batched step's radio intake (agent/radio_intake.py): a request and a response, as words
+    BoundedDraws(np.random.default_rng(0)).below(3)  # Firmware.step's draws (agent/draws.py `below`)
+    if batched:
+        _warm_batched(g)
+    return compiled
+
+
+def _warm_batched(g: RowGraph) -> None:
+    """The kernels of the batched step (agent/swarm.py), on g's batch."""
+    bt = g.batch
+    K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
+                bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), np.zeros(1, np.int64))
+    # the radio intake (agent/radio_intake.py): a request and a response, as words
     req = wire.encode(wire.GbpRequest(1, 0, 1, (2,)))
     resp = g.answer_payload(1, 0, 2, (2,))
     words = np.frombuffer(req + resp, _WORD)
@@ -461,5 +472,3 @@ def warm() -> bool:
                            np.zeros(1), np.zeros(1))
     # and its requests (agent/swarm.py `_ask`)
     X.requests(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)
-    BoundedDraws(np.random.default_rng(0)).below(3)  # Firmware.step's draws (agent/draws.py `below`)
-    return compiled

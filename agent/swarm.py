@@ -51,7 +51,7 @@ from dsa.protocol.frames import Command, Packet, TickFrame
 from dsa.protocol.packet_batch import PacketBatch
 from dsa.protocol.plugins import HOME
 
-from . import exchange, radio_intake
+from . import exchange, graph_arrays, radio_intake
 from . import exchange_kernels as X
 from . import graph_kernels as K
 from . import tick_kernels as TK
@@ -152,8 +152,7 @@ class Swarm:
                 self._met.add(r, fw.met)
         else:
             self._compiled_senses = False
-        self._sigma_v32 = F32(p.sigma_velocity)
-        self._sigma_floor32 = F32(p.sigma_odometry_floor)
+        self._sigma_v32, self._sigma_floor32 = F32(p.sigma_velocity), F32(p.sigma_odometry_floor)
         self._warm()
 
     def __setstate__(self, state: dict) -> None:
@@ -162,13 +161,14 @@ class Swarm:
         self._streams = np.array([s[1] if (s := stream(fw.rng)) else 0 for fw in self._fw], np.int64)
 
     def _warm(self) -> None:
-        """Compile (or load) the tick kernels now, on no robots, not inside the first tick."""
+        """Compile (or load) the batched step's kernels now, on no robots, not inside the first tick."""
+        graph_arrays.warm(batched=True)  # the batched intake, requests, fires and boundary too
         none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
         TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.batch.st,
                     self.batch.var_ts, self.next_message, self.leg_end, none.copy(), np.empty((3, 0), np.int64))
         TK.meet(none, np.zeros(1, np.int64), none, none, self._met.bits, self.n_met, self.t_met_half, self.t_start, 0.0, 1.0)
-        TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start,
-                    self.t_met_half, 1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
+        TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start, self.t_met_half,
+                    1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
         TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
         if self._compiled_iteration:
             bt = self.batch

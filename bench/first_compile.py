@@ -1,10 +1,13 @@
 """How long the firmware's kernels take to compile on an empty numba cache, and to load from it.
 
 Why: the first run on a machine (a fresh install, a clean checkout, a new CPU) compiles every
-kernel before its clock starts (agent/jit.py rule 1, `graph_arrays.warm()` and a Swarm's tick
-kernels); every later process loads numba's cache instead. Each repeat times both in fresh
-processes on a cache directory of its own (NUMBA_CACHE_DIR), removed after, so the checkout's
-own cache is neither used nor touched.
+kernel it calls before its clock starts (agent/jit.py rule 1); every later process loads
+numba's cache instead. A process that steps each robot's Firmware (`dsa sim` below 20 robots,
+a lone agent, a DOTS robot) compiles `graph_arrays.warm(batched=False)`'s kernels; a batched
+step (agent/swarm.py) compiles its own on top when its Swarm is made. Each repeat times, in
+fresh processes on a cache directory of its own (NUMBA_CACHE_DIR, removed after, so the
+checkout's own cache is neither used nor touched): the first, then the batched step's on the
+same cache, then a process loading both.
 
     python bench/first_compile.py                 # 3 repeats
     python bench/first_compile.py --repeats 7 --json
@@ -22,39 +25,48 @@ import sys
 import tempfile
 
 _TIMED = """
-import json, time
+import json, sys, time
 t0 = time.perf_counter()
 from dsa.agent import graph_arrays
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.swarm import Swarm
-compiled = graph_arrays.warm()
-Swarm([0, 1], 1, FirmwareParams())
+compiled = graph_arrays.warm(batched=False)
+if sys.argv[1] == "swarm":
+    Swarm([0, 1], 1, FirmwareParams())
 print(json.dumps({"seconds": time.perf_counter() - t0, "compiled": compiled}))
 """
-"""One process: import, warm and a Swarm (its tick kernels), timed from before the imports."""
+"""One process, timed from before its imports: the per-robot kernels, and with "swarm" a
+Swarm's (the batched step's) as well."""
 
 
-def _timed(cache: str, timeout: float) -> dict:
+def _timed(cache: str, what: str, timeout: float) -> dict:
     env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-    out = subprocess.run([sys.executable, "-c", _TIMED], env=env, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", _TIMED, what], env=env, capture_output=True, text=True,
                          timeout=timeout, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def first_compile(repeats: int, timeout: float = 600.0) -> dict:
-    """Per repeat: the cold process's seconds (it compiles) and the next one's (it loads)."""
-    cold, warm, compiled = [], [], True
+    """Per repeat on an empty cache: the per-robot kernels' first compile [s], then the
+    batched step's on top (a Swarm made on the same cache), then a process loading both."""
+    firmware, batched, load, compiled = [], [], [], True
     for _ in range(repeats):
         cache = tempfile.mkdtemp(prefix="dsa-numba-cache-")
         try:
-            first = _timed(cache, timeout)
-            cold.append(first["seconds"])
-            warm.append(_timed(cache, timeout)["seconds"])
+            first = _timed(cache, "firmware", timeout)
+            firmware.append(first["seconds"])
+            batched.append(_timed(cache, "swarm", timeout)["seconds"])
+            load.append(_timed(cache, "swarm", timeout)["seconds"])
             compiled = compiled and first["compiled"]
         finally:
             shutil.rmtree(cache, ignore_errors=True)
-    return {"compiled": compiled, "compile_s": cold, "load_s": warm,
-            "compile_median_s": statistics.median(cold), "load_median_s": statistics.median(warm)}
+    return {"compiled": compiled, "firmware_s": firmware, "batched_s": batched, "load_s": load,
+            "firmware_median_s": statistics.median(firmware), "batched_median_s": statistics.median(batched),
+            "load_median_s": statistics.median(load)}
+
+
+def _range(xs: list[float]) -> str:
+    return f"{statistics.median(xs):.1f} s ({min(xs):.1f}-{max(xs):.1f})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,12 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         print(json.dumps(r))
     elif not r["compiled"]:
-        print(f"no compiler (numba missing or NUMBA_DISABLE_JIT=1): warm and a Swarm take "
-              f"{r['compile_median_s']:.2f} s (median of {a.repeats}), the kernels stay Python")
+        print(f"no compiler (numba missing or NUMBA_DISABLE_JIT=1): the kernels stay Python; warm "
+              f"{r['firmware_median_s']:.2f} s, with a Swarm {r['batched_median_s']:.2f} s (medians of {a.repeats})")
     else:
-        print(f"first compile {r['compile_median_s']:.1f} s (median of {a.repeats}, "
-              f"{min(r['compile_s']):.1f}-{max(r['compile_s']):.1f} s); from the cache "
-              f"{r['load_median_s']:.2f} s ({min(r['load_s']):.2f}-{max(r['load_s']):.2f} s)")
+        print(f"first compile, medians of {a.repeats}: each robot's Firmware {_range(r['firmware_s'])}; "
+              f"then the batched step's kernels {_range(r['batched_s'])}; both from the cache "
+              f"{_range(r['load_s'])}")
     return 0
 
 

@@ -125,5 +125,5 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from dsa.agent import graph_arrays
 
-    graph_arrays.warm()  # the compiled kernels loaded before the robots join, not in their first ticks
+    graph_arrays.warm(batched=False)  # loaded before the robots join (a batching host's Swarm warms its own)
     return agent_process.main(ids, opts)

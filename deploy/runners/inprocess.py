@@ -93,7 +93,7 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
     if prepare is not None:
         prepare(world)
     adversary = dict(settings.world.adversaries)
-    graph_arrays.warm()  # the compile (or cache load) before the clock starts, not in tick 0
+    graph_arrays.warm(batched=False)  # the compile (or cache load) before the clock starts (a Swarm warms its own)
     swarm: Swarm | None = None
     if batched and len(world.robot_ids) >= BATCHED_FROM and Swarm.supports(settings.firmware, adversary):
         # the whole swarm in one step (agent/swarm.py): built-in code only, so nothing to watch

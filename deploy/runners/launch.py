@@ -155,7 +155,7 @@ class AgentFleet:
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         if len(self.groups) > 1:
-            _warm_kernels(env)
+            _warm_kernels(env, self.opts.batch)
         try:
             for ids in self.groups:
                 log = log_dir / f"agent-{ids[0]}.log"
@@ -244,14 +244,16 @@ class AgentFleet:
         return [p.poll() for p in self.procs]
 
 
-def _warm_kernels(env: dict[str, str]) -> None:
+def _warm_kernels(env: dict[str, str], batched: bool) -> None:
     """Compile the firmware's kernels once, in a child of their own, before the agents start:
     on a machine whose numba cache is cold, N agents compiling at once would take N times as
     long (they share the cores) and could outlast the join timeout. With the cache warm this
     is one short process (it loads the cache and exits); the world process never imports the
-    compiler itself. A failure here is not fatal: each agent warms its own kernels anyway."""
+    compiler itself. A failure here is not fatal: each agent warms its own kernels anyway.
+    `batched`: the agents batch their robots, so the batched step's kernels too."""
     with contextlib.suppress(OSError, subprocess.SubprocessError):
-        subprocess.run([sys.executable, "-c", "from dsa.agent import graph_arrays; graph_arrays.warm()"],
+        code = f"from dsa.agent import graph_arrays; graph_arrays.warm(batched={batched})"
+        subprocess.run([sys.executable, "-c", code],
                        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                        timeout=300, check=False)
 

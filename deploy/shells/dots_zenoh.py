@@ -327,7 +327,7 @@ def peer_of(opts: DotsOptions) -> ros2.Peer:
 
 def run_shell(opts: DotsOptions) -> int:
     """Run one robot until SIGTERM/SIGINT or ``duration``. Returns an exit code."""
-    graph_arrays.warm()  # compiled kernels loaded (or compiled, once per robot) before it starts
+    graph_arrays.warm(batched=False)  # compiled kernels loaded (or compiled, once per robot) before it starts
     shell = DotsShell(opts)
 
     def on_signal(signum, _frame) -> None:

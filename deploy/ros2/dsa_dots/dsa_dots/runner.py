@@ -28,7 +28,7 @@ def run_nodes(argv: list[str] | None, makers: dict[str, Callable]) -> int:
 
     # The firmware's kernels compiled (or loaded from numba's cache) before the node spins:
     # in its first step they would take seconds, past the step budget (agent/jit.py).
-    graph_arrays.warm()
+    graph_arrays.warm(batched=False)  # one robot: Firmware.step's kernels only
     args = list(sys.argv if argv is None else argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
