@@ -420,41 +420,77 @@ def _flat(buf: bytearray, n: int) -> list:
     return flat
 
 
-def warm(batched: bool = True) -> bool:
+WARM_PARTS = ("graph", "exchange")
+"""The two halves of `warm`, which share few kernels: a shell may compile them in two processes
+at once on a cold cache (deploy/runners/warm.py), each loading what the other has cached."""
+
+
+def warm(batched: bool = True, part: str | None = None) -> bool:
     """Compile (or load from numba's cache) every kernel the firmware calls, on a throwaway
     graph (agent/jit.py rule 1): the shells call it before a run starts, so no robot pays
     the compile inside a tick, and a launcher calls it before it starts agent processes, so
     they load the cache rather than all compile at once. Without numba it costs a few
     milliseconds and the kernels stay Python. `batched`: also the kernels only the batched
     step calls (agent/swarm.py; a Swarm warms them, and its own, when made), which a process
-    that steps each robot's Firmware never needs: about half of a first compile. Whether
-    they are compiled."""
+    that steps each robot's Firmware never needs: about half of a first compile. `part`: one
+    of WARM_PARTS only (the graph's kernels, or the exchange's). Whether they are compiled."""
+    if part not in (None, *WARM_PARTS):
+        raise ValueError(f"no kernel part {part!r}: one of {', '.join(WARM_PARTS)}")
     compiled = jit.compile_kernels()
+    if part in (None, "graph"):
+        _warm_graph(batched)
+    if part in (None, "exchange"):
+        _warm_exchange(batched)
+    return compiled
+
+
+def _warmed_graph() -> RowGraph:
+    """A throwaway graph whose kernels have run: two variables and a prune, an observation, fires."""
     g = RowGraph.alone(FirmwareParams(n_window=2))
     g.add_first_variable(0)
+    g.fire_at(0)  # the prior: firing first, which the exchange's half needs too
     g.add_observation(1, (0.5, 0.0))
     g.add_variable(1, (0.1, 0.0), 0.05)
     g.add_variable(2, (0.1, 0.0), 0.05)  # prunes: the window of 2 is full
     g.fire_at(0)
     g.refresh()
-    g.apply_payload(1, 0, g.answer_payload(0, 1, 0, g.outward_timesteps(1)), False)  # the wire's bytes, read-only
-    g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)  # the same kernel on writable arrays
     g.has_variable(2)
     g.has_outward(1, 2)
+    return g
+
+
+def _warm_graph(batched: bool) -> None:
+    """The graph's kernels (variables, factors, fires), the defence's detector and the draws;
+    batched: the fires and a boundary's variables and factors over rows."""
+    g = _warmed_graph()
     d = RowGraph.alone(FirmwareParams(n_window=2, defence="robust"))  # the detector's own kernel
     d.add_first_variable(0)
     d.named(1)
     BoundedDraws(np.random.default_rng(0)).below(3)  # Firmware.step's draws (agent/draws.py `below`)
-    if batched:
-        _warm_batched(g)
-    return compiled
-
-
-def _warm_batched(g: RowGraph) -> None:
-    """The kernels of the batched step (agent/swarm.py), on g's batch."""
+    if not batched:
+        return
     bt = g.batch
     K.fire_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
                 bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), np.zeros(1, np.int64))
+    one = np.zeros(1, np.int64)  # a boundary's variables and observations (agent/swarm.py `_boundary`)
+    bt.ensure_factors(one, 2)
+    K.add_variable_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
+                        one, 3, np.zeros(1), np.zeros(1), np.full(1, 0.05))
+    bt.ensure_factors(one, 1)
+    K.add_observation_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32, one, one + 2,
+                           np.zeros(1), np.zeros(1))
+
+
+def _warm_exchange(batched: bool) -> None:
+    """The exchange's kernels: an answer and its application, as the wire's bytes and as
+    numbers; batched: the radio intake and the requests over rows."""
+    g = RowGraph.alone(FirmwareParams(n_window=2))  # empty: the answer first, the graph's kernels are the other half's
+    g.apply_payload(1, 0, g.answer_payload(0, 1, 0, (0,)), False)  # the wire's bytes, read-only
+    g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)  # the same kernel on writable arrays
+    g.outward_timesteps(1)  # a request's timesteps (agent/exchange.py make_request)
+    if not batched:
+        return
+    bt = g.batch
     # the radio intake (agent/radio_intake.py): a request and a response, as words
     req = wire.encode(wire.GbpRequest(1, 0, 1, (2,)))
     resp = g.answer_payload(1, 0, 2, (2,))
@@ -463,12 +499,5 @@ def _warm_batched(g: RowGraph) -> None:
     X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
              bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
              np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
-    one = np.zeros(1, np.int64)  # a boundary's variables and observations (agent/swarm.py `_boundary`)
-    bt.ensure_factors(one, 2)
-    K.add_variable_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32,
-                        one, 3, np.zeros(1), np.zeros(1), np.full(1, 0.05))
-    bt.ensure_factors(one, 1)
-    K.add_observation_each(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.prm64, bt.prm32, one, one + 2,
-                           np.zeros(1), np.zeros(1))
-    # and its requests (agent/swarm.py `_ask`)
+    one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
     X.requests(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)

@@ -32,6 +32,7 @@ Rules:
 from __future__ import annotations
 
 import importlib.util
+import pickle
 import sys
 from collections.abc import Callable
 from typing import TypeVar
@@ -84,6 +85,18 @@ def compile_kernels() -> bool:
             setattr(sys.modules[fn.__module__], fn.__name__, _njit(fn))
         _compiled = True
     return compiled()
+
+
+def cache_cold(*kernels: Callable) -> bool:
+    """Whether numba's cache (rule 5) holds no current compiled form of one of these compiled
+    kernels, so a first compile is ahead (a shell may then compile on two cores at once). False
+    when it cannot tell: kernels interpreted, or a numba whose cache reads otherwise."""
+    if not compiled():
+        return False
+    try:
+        return any(not k._cache._cache_file._load_index() for k in kernels)  # type: ignore[attr-defined]
+    except (AttributeError, TypeError, ValueError, OSError, EOFError, pickle.UnpicklingError):
+        return False  # numba's private cache layout: unknown is "not cold", the plain warm follows
 
 
 def compiled() -> bool:

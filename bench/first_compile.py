@@ -3,11 +3,12 @@
 Why: the first run on a machine (a fresh install, a clean checkout, a new CPU) compiles every
 kernel it calls before its clock starts (agent/jit.py rule 1); every later process loads
 numba's cache instead. A process that steps each robot's Firmware (`dsa sim` below 20 robots,
-a lone agent, a DOTS robot) compiles `graph_arrays.warm(batched=False)`'s kernels; a batched
-step (agent/swarm.py) compiles its own on top when its Swarm is made. Each repeat times, in
-fresh processes on a cache directory of its own (NUMBA_CACHE_DIR, removed after, so the
-checkout's own cache is neither used nor touched): the first, then the batched step's on the
-same cache, then a process loading both.
+a lone agent) compiles Firmware.step's kernels; a batched step (agent/swarm.py) compiles its
+own on top. Both go through the shells' `warm_kernels` (deploy/runners/warm.py: on both cores
+while the cache is cold). Each repeat times, in fresh processes on a cache directory of its own
+(NUMBA_CACHE_DIR, removed after, so the checkout's own cache is neither used nor touched): the
+first, then the batched step's on the same cache, then a process loading both; and a batched
+first run's whole compile on another.
 
     python bench/first_compile.py                 # 3 repeats
     python bench/first_compile.py --repeats 7 --json
@@ -27,16 +28,18 @@ import tempfile
 _TIMED = """
 import json, sys, time
 t0 = time.perf_counter()
-from dsa.agent import graph_arrays
 from dsa.agent.firmware_params import FirmwareParams
 from dsa.agent.swarm import Swarm
-compiled = graph_arrays.warm(batched=False)
+from dsa.runners.warm import warm_kernels
 if sys.argv[1] == "swarm":
+    compiled = warm_kernels(True)
     Swarm([0, 1], 1, FirmwareParams())
+else:
+    compiled = warm_kernels(False)
 print(json.dumps({"seconds": time.perf_counter() - t0, "compiled": compiled}))
 """
-"""One process, timed from before its imports: the per-robot kernels, and with "swarm" a
-Swarm's (the batched step's) as well."""
+"""One process, timed from before its imports, warming as the shells do: the per-robot kernels,
+and with "swarm" the batched step's as well."""
 
 
 def _timed(cache: str, what: str, timeout: float) -> dict:
@@ -48,21 +51,26 @@ def _timed(cache: str, what: str, timeout: float) -> dict:
 
 def first_compile(repeats: int, timeout: float = 600.0) -> dict:
     """Per repeat on an empty cache: the per-robot kernels' first compile [s], then the
-    batched step's on top (a Swarm made on the same cache), then a process loading both."""
-    firmware, batched, load, compiled = [], [], [], True
+    batched step's on top (a Swarm made on the same cache), then a process loading both; and,
+    on another empty cache, a batched first run's whole compile."""
+    firmware, batched, load, whole, compiled = [], [], [], [], True
     for _ in range(repeats):
-        cache = tempfile.mkdtemp(prefix="dsa-numba-cache-")
-        try:
-            first = _timed(cache, "firmware", timeout)
-            firmware.append(first["seconds"])
-            batched.append(_timed(cache, "swarm", timeout)["seconds"])
-            load.append(_timed(cache, "swarm", timeout)["seconds"])
-            compiled = compiled and first["compiled"]
-        finally:
-            shutil.rmtree(cache, ignore_errors=True)
-    return {"compiled": compiled, "firmware_s": firmware, "batched_s": batched, "load_s": load,
+        for what in ("firmware", "whole"):
+            cache = tempfile.mkdtemp(prefix="dsa-numba-cache-")
+            try:
+                first = _timed(cache, "firmware" if what == "firmware" else "swarm", timeout)
+                compiled = compiled and first["compiled"]
+                if what == "whole":
+                    whole.append(first["seconds"])
+                    continue
+                firmware.append(first["seconds"])
+                batched.append(_timed(cache, "swarm", timeout)["seconds"])
+                load.append(_timed(cache, "swarm", timeout)["seconds"])
+            finally:
+                shutil.rmtree(cache, ignore_errors=True)
+    return {"compiled": compiled, "firmware_s": firmware, "batched_s": batched, "load_s": load, "whole_s": whole,
             "firmware_median_s": statistics.median(firmware), "batched_median_s": statistics.median(batched),
-            "load_median_s": statistics.median(load)}
+            "load_median_s": statistics.median(load), "whole_median_s": statistics.median(whole)}
 
 
 def _range(xs: list[float]) -> str:
@@ -89,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"first compile, medians of {a.repeats}: each robot's Firmware {_range(r['firmware_s'])}; "
               f"then the batched step's kernels {_range(r['batched_s'])}; both from the cache "
-              f"{_range(r['load_s'])}")
+              f"{_range(r['load_s'])}; a batched first run, all at once, {_range(r['whole_s'])}")
     return 0
 
 

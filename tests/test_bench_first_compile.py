@@ -19,8 +19,9 @@ def test_each_repeat_times_two_processes_on_its_own_cache_and_removes_it(monkeyp
 
     monkeypatch.setattr(fc.tempfile, "mkdtemp", mkdtemp)
     r = fc.first_compile(2)
-    assert len(made) == 2 and len(set(made)) == 2 and not any(os.path.exists(d) for d in made)
-    assert r["compiled"] is False and len(r["firmware_s"]) == len(r["batched_s"]) == len(r["load_s"]) == 2
-    assert all(0 < s < 120 for s in r["firmware_s"] + r["batched_s"] + r["load_s"])
+    assert len(made) == 4 and len(set(made)) == 4 and not any(os.path.exists(d) for d in made)
+    assert r["compiled"] is False
+    assert len(r["firmware_s"]) == len(r["batched_s"]) == len(r["load_s"]) == len(r["whole_s"]) == 2
+    assert all(0 < s < 120 for s in r["firmware_s"] + r["batched_s"] + r["load_s"] + r["whole_s"])
     assert fc.main(["--repeats", "1"]) == 0
     assert "no compiler" in capsys.readouterr().out

@@ -24,7 +24,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from dsa.agent import graph_arrays
 from dsa.agent.adversaries import make_firmware
 from dsa.agent.firmware import Firmware
 from dsa.agent.swarm import BATCHED_FROM, Swarm
@@ -32,6 +31,7 @@ from dsa.protocol import gcpolicy
 from dsa.protocol.batches import CommandBatch, CommandsView
 from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command
+from dsa.runners.warm import warm_kernels
 from dsa.settings import RunSettings
 from dsa.shells.step_watch import DEFAULT_PLUGIN_TIMEOUT, StepWatch, late_error
 from dsa.world.core import World
@@ -93,9 +93,10 @@ def run_inprocess(settings: RunSettings, progress: Progress | None = None, progr
     if prepare is not None:
         prepare(world)
     adversary = dict(settings.world.adversaries)
-    graph_arrays.warm(batched=False)  # the compile (or cache load) before the clock starts (a Swarm warms its own)
+    batched = batched and len(world.robot_ids) >= BATCHED_FROM and Swarm.supports(settings.firmware, adversary)
+    warm_kernels(batched)  # the compile (or cache load) before the clock starts, not in tick 0
     swarm: Swarm | None = None
-    if batched and len(world.robot_ids) >= BATCHED_FROM and Swarm.supports(settings.firmware, adversary):
+    if batched:
         # the whole swarm in one step (agent/swarm.py): built-in code only, so nothing to watch
         swarm = Swarm(world.robot_ids, settings.seed, settings.firmware, adversary)
         fws, plugin_timeout = swarm.firmware, None

@@ -252,7 +252,7 @@ def _warm_kernels(env: dict[str, str], batched: bool) -> None:
     compiler itself. A failure here is not fatal: each agent warms its own kernels anyway.
     `batched`: the agents batch their robots, so the batched step's kernels too."""
     with contextlib.suppress(OSError, subprocess.SubprocessError):
-        code = f"from dsa.agent import graph_arrays; graph_arrays.warm(batched={batched})"
+        code = f"from dsa.runners.warm import warm_kernels; warm_kernels({batched})"
         subprocess.run([sys.executable, "-c", code],
                        env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                        timeout=300, check=False)

@@ -1,0 +1,87 @@
+"""deploy/runners/warm.py: on a cold cache the kernels' two halves compile in two processes,
+the helper always stopped; agent/jit.py's `cache_cold` tells a cold cache from a warm one."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from dsa.agent import exchange_kernels as X
+from dsa.agent import graph_arrays, jit
+from dsa.agent import graph_kernels as K
+from dsa.runners import warm
+
+_PROBE = ("from dsa.agent import jit; jit.compile_kernels(); from dsa.agent import graph_kernels as K; "
+          "print(jit.cache_cold(K.fire))")
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: nothing is ever cold")
+def test_cache_cold_on_an_empty_cache_and_not_once_warmed(tmp_path) -> None:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=120,
+                         check=True)
+    assert out.stdout.split() == ["True"]
+    assert graph_arrays.warm()  # this process's cache is warm from here on
+    assert not jit.cache_cold(K.fire, X.apply, K.fire_each, X.intake)
+
+
+_POPEN = subprocess.Popen
+
+
+class _Recorded:
+    """subprocess.Popen (the real one: the test patches the module's), recording the helpers it starts."""
+
+    def __init__(self) -> None:
+        self.started: list[subprocess.Popen] = []
+
+    def __call__(self, args, **kw) -> subprocess.Popen:
+        p = _POPEN(args, **kw)
+        self.started.append(p)
+        return p
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: no helper is started")
+def test_a_cold_cache_compiles_the_halves_in_two_processes_and_the_helper_ends(monkeypatch) -> None:
+    graph_arrays.warm()  # the real cache warm: the helper only loads it
+    monkeypatch.setattr(warm.jit, "cache_cold", lambda *kernels: True)
+    popen = _Recorded()
+    monkeypatch.setattr(warm.subprocess, "Popen", popen)
+    parts: list[tuple[bool, str | None]] = []
+    real = graph_arrays.warm
+
+    def recorded(batched: bool = True, part: str | None = None) -> bool:
+        parts.append((batched, part))
+        return real(batched, part)
+
+    monkeypatch.setattr(warm.graph_arrays, "warm", recorded)
+    assert warm.warm_kernels(False) is True
+    assert parts == [(False, "graph"), (False, None)]  # this half, then the helper's from the cache
+    (helper,) = popen.started
+    assert "part='exchange'" in helper.args[-1] and "warm(False" in helper.args[-1]
+    assert helper.returncode == 0  # waited for, and it loaded its half
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: no helper is started")
+def test_an_interrupted_compile_stops_the_helper(monkeypatch) -> None:
+    monkeypatch.setattr(warm.jit, "cache_cold", lambda *kernels: True)
+    popen = _Recorded()
+    monkeypatch.setattr(warm.subprocess, "Popen", popen)
+
+    def interrupted(batched: bool = True, part: str | None = None) -> bool:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(warm.graph_arrays, "warm", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        warm.warm_kernels(True)
+    (helper,) = popen.started
+    assert helper.returncode is not None  # killed and reaped, not left behind
+
+
+def test_no_compiler_no_helper(monkeypatch) -> None:
+    monkeypatch.setattr(warm.jit, "compile_kernels", lambda: False)
+    monkeypatch.setattr(warm.subprocess, "Popen", lambda *a, **k: pytest.fail("a helper without a compiler"))
+    monkeypatch.setattr(warm.graph_arrays, "warm", lambda batched=True, part=None: False)
+    assert warm.warm_kernels(True) is False
