@@ -85,3 +85,19 @@ def test_no_compiler_no_helper(monkeypatch) -> None:
     monkeypatch.setattr(warm.subprocess, "Popen", lambda *a, **k: pytest.fail("a helper without a compiler"))
     monkeypatch.setattr(warm.graph_arrays, "warm", lambda batched=True, part=None: False)
     assert warm.warm_kernels(True) is False
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: no helper is started")
+def test_a_stuck_helper_is_killed_and_its_half_compiled_here(monkeypatch) -> None:
+    graph_arrays.warm()
+    monkeypatch.setattr(warm.jit, "cache_cold", lambda *kernels: True)
+    monkeypatch.setattr(warm, "HELPER_TIMEOUT", 0.01)
+    started: list[subprocess.Popen] = []
+
+    def stuck(args, **kw) -> subprocess.Popen:  # a helper that never finishes
+        started.append(_POPEN([sys.executable, "-c", "import time; time.sleep(600)"], **kw))
+        return started[-1]
+
+    monkeypatch.setattr(warm.subprocess, "Popen", stuck)
+    assert warm.warm_kernels(False) is True
+    assert started[0].returncode is not None  # killed and reaped

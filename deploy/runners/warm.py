@@ -11,14 +11,15 @@ first compile takes about half as long. With the cache warm this is the plain
 
 Rules:
 1. The helper is started with subprocess (no fork) before any Zenoh session of this process
-   exists, and is always stopped: waited for, or killed when this process's own compile
-   fails or is interrupted (Ctrl-C).
+   exists, and is always stopped: waited for (at most HELPER_TIMEOUT), or killed when it is
+   stuck or this process's own compile fails or is interrupted (Ctrl-C).
 2. The helper cannot change a result: kernels are the same compiled or not, and whatever it
    did not cache (it failed, it was killed) this process compiles itself afterwards.
 """
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 
@@ -43,9 +44,10 @@ def warm_kernels(batched: bool) -> bool:
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         graph_arrays.warm(batched, part="graph")
-        helper.wait(timeout=HELPER_TIMEOUT)
-    except BaseException:  # this compile failed, Ctrl-C, or the helper is stuck: it goes
-        helper.kill()
-        helper.wait()
-        raise
+        with contextlib.suppress(subprocess.TimeoutExpired):  # stuck: its half is compiled here below
+            helper.wait(timeout=HELPER_TIMEOUT)
+    finally:  # done, stuck, this compile failed, or Ctrl-C: the helper does not outlive it
+        if helper.poll() is None:
+            helper.kill()
+            helper.wait()
     return graph_arrays.warm(batched)  # the helper's half from the cache, or compiled here
