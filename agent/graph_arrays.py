@@ -444,8 +444,9 @@ def warm(batched: bool = True, part: str | None = None) -> bool:
     return compiled
 
 
-def _warmed_graph() -> RowGraph:
-    """A throwaway graph whose kernels have run: two variables and a prune, an observation, fires."""
+def _warm_graph(batched: bool) -> None:
+    """The graph's kernels (variables, factors, fires), the defence's detector and the draws;
+    batched: the fires and a boundary's variables and factors over rows."""
     g = RowGraph.alone(FirmwareParams(n_window=2))
     g.add_first_variable(0)
     g.fire_at(0)  # the prior: firing first, which the exchange's half needs too
@@ -456,13 +457,6 @@ def _warmed_graph() -> RowGraph:
     g.refresh()
     g.has_variable(2)
     g.has_outward(1, 2)
-    return g
-
-
-def _warm_graph(batched: bool) -> None:
-    """The graph's kernels (variables, factors, fires), the defence's detector and the draws;
-    batched: the fires and a boundary's variables and factors over rows."""
-    g = _warmed_graph()
     d = RowGraph.alone(FirmwareParams(n_window=2, defence="robust"))  # the detector's own kernel
     d.add_first_variable(0)
     d.named(1)

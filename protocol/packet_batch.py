@@ -53,9 +53,7 @@ class PacketBatch(Mapping[int, tuple[Packet, ...]]):
     @classmethod
     def empty(cls) -> PacketBatch:
         """No packets (one shared instance: a batch is never changed once made)."""
-        if cls is PacketBatch:
-            return _NO_PACKETS
-        return cls(_EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_I, _EMPTY_I, b"")
+        return _NO_PACKETS
 
     @classmethod
     def of(cls, packets: Mapping[int, Sequence[Packet]]) -> PacketBatch:

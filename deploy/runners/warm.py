@@ -34,10 +34,7 @@ HELPER_TIMEOUT = 600.0
 def warm_kernels(batched: bool) -> bool:
     """`graph_arrays.warm(batched)`, on two processes when the cache is cold (module rules).
     Whether the kernels are compiled."""
-    if not jit.compile_kernels():  # no compiler: the kernels stay Python, nothing to compile
-        return graph_arrays.warm(batched)
-    probes = (K.fire, X.apply, K.fire_each, X.intake) if batched else (K.fire, X.apply)  # compiled now: one of each half
-    if not jit.cache_cold(*probes):
+    if not (jit.compile_kernels() and jit.cache_cold(*_probes(batched))):  # no compiler, or a warm cache
         return graph_arrays.warm(batched)
     helper = subprocess.Popen(
         [sys.executable, "-c", f"from dsa.agent import graph_arrays; graph_arrays.warm({batched}, part='exchange')"],
@@ -51,3 +48,8 @@ def warm_kernels(batched: bool) -> bool:
             helper.kill()
             helper.wait()
     return graph_arrays.warm(batched)  # the helper's half from the cache, or compiled here
+
+
+def _probes(batched: bool) -> tuple:
+    """A kernel of each half (read after compile_kernels replaced them by their compiled forms)."""
+    return (K.fire, X.apply, K.fire_each, X.intake) if batched else (K.fire, X.apply)
