@@ -8,8 +8,9 @@ fires, and each robot's draws of a factor and a peer, made on its own numpy Gene
 stream from inside the kernel: agent/draws.py), then one for the requests' encoding. What is
 rare stays per robot, in each robot's own Firmware object and with its own generator: a
 packet the radio kernel leaves (agent/radio_intake.py), a new leg of the walk, a carrier
-sighting and its knowledge requests, a peer picked under comms_dwell; and every behaviour
-but DSA-RW's compiled walk. So the draws, their order and every float32 operation are those
+sighting and its knowledge requests, a peer picked under comms_dwell, and the rare parts of
+the built-in behaviours (agent/behaviour_arrays.py: a new leg, a heading in the shape, the
+carrier a converged robot seeks). So the draws, their order and every float32 operation are those
 of `Firmware.step`, and a robot's Commands are the same bits in a swarm of any size as
 alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
@@ -17,9 +18,10 @@ Rules:
 1. `Swarm.supports(params, adversaries)` says when the batched step applies: a built-in
    behaviour (DSA-RW, DSA-SF on built-in shapes, DSA-KE) and built-in adversaries, the
    project's own code, bounded in time, so no per-robot step watch is needed; with carriers
-   or without, with the defence or without. DSA-RW with rw_collision 'contact' or 'push' is
-   arrays throughout (the compiled walk); any other is each robot's own behaviour object,
-   given the Senses Firmware.step builds and checked as it checks them. The carrier
+   or without, with the defence or without. With rw_collision 'contact' or 'push' the
+   built-ins step on arrays (agent/behaviour_arrays.py: DSA-RW is the compiled walk); with
+   'reflect' each robot's own behaviour object steps, given the Senses Firmware.step builds
+   and checked as it checks them. The carrier
    knowledge (sightings, its messages, the telemetry's table) is each robot's own
    KnowledgeTable. The defence lives in the batch's arrays (agent/robust.py); an
    adversary's row steps as an honest robot and its responses are rewritten at the end of
@@ -56,9 +58,10 @@ from . import exchange_kernels as X
 from . import graph_kernels as K
 from . import tick_kernels as TK
 from .adversaries import ADVERSARIES, Adversary, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
+from .behaviour_arrays import ARRAY_COLLISIONS, KnowledgeSeek, ShapeFormation, WalkArrays, checked_velocity
 from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
 from .draws import stream
-from .firmware import _SPEED_SLACK, _TS_EPS, Firmware
+from .firmware import _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
 from .gaussian import F32
 from .graph_arrays import GraphBatch, suspicion_reports
@@ -70,9 +73,6 @@ BATCHED_FROM = 20
 """Swarms of this many robots or more take the batched step, in-process and in a batching agent
 process (same results either way): below it the batched step's fixed cost a tick makes it as
 dear as the robots' own steps or dearer (docs/decisions.md#d102)."""
-BATCHED_COLLISIONS = ("contact", "push")
-"""The random walk's collision readings the compiled walk implements ('reflect' judges the
-sensed velocity over several ticks: each robot's own DsaRW, called by the batched step)."""
 BUILT_IN_ADVERSARIES = (Spoof, Noisy, Replay, Silent)
 """The adversary kinds the batched step runs: a kind must load one of these classes."""
 BUILT_IN = {"rw": DsaRW, "sf": DsaSF, "ke": DsaKE}
@@ -108,25 +108,23 @@ class Swarm:
         self.t_start = np.full(n, math.nan)
         self.next_message = np.full(n, math.inf)
         self.t_met_half = np.full(n, math.nan)
-        # the random walk (agent/behaviours.RandomWalk's fields, by robot)
-        walks = [fw.behaviour.walk for fw in self._fw]  # type: ignore[attr-defined]  # DsaRW (supports)
-        self.heading = np.array([w.heading for w in walks], float)
-        self.ux = np.array([w._unit[0] for w in walks], float)
-        self.uy = np.array([w._unit[1] for w in walks], float)
-        self.leg_end = np.array([w.leg_end for w in walks], float)
-        self.settled_at = np.array([w.settled_at for w in walks], float)
-        self.speed = np.array([w.speed for w in walks], float)
-        self.reflections = np.zeros(n, np.int64)
+        arrays_walk = p.rw_collision in ARRAY_COLLISIONS  # the built-ins (supports) walk on arrays
+        self.walk = WalkArrays([fw.behaviour.walk for fw in self._fw], p, arrays_walk)  # type: ignore[attr-defined]
+        """The random walk by robot (agent/behaviour_arrays.py; the built-ins' RandomWalk fields)."""
+        self._compiled_walk = arrays_walk and p.behaviour == "rw"
+        """DSA-RW is the walk on arrays (sync writes it back), not the behaviour objects."""
+        built_ins = [fw.behaviour for fw in self._fw]
+        self._behaviour: ShapeFormation | KnowledgeSeek | None = None
+        """DSA-SF or DSA-KE on arrays, walking on self.walk (sync writes both back)."""
+        if arrays_walk and p.behaviour == "sf":
+            self._behaviour = ShapeFormation(built_ins, p)  # type: ignore[arg-type]  # DsaSF (supports)
+        elif arrays_walk and p.behaviour == "ke":
+            self._behaviour = KnowledgeSeek(built_ins, p)  # type: ignore[arg-type]  # DsaKE (supports)
         self.n_met = np.array([len(fw.met) for fw in self._fw], np.int64)
         self.protocol_errors = np.array([fw.protocol_errors for fw in self._fw], np.int64)
         """Each robot's len(met) and protocol_errors, kept as they change (for the telemetry)."""
         self._started = 0
         """How many robots have had their first tick."""
-        self._contact = p.rw_collision == "contact"
-        self._compiled_walk = p.behaviour == "rw" and p.rw_collision in BATCHED_COLLISIONS
-        """The walk is these arrays (TK.walk; sync writes it back), not the behaviour objects."""
-        if not self._compiled_walk:  # the behaviour objects walk: no leg ends in the arrays
-            self.leg_end[:] = math.inf
         self._walk_converged = np.zeros(n, np.bool_)
         """The compiled walk's behaviour state ("converged" or "walk") of each robot that has
         stepped (its t_start is set): written into its DsaRW by sync(), not a Python store
@@ -142,7 +140,7 @@ class Swarm:
         """Each row's PCG64 state address (agent/draws.py rule 1: its Firmware holds the Generator)."""
         self.seq = np.array([fw.seq for fw in self._fw], np.int64)
         """Each robot's last sequence number, while step 6 is compiled (sync writes it back)."""
-        self._compiled_senses = self._compiled_walk and self._compiled_iteration
+        self._compiled_senses = arrays_walk and self._compiled_iteration
         """Step 2 is one kernel call (TK.meet): nothing asks for the robots in view by robot."""
         self._met = MetBits(n)
         """Each robot's met set, while step 2 is compiled (agent/met_bits.py; sync writes the sets)."""
@@ -165,11 +163,12 @@ class Swarm:
         graph_arrays.warm(batched=True)  # the batched intake, requests, fires and boundary too
         none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
         TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.batch.st,
-                    self.batch.var_ts, self.next_message, self.leg_end, none.copy(), np.empty((3, 0), np.int64))
+                    self.batch.var_ts, self.next_message, self.walk.leg_end, none.copy(), np.empty((3, 0), np.int64))
         TK.meet(none, np.zeros(1, np.int64), none, none, self._met.bits, self.n_met, self.t_met_half, self.t_start, 0.0, 1.0)
         TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start, self.t_met_half,
                     1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
-        TK.walk(none, none, 0.0, 0.0, 0.0, 1.0, self.ux, self.uy, self.speed, self.settled_at, f64, f64.copy())
+        w = self.walk
+        TK.walk(none, none, 0.0, f64, 0.0, 1.0, w.ux, w.uy, w.speed, w.settled_at, f64.copy(), f64.copy())
         if self._compiled_iteration:
             bt = self.batch
             TK.iterate(none, none, 0.0, 1.0, self.next_message, self._fn32, self._streams, np.zeros(1, np.int64), none,
@@ -223,7 +222,7 @@ class Swarm:
         events = np.empty((3, n), np.int64)
         bt = self.batch
         n_cross, n_due, n_leg = TK.odometry(rows, vx, vy, hyp, F32(dt), t, ts, self.odom_x, self.odom_y, self.path,
-                                            bt.st, bt.var_ts, self.next_message, self.leg_end, flags, events)
+                                            bt.st, bt.var_ts, self.next_message, self.walk.leg_end, flags, events)
 
         # 2. senses: the robots in view (ids by row, for the rows that see one), and who is new
         in_view: dict[int, list[int]] = {}  # no one reads it while step 2 is compiled
@@ -256,9 +255,12 @@ class Swarm:
         TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
                     p_xy[0], p_xy[1], sigma, converged)
         if self._compiled_walk:
-            cmd_vel = self._walk(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws)
+            cmd_vel = self.walk.steer(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws, np.full(n, p.v_fast))
             states = ["converged" if c else "walk" for c in converged.tolist()]
             self._walk_converged[rows] = converged
+        elif self._behaviour is not None:
+            cmd_vel, states = self._behaviour.command(self.walk, fb, rows, flags, events[2, :n_leg].tolist(), p_xy,
+                                                      converged, carriers_in_view, t, tick, fws)
         else:
             cmd_vel, states = self._behave(fb, fws, in_view, p_xy, converged, carriers_in_view, t, tick)
 
@@ -485,54 +487,12 @@ class Swarm:
             out[i] = frozenset(ids[a:e])
         return out
 
-    def _walk(self, fb: FrameBatch, rows: np.ndarray, flags: np.ndarray, leg_over: list[int], t: float, tick: int,
-              fws: list[Firmware]) -> np.ndarray:
-        """DSA-RW's command (n, 2) for every robot (agent/behaviours.RandomWalk.direction at v_fast)."""
-        p = self.p
-        if self._contact:
-            for i, c in sorted(fb.contact.items()):  # a contact began this tick: reflect the heading (rare)
-                if not flags[i] & TK.LEG_OVER:  # t < leg_end
-                    r = int(rows[i])
-                    ux, uy = float(self.ux[r]), float(self.uy[r])
-                    nx, ny = c
-                    un = ux * nx + uy * ny
-                    if un < 0.0:
-                        self._turn(r, math.atan2(uy - 2.0 * un * ny, ux - 2.0 * un * nx))
-                        self.reflections[r] += 1
-        for i in leg_over:  # a new leg: direction, duration (rare)
-            r = int(rows[i])
-            rng = fws[i].rng
-            self._turn(r, float(rng.uniform(-math.pi, math.pi)))
-            dur = max(p.rw_duration_min, float(rng.normal(p.rw_duration_mean, p.rw_duration_sd)))
-            self.leg_end[r] = t + dur
-            self.settled_at[r] = t + p.rw_settle
-        n = len(rows)
-        out = np.empty((2, n))  # rows x and y, contiguous for the kernel; out.T is (n, 2)
-        near = TK.walk(rows, flags, t, p.v_fast, p.rw_settle, p.v_max * (1.0 - 1e-9), self.ux, self.uy, self.speed,
-                       self.settled_at, out[0], out[1])
-        if near:  # at or above v_max: Firmware.step's exact check and scaling
-            xs, ys = out[0].tolist(), out[1].tolist()
-            for i in range(n):
-                vx, vy = xs[i], ys[i]
-                norm = math.hypot(vx, vy)
-                if not norm <= p.v_max * _SPEED_SLACK:
-                    raise fws[i]._behaviour_error(f"returned an over-speed velocity ({vx!r}, {vy!r})", tick)
-                if norm > p.v_max:
-                    out[0, i], out[1, i] = vx * p.v_max / norm, vy * p.v_max / norm
-        return out.T
-
-    def _turn(self, r: int, heading: float) -> None:
-        self.heading[r] = heading
-        self.ux[r], self.uy[r] = math.cos(heading), math.sin(heading)
-
     def _behave(self, fb: FrameBatch, fws: list[Firmware], in_view: dict[int, list[int]], p_xy: np.ndarray,
                 converged: np.ndarray, carriers_in_view: dict[int, frozenset[int]], t: float, tick: int
                 ) -> tuple[np.ndarray, list[str]]:
-        """Step 7 of Firmware.step for a behaviour the compiled walk is not: each robot's own,
+        """Step 7 of Firmware.step for a behaviour not on arrays ('reflect'): each robot's own,
         on the Senses Firmware.step builds (the same floats and tuples, in sighting order), its
         answer checked and scaled as Firmware.step does (rule 4 there); (n, 2) and the states."""
-        p = self.p
-        v_max, limit = p.v_max, p.v_max * _SPEED_SLACK
         flat = fb.v_sense.ravel().tolist()
         v_sense = list(zip(flat[0::2], flat[1::2]))  # tuples of floats, as in the frames (FrameBatch.frames)
         rs, ids = fb.robot_start.tolist(), fb.robot_id.tolist()
@@ -556,17 +516,11 @@ class Swarm:
                 vx, vy = behaviour.command(senses)
                 if type(vx) is not float or type(vy) is not float:
                     vx, vy = float(vx), float(vy)
-                speed = math.hypot(vx, vy)
             except PluginError as exc:  # a plugin it uses (a shape) failed: that one is named
                 raise exc.at(me, tick) from exc.__cause__
             except Exception as exc:
                 raise fw._behaviour_error(f"raised {type(exc).__name__}: {exc}", tick) from exc
-            if not speed <= limit:  # NaN fails this too
-                what = "a non-finite" if not math.isfinite(speed) else \
-                    f"an over-speed (|v| = {speed:.6g} m/s > v_max {v_max:g})"
-                raise fw._behaviour_error(f"returned {what} velocity ({vx!r}, {vy!r})", tick)
-            if speed > v_max:
-                vx, vy = vx * v_max / speed, vy * v_max / speed
+            vx, vy = checked_velocity(vx, vy, fw, tick)
             xs.append(vx)
             ys.append(vy)
             states.append(behaviour.state)
@@ -588,13 +542,11 @@ class Swarm:
             fw.next_message = float(self.next_message[k])
             if self._compiled_iteration:
                 fw.seq = int(self.seq[k])
-            if not self._compiled_walk:
+            if self._behaviour is not None:
+                self._behaviour.write_back(k, fw.behaviour)  # type: ignore[arg-type]  # DsaSF, DsaKE (supports)
+            elif not self._compiled_walk:
                 continue
-            if not math.isnan(self.t_start[k]):  # it has stepped
+            elif not math.isnan(self.t_start[k]):  # it has stepped
                 fw.behaviour.state = "converged" if self._walk_converged[k] else "walk"
-            w = fw.behaviour.walk  # type: ignore[attr-defined]  # DsaRW (_compiled_walk)
-            w.heading, w._unit = float(self.heading[k]), (float(self.ux[k]), float(self.uy[k]))
-            w.leg_end, w.settled_at, w.speed = float(self.leg_end[k]), float(self.settled_at[k]), float(self.speed[k])
-            w.reflections += int(self.reflections[k])
-            self.reflections[k] = 0
+            self.walk.write_back(k, fw.behaviour.walk)  # type: ignore[attr-defined]  # a built-in
 

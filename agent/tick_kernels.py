@@ -110,18 +110,21 @@ def estimate(rows, st, var_bel, odom_x, odom_y, t, t_start, t_met_half, beta, p_
 
 
 @kernel
-def walk(rows, flags, t, v_fast, rw_settle, v_near_max, ux, uy, speed, settled_at, cmd_x, cmd_y):
-    """DSA-RW at v_fast after this tick's turns: a changed speed settles the drive, the
-    velocity is v_fast times the heading; the return value counts the robots at or near v_max
-    (their velocities are checked exactly in Python, as Firmware.step checks them)."""
+def walk(rows, flags, t, v, rw_settle, v_near_max, ux, uy, speed, settled_at, cmd_x, cmd_y):
+    """The random walk after this tick's turns (agent/behaviours.RandomWalk.direction), the
+    i-th robot at speed v[i] (DSA-RW: v_fast; DSA-SF: v_fast or v_slow): a changed speed
+    settles the drive, the velocity is the speed times the heading; the return value counts
+    the robots at or near v_max (their velocities are checked exactly in Python, as
+    Firmware.step checks them)."""
     near = 0
     for i in range(rows.shape[0]):
         r = rows[i]
-        if not flags[i] & LEG_OVER and speed[r] != v_fast:
+        vi = v[i]
+        if not flags[i] & LEG_OVER and speed[r] != vi:
             settled_at[r] = t + rw_settle
-        speed[r] = v_fast
-        cx = v_fast * ux[r]
-        cy = v_fast * uy[r]
+        speed[r] = vi
+        cx = vi * ux[r]
+        cy = vi * uy[r]
         cmd_x[i] = cx
         cmd_y[i] = cy
         if math.hypot(cx, cy) > v_near_max:

@@ -33,7 +33,7 @@ from dsa.world.core import World
 
 PARTS = {
     "swarm": ("TK.odometry", "TK.meet", "Swarm._boundary", "radio_intake.intake", "TK.iterate", "Swarm._ask",
-              "TK.estimate", "Swarm._walk"),
+              "TK.estimate", "Walk.steer"),
     "world": ("World._take_batch", "World._take_commands", "Metrics.record", "Arena.step", "World._sense"),
 }
 """The calls --parts times, by the part of the tick they are in."""
@@ -57,8 +57,8 @@ def _time_calls(parts: dict[str, float], owner: object, name: str, label: str) -
 def _install(parts: dict[str, float], w: World, swarm: Swarm | None) -> Callable[[], None]:
     """Timers on the calls of PARTS (the module functions the batched step calls by module,
     the methods on the objects themselves); returns what takes the module ones off again."""
-    owners = {"TK": TK, "radio_intake": radio_intake, "Swarm": swarm, "World": w, "Metrics": w._metrics,
-              "Arena": w._arena}
+    owners = {"TK": TK, "radio_intake": radio_intake, "Swarm": swarm, "Walk": swarm.walk if swarm else None,
+              "World": w, "Metrics": w._metrics, "Arena": w._arena}
     saved = []
     for label in (PARTS["swarm"] if swarm is not None else ()) + PARTS["world"]:
         owner, name = label.split(".")

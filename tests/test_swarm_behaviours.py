@@ -18,6 +18,7 @@ import json
 import sys
 
 import msgspec
+import numpy as np
 import pytest
 
 from dsa.agent import adversaries, behaviours
@@ -102,20 +103,34 @@ def _same_as_firmware(settings) -> tuple[collections.Counter, dict[int, Firmware
     return seen, ref_fws
 
 
-@pytest.mark.parametrize("variant", [{}, {"sf_alone": "keep"}, {"sf_aggregate": "all"}])
+@pytest.mark.parametrize("variant", [{}, {"sf_alone": "keep"}, {"sf_aggregate": "all"}, {"shape_interval": 5}])
 def test_shape_formation_matches_firmware(variant: dict) -> None:
-    """DSA-SF on the default shapes (sf_aggregate 'in_shape' by default; 'keep' and 'all' too)."""
-    s = make_settings(scenario="shapes", robots=7, arena=2.0, duration=40.0, seed=5, shape_interval=15, **variant)
+    """DSA-SF on the default shapes (sf_aggregate 'in_shape' by default; 'keep' and 'all' too;
+    every 5 s, every shape of the schedule has robots in it once they converge)."""
+    s = make_settings(**{"scenario": "shapes", "robots": 7, "arena": 2.0, "duration": 40.0, "seed": 5,
+                         "shape_interval": 15, **variant})
     assert (s.firmware.behaviour, s.firmware.shapes) == ("sf", ())
     seen, _ = _same_as_firmware(s)
     assert seen["in_shape"] > 1000 and seen["converged"] > 0 and seen["walk"] > 0
 
 
+@pytest.mark.parametrize("behaviour", ["rw", "sf", "ke"])
+def test_the_built_ins_step_on_arrays(behaviour: str) -> None:
+    """With 'contact' or 'push' the built-ins walk on the Swarm's arrays (agent/behaviour_arrays.py),
+    DSA-SF and DSA-KE decide there too; with 'reflect' each robot's own behaviour object steps."""
+    for collision, on_arrays in (("contact", True), ("push", True), ("reflect", False)):
+        swarm = Swarm([0, 1, 2], 1, FirmwareParams(behaviour=behaviour, rw_collision=collision, n_carriers=1))
+        assert (swarm._behaviour is not None) == (on_arrays and behaviour != "rw")
+        assert swarm._compiled_walk == (on_arrays and behaviour == "rw")
+        assert bool((swarm.walk.leg_end < np.inf).all()) == on_arrays  # the arrays walk, or no leg ends there
+
+
 def test_knowledge_enhancement_with_carriers_matches_firmware() -> None:
-    s = make_settings(scenario="logistics", robots=7, arena=2.0, duration=30.0, seed=6, carriers=3, v_agg=0.01)
+    """DSA-KE with carriers fast enough to be found gone from where they were seen ('search')."""
+    s = make_settings(scenario="logistics", robots=7, arena=2.0, duration=30.0, seed=6, carriers=3, v_agg=0.1)
     assert s.firmware.behaviour == "ke" and s.firmware.n_carriers == 3
     seen, _ = _same_as_firmware(s)
-    assert seen["seek"] > 1000 and seen["walk"] > 0 and seen["carrier table"] > 1000
+    assert seen["seek"] > 1000 and seen["walk"] > 0 and seen["search"] > 10 and seen["carrier table"] > 1000
 
 
 def test_random_walk_reflect_matches_firmware() -> None:
