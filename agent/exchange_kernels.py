@@ -81,7 +81,7 @@ def answer(var_ts, var_bel, st, fac_i, fac_f, b, src, timesteps, payload_words):
     delivered. (The number of items written, whether the wire can carry them.)"""
     words = payload_words.reshape(payload_words.shape[0] // 4, 4)
     vals = words.view(np.float32)
-    n = 0
+    n = GK._I(0)  # not a bare 0 (agent/jit.py rule 7)
     for i in range(timesteps.shape[0]):
         ts = timesteps[i]
         v = GK.find_variable(var_ts, st, b, ts)
@@ -181,7 +181,7 @@ def _robust_message(var_ts, var_bel, st, rem_n, rem_peer, rem_msg, prm64, prm32,
         weighted, w = R.huber(d2, prm64[P_K2], prm32[P32_K])
         if weighted:
             m0, m1, m2 = m0 * w, m1 * w, m2 * w
-    elif impossible and R.judge(sus_score, sus_tests, b, peer, True, True, judging, memory, min_tests, alarm):
+    elif impossible and R.judge(sus_score, sus_tests, b, peer, GK._B(True), GK._B(True), judging, memory, min_tests, alarm):
         return False, m0, m1, m2
     return True, m0, m1, m2
 
@@ -205,7 +205,7 @@ def apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, pr
         if tsf & INVALID_FLAG:  # the peer's variable is gone: the factor goes too
             GK.remove_factor(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, k)
             continue
-        GK._store(fac_i, fac_f, b, k, RBEL, HAS_RBEL, vals[i, 1], vals[i, 2], vals[i, 3])
+        GK._store(fac_i, fac_f, b, k, GK._I(RBEL), GK._I(HAS_RBEL), vals[i, 1], vals[i, 2], vals[i, 3])
         if eager:
             GK.fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, b, k)
     n_items = words.shape[0]

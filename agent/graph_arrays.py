@@ -477,21 +477,21 @@ def _warm_graph(batched: bool) -> None:
 
 def _warm_exchange(batched: bool) -> None:
     """The exchange's kernels: an answer and its application, as the wire's bytes and as
-    numbers; batched: the radio intake and the requests over rows."""
-    g = RowGraph.alone(FirmwareParams(n_window=2))  # empty: the answer first, the graph's kernels are the other half's
+    numbers; batched: the radio intake and the requests over rows, first (the intake compiles
+    the answer and the application as its callees, which then cost nothing more)."""
+    g = RowGraph.alone(FirmwareParams(n_window=2))  # empty: the graph's kernels are the other half's
+    if batched:
+        bt = g.batch
+        # the radio intake (agent/radio_intake.py): a request and a response, as words
+        req = wire.encode(wire.GbpRequest(1, 0, 1, (2,)))
+        resp = wire.encode_response_flat(0, 1, 1, 1, [2, 0.5, 0.0, 100.0])
+        words = np.frombuffer(req + resp, _WORD)
+        two = np.zeros(2, np.int64)
+        X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
+                 bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
+                 np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
+        one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
+        X.requests(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)
     g.apply_payload(1, 0, g.answer_payload(0, 1, 0, (0,)), False)  # the wire's bytes, read-only
     g.apply_flat(1, 0, (2, 0.5, 0.0, 100.0), False)  # the same kernel on writable arrays
     g.outward_timesteps(1)  # a request's timesteps (agent/exchange.py make_request)
-    if not batched:
-        return
-    bt = g.batch
-    # the radio intake (agent/radio_intake.py): a request and a response, as words
-    req = wire.encode(wire.GbpRequest(1, 0, 1, (2,)))
-    resp = g.answer_payload(1, 0, 2, (2,))
-    words = np.frombuffer(req + resp, _WORD)
-    two = np.zeros(2, np.int64)
-    X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
-             bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
-             np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
-    one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
-    X.requests(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)

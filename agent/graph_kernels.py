@@ -83,6 +83,8 @@ OPS_BETWEEN_FACTOR = 13
 OPS_DAMPING_PER_MESSAGE = 9
 _HALF_BETWEEN = (OPS_BETWEEN_FACTOR + 1) // 2
 _INF = math.inf
+_I, _B = np.int64, np.bool_
+"""A constant one kernel passes to another goes as _I(c) or _B(c) (agent/jit.py rule 7)."""
 
 
 @kernel
@@ -251,12 +253,12 @@ def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_sc
             t0, t1, t2 = _to_b(lam_f, zx, zy, ia0, ia1, ia2)
             ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, has_b, mb0, mb1, mb2)
             if ok:
-                _store(fac_i, fac_f, b, k, MB, HAS_B, m0, m1, m2)
+                _store(fac_i, fac_f, b, k, _I(MB), _I(HAS_B), m0, m1, m2)
         if ok_b:
             t0, t1, t2 = _to_a(lam_f, zx, zy, ib0, ib1, ib2)
             ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, has_a, ma0, ma1, ma2)
             if ok:
-                _store(fac_i, fac_f, b, k, MA, HAS_A, m0, m1, m2)
+                _store(fac_i, fac_f, b, k, _I(MA), _I(HAS_A), m0, m1, m2)
         update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, a)
         update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, v_b)
         return
@@ -269,7 +271,7 @@ def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_sc
         if ok_a and ok_b:
             d2 = R.factor_d2(ia0, ia1, ia2, ib0, ib1, ib2, lam_f, zx, zy)
             st[b, FLOPS] += R.OPS_ROBUST_FACTOR
-            if R.judge(sus_score, sus_tests, b, fac_i[b, k, PEER], not d2 <= prm64[P_GATE], False,
+            if R.judge(sus_score, sus_tests, b, fac_i[b, k, PEER], not d2 <= prm64[P_GATE], _B(False),
                        st[b, JUDGE] != 0, int(prm64[P_MEMORY]), int(prm64[P_MIN_TESTS]), prm64[P_ALARM]):
                 if has_a:  # isolated: the factor's message leaves our belief
                     fac_i[b, k, HAS_A] = 0
@@ -283,14 +285,14 @@ def fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_sc
         t0, t1, t2 = _to_a(lam_f, zx, zy, ib0, ib1, ib2)
         ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, has_a, ma0, ma1, ma2)
         if ok:
-            _store(fac_i, fac_f, b, k, MA, HAS_A, m0, m1, m2)
+            _store(fac_i, fac_f, b, k, _I(MA), _I(HAS_A), m0, m1, m2)
     if ok_a:
         has_c = fac_i[b, k, HAS_RCOMP] != 0
         c0, c1, c2 = fac_f[b, k, RCOMP], fac_f[b, k, RCOMP + 1], fac_f[b, k, RCOMP + 2]
         t0, t1, t2 = _to_b(lam_f, zx, zy, ia0, ia1, ia2)
         ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, has_c, c0, c1, c2)
         if ok:
-            _store(fac_i, fac_f, b, k, RCOMP, HAS_RCOMP, m0, m1, m2)
+            _store(fac_i, fac_f, b, k, _I(RCOMP), _I(HAS_RCOMP), m0, m1, m2)
     update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, a)
 
 
@@ -352,11 +354,11 @@ def _new_variable(var_ts, var_bel, st, rem_n, b, ts):
 def add_first_variable(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b, ts):
     """The first variable ever: a weak prior at (0, 0), sigma_prior."""
     v = _new_variable(var_ts, var_bel, st, rem_n, b, ts)
-    k = _append_factor(st, fac_i, fac_f, b, PRIOR, v, -1, -1, ts)
+    k = _append_factor(st, fac_i, fac_f, b, _I(PRIOR), v, _I(-1), _I(-1), ts)
     s = prm32[P32_SIGMA_PRIOR]
     lam = np.float32(1.0) / (s * s)
     zero = np.float32(0.0)
-    _store(fac_i, fac_f, b, k, MA, HAS_A, lam * zero, lam * zero, lam)
+    _store(fac_i, fac_f, b, k, _I(MA), _I(HAS_A), lam * zero, lam * zero, lam)
     update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, v)
     return v
 
@@ -394,7 +396,7 @@ def _prune_oldest(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm3
     l0 = np.float32(0.0)
     l1 = np.float32(0.0)
     l2 = np.float32(0.0)
-    j = 0
+    j = _I(0)  # not a bare 0 (agent/jit.py rule 7)
     for k in range(st[b, NFAC]):
         kind = fac_i[b, k, KIND]
         a = fac_i[b, k, A]
@@ -429,8 +431,8 @@ def _prune_oldest(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm3
                 if fac_i[b, k, A] == nv and kind != PRIOR:  # an odometry factor's x_a, or an observation
                     fac_i[b, k, HAS_A] = 0
             rem_n[b, nv] = 0
-    k = _append_factor(st, fac_i, fac_f, b, PRIOR, nv, -1, -1, var_ts[b, nv])
-    _store(fac_i, fac_f, b, k, MA, HAS_A, g0, g1, g2)
+    k = _append_factor(st, fac_i, fac_f, b, _I(PRIOR), nv, _I(-1), _I(-1), var_ts[b, nv])
+    _store(fac_i, fac_f, b, k, _I(MA), _I(HAS_A), g0, g1, g2)
     update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, nv)
 
 
@@ -439,11 +441,11 @@ def _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, a, col, f
     """A new factor k's first (undamped) message to its x_b end, from x_a = slot a's whole
     belief, stored at col (one of the factor's two messages: half its flops)."""
     z = np.float32(0.0)
-    ok, i0, i1, i2 = _incoming(var_bel, prm64, b, a, False, z, z, z)
+    ok, i0, i1, i2 = _incoming(var_bel, prm64, b, a, _B(False), z, z, z)
     if ok:
         st[b, FLOPS] += _HALF_BETWEEN
         t0, t1, t2 = _to_b(fac_f[b, k, LAMF], fac_f[b, k, ZX], fac_f[b, k, ZY], i0, i1, i2)
-        ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, False, z, z, z)
+        ok, m0, m1, m2 = _damped(st, prm64, prm32, b, t0, t1, t2, _B(False), z, z, z)
         if ok:
             _store(fac_i, fac_f, b, k, col, flag, m0, m1, m2)
 
@@ -454,9 +456,9 @@ def add_variable(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32
     (undamped) message at once; the window is then pruned to n_window."""
     prev = newest(var_ts, st, b)
     v = _new_variable(var_ts, var_bel, st, rem_n, b, ts)
-    k = _append_factor(st, fac_i, fac_f, b, ODOMETRY, prev, v, -1, var_ts[b, prev])
+    k = _append_factor(st, fac_i, fac_f, b, _I(ODOMETRY), prev, v, _I(-1), var_ts[b, prev])
     _set_between(fac_f, b, k, ox, oy, sigma)
-    _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, prev, MB, HAS_B)
+    _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, prev, _I(MB), _I(HAS_B))
     update_belief(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, v)
     while st[b, NVAR] > prm64[P_WINDOW]:
         _prune_oldest(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, b)
@@ -473,10 +475,10 @@ def add_observation(var_ts, var_bel, st, fac_i, fac_f, prm64, prm32, b, peer, zx
     ts = var_ts[b, v]
     if find_outward(st, fac_i, b, peer, ts) >= 0:
         return -1
-    k = _append_factor(st, fac_i, fac_f, b, OBSERVATION, v, -1, peer, ts)
+    k = _append_factor(st, fac_i, fac_f, b, _I(OBSERVATION), v, _I(-1), peer, ts)
     _set_between(fac_f, b, k, zx, zy, prm32[P32_SIGMA_POSITION])
     if prm64[P_FIRST_AT_CREATION]:
-        _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, v, RCOMP, HAS_RCOMP)
+        _first_message_to_b(var_bel, st, fac_i, fac_f, prm64, prm32, b, k, v, _I(RCOMP), _I(HAS_RCOMP))
     return k
 
 

@@ -27,6 +27,9 @@ Rules:
    through a C function pointer, agent/draws.py): its Python form runs interpreted, and
    `compile_kernels` swaps in the compiled form its factory builds (numba imported there
    only), before any kernel that calls it compiles.
+7. A kernel passes another kernel a constant as `np.int64(c)` or `np.bool_(c)`, not bare:
+   numba types a bare constant as its literal value (`Literal[int](6)`) and compiles the
+   callee once more for every distinct value passed. The value, and every bit, is the same.
 """
 
 from __future__ import annotations

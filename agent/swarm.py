@@ -161,19 +161,7 @@ class Swarm:
     def _warm(self) -> None:
         """Compile (or load) the batched step's kernels now, on no robots, not inside the first tick."""
         graph_arrays.warm(batched=True)  # the batched intake, requests, fires and boundary too
-        none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
-        TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, self.odom_x, self.odom_y, self.path, self.batch.st,
-                    self.batch.var_ts, self.next_message, self.walk.leg_end, none.copy(), np.empty((3, 0), np.int64))
-        TK.meet(none, np.zeros(1, np.int64), none, none, self._met.bits, self.n_met, self.t_met_half, self.t_start, 0.0, 1.0)
-        TK.estimate(none, self.batch.st, self.batch.var_bel, self.odom_x, self.odom_y, 0.0, self.t_start, self.t_met_half,
-                    1.0, f64, f64.copy(), f64.copy(), np.empty(0, np.bool_))
-        w = self.walk
-        TK.walk(none, none, 0.0, f64, 0.0, 1.0, w.ux, w.uy, w.speed, w.settled_at, f64.copy(), f64.copy())
-        if self._compiled_iteration:
-            bt = self.batch
-            TK.iterate(none, none, 0.0, 1.0, self.next_message, self._fn32, self._streams, np.zeros(1, np.int64), none,
-                       none, self.seq, bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg,
-                       bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, none, none.copy(), none.copy())
+        warm_ticks()
 
     @staticmethod
     def supports(params: FirmwareParams, adversaries: Mapping[int, str]) -> bool:
@@ -343,7 +331,7 @@ class Swarm:
         bt.ensure_suspects(rows[due], 1)
         ask_i, ask_peer, ask_seq = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
         n = TK.iterate(due, rows, t, self.p.t_message, self.next_message, self._fn32, self._streams,
-                       fb.robot_start, fb.robot_id, fb.ids, self.seq, bt.var_ts, bt.var_bel, bt.st, bt.fac_i,
+                       _c(fb.robot_start), _c(fb.robot_id), _c(fb.ids), self.seq, bt.var_ts, bt.var_bel, bt.st, bt.fac_i,
                        bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests,
                        ask_i, ask_peer, ask_seq)
         return self._ask(ask_i[:n], rows[ask_i[:n]], fb.ids[ask_i[:n]], ask_peer[:n], ask_seq[:n]) if n else None
@@ -372,7 +360,7 @@ class Swarm:
     def _meet(self, fb: FrameBatch, rows: np.ndarray, t: float) -> bool:
         """Step 2 in one kernel call (TK.meet), room made first for an id past the bits' (rare);
         False for an id past the wire's: the robots' own sets from now on (`_sense`)."""
-        args = (rows, fb.robot_start, fb.robot_id, fb.ids)
+        args = (rows, _c(fb.robot_start), _c(fb.robot_id), _c(fb.ids))
         if TK.meet(*args, self._met.bits, self.n_met, self.t_met_half, self.t_start, t, self.p.n_robots / 2):
             return True
         if self._met.room(int(fb.robot_id.min()), int(fb.robot_id.max())):
@@ -549,4 +537,33 @@ class Swarm:
             elif not math.isnan(self.t_start[k]):  # it has stepped
                 fw.behaviour.state = "converged" if self._walk_converged[k] else "walk"
             self.walk.write_back(k, fw.behaviour.walk)  # type: ignore[attr-defined]  # a built-in
+
+
+def _c(a: np.ndarray) -> np.ndarray:
+    """A frame column as the tick kernels are compiled for (warm_ticks), C-contiguous: a strided
+    one (np.nonzero's columns are) would compile them once more, inside a tick."""
+    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
+
+
+def warm_ticks() -> None:
+    """Compile (or load from numba's cache) the batched step's tick kernels (agent/tick_kernels.py)
+    on a throwaway batch of one, with the array types a Swarm passes them: a Swarm calls it when
+    made, and a shell may call it beside the other half of a first compile (deploy/runners/warm.py)."""
+    p = FirmwareParams(n_robots=2)
+    bt = GraphBatch(p, 1)
+    none, f32, f64 = np.empty(0, np.int64), np.empty(0, F32), np.empty(0)
+    odom, times, met = np.zeros(1, F32), np.full(1, math.nan), MetBits(1)
+    TK.odometry(none, f32, f32, f64, F32(0.0), 0.0, 0, odom, odom.copy(), odom.copy(), bt.st, bt.var_ts, times,
+                times.copy(), none.copy(), np.empty((3, 0), np.int64))
+    TK.meet(none, np.zeros(1, np.int64), none, none, met.bits, np.zeros(1, np.int64), times, times.copy(), 0.0, 1.0)
+    TK.estimate(none, bt.st, bt.var_bel, odom, odom.copy(), 0.0, times, times.copy(), 1.0, f64, f64.copy(),
+                f64.copy(), np.empty(0, np.bool_))
+    TK.walk(none, none, 0.0, f64, 0.0, 1.0, times, times.copy(), times.copy(), times.copy(), f64.copy(), f64.copy())
+    rng = np.random.default_rng(0)
+    found = stream(rng)
+    if found is not None:  # step 6 is compiled only on a stream the kernels can draw from (Swarm)
+        fn32, state = found
+        TK.iterate(none, none, 0.0, 1.0, times, fn32, np.array([state], np.int64), np.zeros(1, np.int64), none, none,
+                   np.zeros(1, np.int64), bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_msg,
+                   bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, none, none.copy(), none.copy())
 

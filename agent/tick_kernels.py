@@ -158,7 +158,7 @@ def iterate(due, rows, t, t_message, next_message, fn32, states, robot_start, ro
         if nf:
             K.fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, r,
                    D.below(fn32, states[r], nf))
-        c = 0  # the ids in view but its own, ascending and each once (Firmware._pick_peer's sorted set)
+        c = K._I(0)  # the ids in view but its own, ascending and each once (Firmware._pick_peer's sorted set)
         me = ids[i]
         for a in range(robot_start[i], robot_start[i + 1]):
             peer = robot_id[a]

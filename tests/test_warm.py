@@ -101,3 +101,44 @@ def test_a_stuck_helper_is_killed_and_its_half_compiled_here(monkeypatch) -> Non
     monkeypatch.setattr(warm.subprocess, "Popen", stuck)
     assert warm.warm_kernels(False) is True
     assert started[0].returncode is not None  # killed and reaped
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: no helper is started")
+def test_a_batched_cold_cache_warms_the_tick_kernels_beside_the_helper(monkeypatch) -> None:
+    """The batched step's tick kernels are this process's, compiled while the helper compiles
+    the exchange's half (not after it, when the Swarm is made)."""
+    graph_arrays.warm()
+    monkeypatch.setattr(warm.jit, "cache_cold", lambda *kernels: True)
+    popen = _Recorded()
+    monkeypatch.setattr(warm.subprocess, "Popen", popen)
+    order: list[str] = []
+    real_warm, real_ticks = graph_arrays.warm, warm.warm_ticks
+    monkeypatch.setattr(warm.graph_arrays, "warm",
+                        lambda batched=True, part=None: order.append(f"warm {part}") or real_warm(batched, part))
+    monkeypatch.setattr(warm, "warm_ticks", lambda: order.append("ticks") or real_ticks())
+    assert warm.warm_kernels(True) is True
+    assert order == ["warm graph", "ticks", "warm None"]
+    (helper,) = popen.started
+    assert "part='exchange'" in helper.args[-1] and "warm(True" in helper.args[-1]
+    assert helper.returncode == 0
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: nothing to compile")
+def test_warm_ticks_compiles_what_a_swarm_calls() -> None:
+    """After warm_ticks no tick kernel compiles again in a Swarm's steps: the same argument types."""
+    from dsa.agent import tick_kernels as TK
+    from dsa.agent.swarm import Swarm, warm_ticks
+    from dsa.settings import make_settings
+    from dsa.world.core import World
+
+    warm_ticks()
+    kernels = (TK.odometry, TK.meet, TK.estimate, TK.walk, TK.iterate)
+    before = [len(k.signatures) for k in kernels]
+    assert all(before)
+    s = make_settings(robots=6, arena=2.0, duration=20.0, seed=3)
+    w = World(s.world, s.seed, s.n_ticks)
+    swarm = Swarm(w.robot_ids, s.seed, s.firmware)
+    assert swarm._compiled_iteration and swarm._compiled_senses  # the kernels all run
+    for _ in range(s.n_ticks):
+        w.step(swarm.step_batch(w.frames_batch()).commands())
+    assert [len(k.signatures) for k in kernels] == before

@@ -4,7 +4,8 @@ Why: a first run on a machine (a fresh install, a clean checkout) compiles every
 will call before its clock starts (agent/jit.py rule 1), about 14 s for each robot's
 Firmware on one core and as much again for the batched step. The kernels fall in two halves
 that share few callees (agent/graph_arrays.py WARM_PARTS): here the graph's compile in this
-process while a helper process compiles the exchange's, and each loads what the other has
+process (with the batched step's tick kernels, agent/swarm.py `warm_ticks`, for a batched
+run) while a helper process compiles the exchange's, and each loads what the other has
 already cached (numba's cache is per kernel; a process finds there what another wrote), so a
 first compile takes about half as long. With the cache warm this is the plain
 `graph_arrays.warm`: a cache load, no helper.
@@ -26,6 +27,7 @@ import sys
 from dsa.agent import exchange_kernels as X
 from dsa.agent import graph_arrays, jit
 from dsa.agent import graph_kernels as K
+from dsa.agent.swarm import warm_ticks
 
 HELPER_TIMEOUT = 600.0
 """Wall-clock bound on the helper's compile [s]: about 10 s on an idle core."""
@@ -41,6 +43,8 @@ def warm_kernels(batched: bool) -> bool:
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         graph_arrays.warm(batched, part="graph")
+        if batched:  # the batched step's tick kernels: this half, while the helper compiles its own
+            warm_ticks()
         with contextlib.suppress(subprocess.TimeoutExpired):  # stuck: its half is compiled here below
             helper.wait(timeout=HELPER_TIMEOUT)
     finally:  # done, stuck, this compile failed, or Ctrl-C: the helper does not outlive it
