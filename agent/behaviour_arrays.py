@@ -1,5 +1,6 @@
 """The built-in behaviours over arrays, for the batched step (agent/swarm.py): DSA-RW's random
-walk and DSA-SF's shape formation, every robot of a Swarm in one pass.
+walk (every collision reading), DSA-SF's shape formation and DSA-KE's carrier seeking, every
+robot of a Swarm in one pass.
 
 agent/behaviours.py is each robot's own form, and the reference: these keep the same state by
 robot as arrays, make the same decisions in the same order, and draw from each robot's own
@@ -7,19 +8,19 @@ generator what it draws, so a robot's command is the same bits either way
 (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
 Rules:
-1. What every robot does every tick is one pass over arrays: the walk's velocity
-   (agent/tick_kernels.py `walk`), which robots are in the shape (the shape function called
-   once on every converged robot's estimate: the built-in shapes are NumPy functions).
+1. What every robot does every tick is one pass over arrays: the walk's velocity and, in the
+   'reflect' reading, its count of blocked ticks (agent/tick_kernels.py `walk`); which robots
+   are in the shape (the shape function called once on every converged robot's estimate:
+   the built-in shapes are NumPy functions).
 2. What is rare stays in Python, per robot, as agent/behaviours.py writes it: a new leg (its
-   direction and length are the robot's own draws), a reflection off a contact, the heading
-   of a robot in the shape towards its neighbours (Python's sum over them, math.atan2 and
-   the robot's heading-noise draw: Python 3.12's sum is compensated, so no NumPy sum is the
-   same bits).
-   DSA-KE's choice of a carrier reads each robot's own KnowledgeTable (the carriers'
-   messages fill it) and keeps its DsaKE's `missing`, for the converged robots only.
-3. Only the 'contact' and 'push' readings of a collision walk here: 'reflect' judges the sensed
-   velocity over several ticks, and stays each robot's own behaviour object, called by the
-   Swarm on the Senses Firmware.step builds.
+   direction and length are the robot's own draws), a reflection (off a contact, or of a
+   blocked heading: math.atan2, cos and sin), the heading of a robot in the shape towards
+   its neighbours (Python's sum over them, math.atan2 and the robot's heading-noise draw:
+   Python 3.12's sum is compensated, so no NumPy sum is the same bits). DSA-KE's choice of
+   a carrier reads each robot's own KnowledgeTable (the carriers' messages fill it) and
+   keeps its DsaKE's `missing`, for the converged robots only.
+3. A float the reference computes with Python's `**` is computed by Python here too (the
+   'reflect' threshold): a compiled square may differ from libm's pow in the last bit.
 """
 
 from __future__ import annotations
@@ -38,8 +39,6 @@ from .behaviours import DsaKE, DsaSF, RandomWalk
 from .firmware import _SPEED_SLACK, Firmware
 from .firmware_params import FirmwareParams
 
-ARRAY_COLLISIONS = ("contact", "push")
-"""The random walk's collision readings the arrays implement (rule 3)."""
 SF_STATES = ("walk", "converged", "in_shape")
 """DsaSF's states, by the codes ShapeFormation keeps."""
 _WALK, _CONVERGED, _IN_SHAPE = range(3)
@@ -65,21 +64,20 @@ def checked_velocity(vx: float, vy: float, fw: Firmware, tick: int) -> tuple[flo
 class WalkArrays:
     """RandomWalk's fields, by row: the walk of every robot of a Swarm (rules 1-3)."""
 
-    def __init__(self, walks: Sequence[RandomWalk], p: FirmwareParams, active: bool) -> None:
+    def __init__(self, walks: Sequence[RandomWalk], p: FirmwareParams) -> None:
         self.p = p
         self.heading = np.array([w.heading for w in walks], float)
         self.ux = np.array([w._unit[0] for w in walks], float)
         self.uy = np.array([w._unit[1] for w in walks], float)
         self.leg_end = np.array([w.leg_end for w in walks], float)
-        """When each robot's leg ends: infinite where the behaviour objects walk (not `active`),
-        so that the batched step's odometry never flags a leg over."""
-        if not active:
-            self.leg_end[:] = math.inf
         self.settled_at = np.array([w.settled_at for w in walks], float)
         self.speed = np.array([w.speed for w in walks], float)
+        self.blocked = np.array([w.blocked_ticks for w in walks], np.int64)
+        """Each robot's blocked ticks in a row ('reflect'; 0 in the other readings)."""
         self.reflections = np.zeros(len(walks), np.int64)
         """Reflections since the last write_back (added to each RandomWalk's count there)."""
         self._contact = p.rw_collision == "contact"
+        self._reflect = p.rw_collision == "reflect"
 
     def steer(self, fb: FrameBatch, rows: np.ndarray, flags: np.ndarray, leg_over: list[int], t: float, tick: int,
               fws: Sequence[Firmware], speed: np.ndarray, sel: np.ndarray | None = None) -> np.ndarray:
@@ -109,18 +107,39 @@ class WalkArrays:
             self.turn(r, float(rng.uniform(-math.pi, math.pi)))
             dur = max(p.rw_duration_min, float(rng.normal(p.rw_duration_mean, p.rw_duration_sd)))
             self.leg_end[r] = t + dur
-            self.settled_at[r] = t + p.rw_settle
+            self._settle(r, t)
+        v_sense = fb.v_sense
         if sel is not None:
-            rows, flags = rows[sel], flags[sel]
+            rows, flags, v_sense = rows[sel], flags[sel], v_sense[sel]
         n = len(rows)
+        lim2 = speed  # read only with 'reflect': (rw_blocked_fraction * speed) ** 2, as Python's ** gives it
+        if self._reflect:
+            values, at = np.unique(speed, return_inverse=True)  # the built-ins walk at one or two speeds
+            lim2 = np.array([(p.rw_blocked_fraction * x) ** 2 for x in values.tolist()])[at.reshape(-1)]
         out = np.empty((2, n))  # rows x and y, contiguous for the kernel; out.T is (n, 2)
-        near = TK.walk(rows, flags, t, speed, p.rw_settle, p.v_max * (1.0 - 1e-9), self.ux, self.uy, self.speed,
-                       self.settled_at, out[0], out[1])
-        if near:  # at or above v_max: Firmware.step's exact check and scaling
+        turn_i, turn_x, turn_y = np.empty(n, np.int64), np.empty(n), np.empty(n)
+        near, m = TK.walk(rows, flags, t, speed, lim2, np.ascontiguousarray(v_sense), self._reflect, p.rw_settle,
+                          p.rw_blocked_ticks, p.v_max * (1.0 - 1e-9), self.ux, self.uy, self.speed, self.settled_at,
+                          self.blocked, out[0], out[1], turn_i, turn_x, turn_y)
+        turned = turn_i[:m].tolist()
+        for j, i in enumerate(turned):  # blocked long enough ('reflect'): the blocked part reversed (rare)
+            r = int(rows[i])
+            rx, ry = float(turn_x[j]), float(turn_y[j])
+            if rx * rx + ry * ry > 1e-12:
+                self.turn(r, math.atan2(ry, rx))
+                self.reflections[r] += 1
+            self._settle(r, t)
+            v = float(speed[i])
+            out[0, i], out[1, i] = v * float(self.ux[r]), v * float(self.uy[r])
+        if near or turned:  # at or above v_max, or turned: Firmware.step's exact check and scaling
             xs, ys = out[0].tolist(), out[1].tolist()
-            for j in range(n):
+            for j in range(n) if near else turned:
                 out[0, j], out[1, j] = checked_velocity(xs[j], ys[j], fws[j if sel is None else int(sel[j])], tick)
         return out.T
+
+    def _settle(self, r: int, t: float) -> None:
+        self.settled_at[r] = t + self.p.rw_settle
+        self.blocked[r] = 0
 
     def turn(self, r: int, heading: float) -> None:
         self.heading[r] = heading
@@ -130,6 +149,7 @@ class WalkArrays:
         """Row k's walk into the robot's RandomWalk (Swarm.sync)."""
         w.heading, w._unit = float(self.heading[k]), (float(self.ux[k]), float(self.uy[k]))
         w.leg_end, w.settled_at, w.speed = float(self.leg_end[k]), float(self.settled_at[k]), float(self.speed[k])
+        w.blocked_ticks = int(self.blocked[k])
         w.reflections += int(self.reflections[k])
         self.reflections[k] = 0
 

@@ -18,12 +18,10 @@ Rules:
 1. `Swarm.supports(params, adversaries)` says when the batched step applies: a built-in
    behaviour (DSA-RW, DSA-SF on built-in shapes, DSA-KE) and built-in adversaries, the
    project's own code, bounded in time, so no per-robot step watch is needed; with carriers
-   or without, with the defence or without. With rw_collision 'contact' or 'push' the
-   built-ins step on arrays (agent/behaviour_arrays.py: DSA-RW is the compiled walk); with
-   'reflect' each robot's own behaviour object steps, given the Senses Firmware.step builds
-   and checked as it checks them. The carrier
-   knowledge (sightings, its messages, the telemetry's table) is each robot's own
-   KnowledgeTable. The defence lives in the batch's arrays (agent/robust.py); an
+   or without, with the defence or without. The built-ins step on arrays, in every
+   collision reading (agent/behaviour_arrays.py: DSA-RW is the walk alone); no behaviour
+   object's `command` is called. The carrier knowledge (sightings, its messages, the
+   telemetry's table) is each robot's own KnowledgeTable. The defence lives in the batch's arrays (agent/robust.py); an
    adversary's row steps as an honest robot and its responses are rewritten at the end of
    the tick by its own `forge_tx` (agent/adversaries.py rule 1). Elsewhere (a behaviour,
    shape or adversary plugin, whose every step the shells time) the shells step each
@@ -48,7 +46,6 @@ import numpy as np
 
 from dsa.protocol import shapes, wire
 from dsa.protocol.batches import CommandBatch, FrameBatch, TelemetryBatch
-from dsa.protocol.errors import PluginError
 from dsa.protocol.frames import Command, Packet, TickFrame
 from dsa.protocol.packet_batch import PacketBatch
 from dsa.protocol.plugins import HOME
@@ -58,8 +55,8 @@ from . import exchange_kernels as X
 from . import graph_kernels as K
 from . import tick_kernels as TK
 from .adversaries import ADVERSARIES, Adversary, Noisy, Replay, Silent, Spoof, make_firmware, parse_kind
-from .behaviour_arrays import ARRAY_COLLISIONS, KnowledgeSeek, ShapeFormation, WalkArrays, checked_velocity
-from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF, Senses
+from .behaviour_arrays import KnowledgeSeek, ShapeFormation, WalkArrays
+from .behaviours import BEHAVIOURS, DsaKE, DsaRW, DsaSF
 from .draws import stream
 from .firmware import _TS_EPS, Firmware
 from .firmware_params import FirmwareParams
@@ -67,7 +64,6 @@ from .gaussian import F32
 from .graph_arrays import GraphBatch, suspicion_reports
 from .met_bits import MetBits
 
-_EMPTY: tuple = ()
 _NOTHING: frozenset[int] = frozenset()
 BATCHED_FROM = 20
 """Swarms of this many robots or more take the batched step, in-process and in a batching agent
@@ -108,17 +104,16 @@ class Swarm:
         self.t_start = np.full(n, math.nan)
         self.next_message = np.full(n, math.inf)
         self.t_met_half = np.full(n, math.nan)
-        arrays_walk = p.rw_collision in ARRAY_COLLISIONS  # the built-ins (supports) walk on arrays
-        self.walk = WalkArrays([fw.behaviour.walk for fw in self._fw], p, arrays_walk)  # type: ignore[attr-defined]
+        self.walk = WalkArrays([fw.behaviour.walk for fw in self._fw], p)  # type: ignore[attr-defined]
         """The random walk by robot (agent/behaviour_arrays.py; the built-ins' RandomWalk fields)."""
-        self._compiled_walk = arrays_walk and p.behaviour == "rw"
+        self._compiled_walk = p.behaviour == "rw"
         """DSA-RW is the walk on arrays (sync writes it back), not the behaviour objects."""
         built_ins = [fw.behaviour for fw in self._fw]
         self._behaviour: ShapeFormation | KnowledgeSeek | None = None
         """DSA-SF or DSA-KE on arrays, walking on self.walk (sync writes both back)."""
-        if arrays_walk and p.behaviour == "sf":
+        if p.behaviour == "sf":
             self._behaviour = ShapeFormation(built_ins, p)  # type: ignore[arg-type]  # DsaSF (supports)
-        elif arrays_walk and p.behaviour == "ke":
+        elif p.behaviour == "ke":
             self._behaviour = KnowledgeSeek(built_ins, p)  # type: ignore[arg-type]  # DsaKE (supports)
         self.n_met = np.array([len(fw.met) for fw in self._fw], np.int64)
         self.protocol_errors = np.array([fw.protocol_errors for fw in self._fw], np.int64)
@@ -140,7 +135,7 @@ class Swarm:
         """Each row's PCG64 state address (agent/draws.py rule 1: its Firmware holds the Generator)."""
         self.seq = np.array([fw.seq for fw in self._fw], np.int64)
         """Each robot's last sequence number, while step 6 is compiled (sync writes it back)."""
-        self._compiled_senses = arrays_walk and self._compiled_iteration
+        self._compiled_senses = self._compiled_iteration
         """Step 2 is one kernel call (TK.meet): nothing asks for the robots in view by robot."""
         self._met = MetBits(n)
         """Each robot's met set, while step 2 is compiled (agent/met_bits.py; sync writes the sets)."""
@@ -246,11 +241,10 @@ class Swarm:
             cmd_vel = self.walk.steer(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws, np.full(n, p.v_fast))
             states = ["converged" if c else "walk" for c in converged.tolist()]
             self._walk_converged[rows] = converged
-        elif self._behaviour is not None:
+        else:  # DSA-SF, DSA-KE (supports: a built-in)
+            assert self._behaviour is not None
             cmd_vel, states = self._behaviour.command(self.walk, fb, rows, flags, events[2, :n_leg].tolist(), p_xy,
                                                       converged, carriers_in_view, t, tick, fws)
-        else:
-            cmd_vel, states = self._behave(fb, fws, in_view, p_xy, converged, carriers_in_view, t, tick)
 
         # Telemetry and Command as Firmware.step makes them (protocol/batches.py holds the columns)
         st = bt.st[rows]
@@ -475,52 +469,13 @@ class Swarm:
             out[i] = frozenset(ids[a:e])
         return out
 
-    def _behave(self, fb: FrameBatch, fws: list[Firmware], in_view: dict[int, list[int]], p_xy: np.ndarray,
-                converged: np.ndarray, carriers_in_view: dict[int, frozenset[int]], t: float, tick: int
-                ) -> tuple[np.ndarray, list[str]]:
-        """Step 7 of Firmware.step for a behaviour not on arrays ('reflect'): each robot's own,
-        on the Senses Firmware.step builds (the same floats and tuples, in sighting order), its
-        answer checked and scaled as Firmware.step does (rule 4 there); (n, 2) and the states."""
-        flat = fb.v_sense.ravel().tolist()
-        v_sense = list(zip(flat[0::2], flat[1::2]))  # tuples of floats, as in the frames (FrameBatch.frames)
-        rs, ids = fb.robot_start.tolist(), fb.robot_id.tolist()
-        flat = fb.robot_rel.ravel().tolist()
-        rels = list(zip(flat[0::2], flat[1::2]))
-        contact, carriers = fb.contact.get, carriers_in_view.get
-        xs: list[float] = []
-        ys: list[float] = []
-        states: list[str] = []
-        for i, (fw, px, py, conv) in enumerate(zip(fws, p_xy[0].tolist(), p_xy[1].tolist(), converged.tolist())):
-            me = fw.id
-            seen = in_view.get(i)  # the ids in view but its own (_sense): all of them, mostly
-            if seen is None:
-                nbs = _EMPTY
-            else:
-                a, b = rs[i], rs[i + 1]
-                nbs = tuple(rels[a:b]) if len(seen) == b - a else tuple([rels[k] for k in range(a, b) if ids[k] != me])
-            senses = Senses(t, (px, py), conv, v_sense[i], nbs, carriers(i, _NOTHING), fw.knowledge, contact(i))
-            behaviour = fw.behaviour
-            try:
-                vx, vy = behaviour.command(senses)
-                if type(vx) is not float or type(vy) is not float:
-                    vx, vy = float(vx), float(vy)
-            except PluginError as exc:  # a plugin it uses (a shape) failed: that one is named
-                raise exc.at(me, tick) from exc.__cause__
-            except Exception as exc:
-                raise fw._behaviour_error(f"raised {type(exc).__name__}: {exc}", tick) from exc
-            vx, vy = checked_velocity(vx, vy, fw, tick)
-            xs.append(vx)
-            ys.append(vy)
-            states.append(behaviour.state)
-        return np.array([xs, ys]).T, states
-
     # --- rule 2 -------------------------------------------------------------------------------
 
     def sync(self) -> None:
         """Write the per-robot state back into the Firmware objects (their odometry, clock,
-        sequence numbers, met sets and the compiled walk), so that code reading a robot's
-        Firmware after the run sees what it would. The knowledge, and any other behaviour,
-        live in the objects throughout."""
+        sequence numbers, met sets, the walk and the behaviour's state), so that code reading
+        a robot's Firmware after the run sees what it would. The knowledge, and DSA-KE's
+        `missing`, live in the objects throughout."""
         if self._compiled_senses:
             self._write_met()
         for k, fw in enumerate(self._fw):
@@ -532,9 +487,7 @@ class Swarm:
                 fw.seq = int(self.seq[k])
             if self._behaviour is not None:
                 self._behaviour.write_back(k, fw.behaviour)  # type: ignore[arg-type]  # DsaSF, DsaKE (supports)
-            elif not self._compiled_walk:
-                continue
-            elif not math.isnan(self.t_start[k]):  # it has stepped
+            elif not math.isnan(self.t_start[k]):  # DSA-RW that has stepped
                 fw.behaviour.state = "converged" if self._walk_converged[k] else "walk"
             self.walk.write_back(k, fw.behaviour.walk)  # type: ignore[attr-defined]  # a built-in
 
@@ -558,7 +511,8 @@ def warm_ticks() -> None:
     TK.meet(none, np.zeros(1, np.int64), none, none, met.bits, np.zeros(1, np.int64), times, times.copy(), 0.0, 1.0)
     TK.estimate(none, bt.st, bt.var_bel, odom, odom.copy(), 0.0, times, times.copy(), 1.0, f64, f64.copy(),
                 f64.copy(), np.empty(0, np.bool_))
-    TK.walk(none, none, 0.0, f64, 0.0, 1.0, times, times.copy(), times.copy(), times.copy(), f64.copy(), f64.copy())
+    TK.walk(none, none, 0.0, f64, f64.copy(), np.empty((0, 2)), False, 0.0, 3, 1.0, times, times.copy(), times.copy(),
+            times.copy(), np.zeros(1, np.int64), f64.copy(), f64.copy(), none.copy(), f64.copy(), f64.copy())
     rng = np.random.default_rng(0)
     found = stream(rng)
     if found is not None:  # step 6 is compiled only on a stream the kernels can draw from (Swarm)

@@ -110,18 +110,37 @@ def estimate(rows, st, var_bel, odom_x, odom_y, t, t_start, t_met_half, beta, p_
 
 
 @kernel
-def walk(rows, flags, t, v, rw_settle, v_near_max, ux, uy, speed, settled_at, cmd_x, cmd_y):
-    """The random walk after this tick's turns (agent/behaviours.RandomWalk.direction), the
-    i-th robot at speed v[i] (DSA-RW: v_fast; DSA-SF: v_fast or v_slow): a changed speed
-    settles the drive, the velocity is the speed times the heading; the return value counts
-    the robots at or near v_max (their velocities are checked exactly in Python, as
-    Firmware.step checks them)."""
+def walk(rows, flags, t, v, lim2, v_sense, reflect, rw_settle, n_blocked, v_near_max, ux, uy, speed, settled_at,
+         blocked, cmd_x, cmd_y, turn_i, turn_x, turn_y):
+    """The random walk after this tick's contact turns and new legs
+    (agent/behaviours.RandomWalk.direction), the i-th robot at speed v[i] (DSA-RW: v_fast;
+    DSA-SF: v_fast or v_slow): a changed speed settles the drive; with `reflect` (the
+    'reflect' reading) a settled robot whose sensed velocity misses the command by more than
+    sqrt(lim2[i]) counts a blocked tick, and at n_blocked its index and the reflected
+    direction 2 v_sense - v_cmd go to turn_i, turn_x, turn_y (the caller turns it and
+    settles it). The velocity is the speed times the heading. Returns the robots at or near
+    v_max (checked exactly in Python, as Firmware.step checks them) and the turns."""
     near = 0
+    m = 0
     for i in range(rows.shape[0]):
         r = rows[i]
         vi = v[i]
-        if not flags[i] & LEG_OVER and speed[r] != vi:
-            settled_at[r] = t + rw_settle
+        if not flags[i] & LEG_OVER:
+            if speed[r] != vi:
+                settled_at[r] = t + rw_settle
+                blocked[r] = 0
+            elif reflect and vi > 0 and t >= settled_at[r]:
+                cx, cy = vi * ux[r], vi * uy[r]
+                dx, dy = cx - v_sense[i, 0], cy - v_sense[i, 1]
+                if dx * dx + dy * dy > lim2[i]:
+                    blocked[r] += 1
+                    if blocked[r] >= n_blocked:
+                        turn_i[m] = i
+                        turn_x[m] = 2.0 * v_sense[i, 0] - cx
+                        turn_y[m] = 2.0 * v_sense[i, 1] - cy
+                        m += 1
+                else:
+                    blocked[r] = 0
         speed[r] = vi
         cx = vi * ux[r]
         cy = vi * uy[r]
@@ -129,7 +148,7 @@ def walk(rows, flags, t, v, rw_settle, v_near_max, ux, uy, speed, settled_at, cm
         cmd_y[i] = cy
         if math.hypot(cx, cy) > v_near_max:
             near += 1
-    return near
+    return near, m
 
 
 @kernel

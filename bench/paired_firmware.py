@@ -10,6 +10,7 @@ results: the batched step is the same bits (agent/swarm.py).
     python bench/paired_firmware.py --robots 100 --behaviour sf
     python bench/paired_firmware.py --robots 100 --behaviour ke --carriers 10 --arena 15.81
     python bench/paired_firmware.py --robots 100 --defence robust --adversary 3:spoof --runs 3
+    python bench/paired_firmware.py --robots 100 --rw-collision reflect
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--arena", type=float, default=None, help="[m] (default: the paper's density)")
     ap.add_argument("--behaviour", default="rw")
     ap.add_argument("--carriers", type=int, default=0)
+    ap.add_argument("--rw-collision", default="contact", help="the random walk's collision reading (default contact)")
     ap.add_argument("--defence", default="none")
     ap.add_argument("--adversary", action="append", default=[], help="ID:KIND[:ARG], repeatable")
     ap.add_argument("--duration", type=float, default=30.0)
@@ -66,14 +68,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=3, help="pairs; medians are reported (default 3)")
     a = ap.parse_args(argv)
     kw: dict[str, Any] = {"robots": a.robots, "behaviour": a.behaviour, "duration": a.duration, "seed": a.seed,
-                          "defence": a.defence, "adversary": a.adversary}
+                          "defence": a.defence, "adversary": a.adversary, "rw_collision": a.rw_collision}
     if a.arena is not None:
         kw["arena"] = a.arena
     if a.carriers:
         kw["carriers"] = a.carriers
     runs = [paired(**kw) for _ in range(a.runs)]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-    print(f"{a.robots} robots, {a.behaviour}: Firmware.step {med['per_robot_us']:.2f} us, Swarm.step_batch "
+    print(f"{a.robots} robots, {a.behaviour} ({a.rw_collision}): Firmware.step {med['per_robot_us']:.2f} us, Swarm.step_batch "
           f"{med['batched_us']:.2f} us CPU per robot-tick; ratio {med['ratio']:.2f} (medians of {a.runs}; ratios "
           + ", ".join(f"{r['ratio']:.2f}" for r in runs) + ")")
     return 0

@@ -11,3 +11,5 @@ def test_the_pair_ends_with_the_same_results_and_reports_both(capsys):
     assert abs(r["ratio"] - r["batched_us"] / r["per_robot_us"]) < 1e-9
     assert main(["--robots", "20", "--duration", "0.5", "--runs", "1", "--behaviour", "sf"]) == 0
     assert "Swarm.step_batch" in capsys.readouterr().out
+    assert main(["--robots", "20", "--duration", "0.5", "--runs", "1", "--rw-collision", "reflect"]) == 0
+    assert "rw (reflect)" in capsys.readouterr().out

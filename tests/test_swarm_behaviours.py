@@ -18,7 +18,6 @@ import json
 import sys
 
 import msgspec
-import numpy as np
 import pytest
 
 from dsa.agent import adversaries, behaviours
@@ -103,7 +102,8 @@ def _same_as_firmware(settings) -> tuple[collections.Counter, dict[int, Firmware
     return seen, ref_fws
 
 
-@pytest.mark.parametrize("variant", [{}, {"sf_alone": "keep"}, {"sf_aggregate": "all"}, {"shape_interval": 5}])
+@pytest.mark.parametrize("variant", [{}, {"sf_alone": "keep"}, {"sf_aggregate": "all"}, {"shape_interval": 5},
+                                     {"rw_collision": "reflect"}])
 def test_shape_formation_matches_firmware(variant: dict) -> None:
     """DSA-SF on the default shapes (sf_aggregate 'in_shape' by default; 'keep' and 'all' too;
     every 5 s, every shape of the schedule has robots in it once they converge)."""
@@ -116,13 +116,19 @@ def test_shape_formation_matches_firmware(variant: dict) -> None:
 
 @pytest.mark.parametrize("behaviour", ["rw", "sf", "ke"])
 def test_the_built_ins_step_on_arrays(behaviour: str) -> None:
-    """With 'contact' or 'push' the built-ins walk on the Swarm's arrays (agent/behaviour_arrays.py),
-    DSA-SF and DSA-KE decide there too; with 'reflect' each robot's own behaviour object steps."""
-    for collision, on_arrays in (("contact", True), ("push", True), ("reflect", False)):
+    """Every built-in, in every collision reading, walks on the Swarm's arrays
+    (agent/behaviour_arrays.py), and DSA-SF and DSA-KE decide there too: no behaviour object's
+    command is called."""
+    for collision in ("contact", "push", "reflect"):
         swarm = Swarm([0, 1, 2], 1, FirmwareParams(behaviour=behaviour, rw_collision=collision, n_carriers=1))
-        assert (swarm._behaviour is not None) == (on_arrays and behaviour != "rw")
-        assert swarm._compiled_walk == (on_arrays and behaviour == "rw")
-        assert bool((swarm.walk.leg_end < np.inf).all()) == on_arrays  # the arrays walk, or no leg ends there
+        assert (swarm._behaviour is not None) == (behaviour != "rw") and swarm._compiled_walk == (behaviour == "rw")
+        for fw in swarm.firmware.values():
+            fw.behaviour.command = None  # type: ignore[method-assign]  # a call would raise
+            fw.behaviour.walk.direction = None  # type: ignore[method-assign]
+        w = World(make_settings(robots=3, arena=1.0, duration=1.0, seed=1, behaviour=behaviour, rw_collision=collision,
+                                carriers=1).world, 1, 60)
+        for _ in range(60):
+            w.step(swarm.step_batch(w.frames_batch()).commands())
 
 
 def test_knowledge_enhancement_with_carriers_matches_firmware() -> None:
