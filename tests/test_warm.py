@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -142,3 +143,39 @@ def test_warm_ticks_compiles_what_a_swarm_calls() -> None:
     for _ in range(s.n_ticks):
         w.step(swarm.step_batch(w.frames_batch()).commands())
     assert [len(k.signatures) for k in kernels] == before
+
+
+def test_the_launchers_warming_child_and_its_helper_are_killed_past_the_timeout(monkeypatch, tmp_path) -> None:
+    """deploy/runners/launch.py's warming child runs in a group of its own: past its timeout the
+    child and the helper it started are both killed, not left to finish their compile."""
+    from dsa.runners import launch
+
+    pid_file = tmp_path / "helper.pid"
+    stuck = (f"import subprocess, sys, time; h = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)']); "
+             f"open({str(pid_file)!r}, 'w').write(str(h.pid)); time.sleep(600)")
+    started: list[subprocess.Popen] = []
+
+    def child(args, **kw) -> subprocess.Popen:  # a warming child whose compile never ends, with its helper
+        assert kw.get("start_new_session") is True
+        started.append(_POPEN([sys.executable, "-c", stuck], **kw))
+        return started[-1]
+
+    monkeypatch.setattr(launch.subprocess, "Popen", child)
+    launch._warm_kernels(dict(os.environ), True, timeout=10.0)  # ample for the child to start its helper
+    assert started[0].returncode is not None  # killed and reaped
+    assert not _alive(int(pid_file.read_text()), wait=30.0)
+
+
+def _alive(pid: int, wait: float) -> bool:
+    """Whether process pid still runs after up to `wait` seconds (a zombie, killed and waiting
+    for init to reap it, does not)."""
+    deadline = time.monotonic() + wait
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    return False
+        except FileNotFoundError:
+            return False
+        time.sleep(0.1)
+    return True

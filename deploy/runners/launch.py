@@ -244,18 +244,33 @@ class AgentFleet:
         return [p.poll() for p in self.procs]
 
 
-def _warm_kernels(env: dict[str, str], batched: bool) -> None:
+WARM_TIMEOUT = 300.0
+"""Wall-clock bound on the warming child [s]: a first compile takes seconds to tens of them."""
+
+
+def _warm_kernels(env: dict[str, str], batched: bool, timeout: float = WARM_TIMEOUT) -> None:
     """Compile the firmware's kernels once, in a child of their own, before the agents start:
     on a machine whose numba cache is cold, N agents compiling at once would take N times as
     long (they share the cores) and could outlast the join timeout. With the cache warm this
     is one short process (it loads the cache and exits); the world process never imports the
     compiler itself. A failure here is not fatal: each agent warms its own kernels anyway.
-    `batched`: the agents batch their robots, so the batched step's kernels too."""
-    with contextlib.suppress(OSError, subprocess.SubprocessError):
-        code = f"from dsa.runners.warm import warm_kernels; warm_kernels({batched})"
-        subprocess.run([sys.executable, "-c", code],
-                       env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                       timeout=300, check=False)
+    `batched`: the agents batch their robots, so the batched step's kernels too. The child
+    runs in a process group of its own, with the helper it may start (deploy/runners/warm.py):
+    past the timeout, or on Ctrl-C, the whole group is killed, so neither outlives this."""
+    code = f"from dsa.runners.warm import warm_kernels; warm_kernels({batched})"
+    try:
+        child = subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    except (OSError, subprocess.SubprocessError):
+        return
+    try:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            child.wait(timeout=timeout)
+    finally:
+        if child.poll() is None:  # past its timeout, or interrupted: the child and its helper
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(child.pid, signal.SIGKILL)
+            child.wait()
 
 
 def _wait_all(procs: Sequence[subprocess.Popen], timeout: float) -> None:
