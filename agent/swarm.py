@@ -10,8 +10,8 @@ rare stays per robot, in each robot's own Firmware object and with its own gener
 packet the radio kernel leaves (agent/radio_intake.py), a new leg of the walk, a carrier
 sighting and its knowledge requests, a peer picked under comms_dwell, and the rare parts of
 the built-in behaviours (agent/behaviour_arrays.py: a new leg, a heading in the shape, the
-carrier a converged robot seeks). So the draws, their order and every float32 operation are those
-of `Firmware.step`, and a robot's Commands are the same bits in a swarm of any size as
+carrier a converged robot seeks). So the draws, their order and every float32 operation are
+those of `Firmware.step`, and a robot's Commands are the same bits in a swarm of any size as
 alone (tests/test_swarm.py, tests/test_swarm_behaviours.py).
 
 Rules:
@@ -21,11 +21,11 @@ Rules:
    or without, with the defence or without. The built-ins step on arrays, in every
    collision reading (agent/behaviour_arrays.py: DSA-RW is the walk alone); no behaviour
    object's `command` is called. The carrier knowledge (sightings, its messages, the
-   telemetry's table) is each robot's own KnowledgeTable. The defence lives in the batch's arrays (agent/robust.py); an
-   adversary's row steps as an honest robot and its responses are rewritten at the end of
-   the tick by its own `forge_tx` (agent/adversaries.py rule 1). Elsewhere (a behaviour,
-   shape or adversary plugin, whose every step the shells time) the shells step each
-   robot's Firmware as before.
+   telemetry's table) is each robot's own KnowledgeTable. The defence lives in the batch's
+   arrays (agent/robust.py); an adversary's row steps as an honest robot and its responses
+   are rewritten at the end of the tick by its own `forge_tx` (agent/adversaries.py rule 1).
+   Elsewhere (a behaviour, shape or adversary plugin, whose every step the shells time) the
+   shells step each robot's Firmware as before.
 2. `step_batch` takes the world's FrameBatch and returns one CommandBatch (arrays both
    ways: protocol/batches.py); `step` takes the frames and returns the Commands, through
    the same code. Either holds what `Firmware.step` would return. The Swarm writes the
