@@ -18,11 +18,12 @@ Rules:
    the two forms; tests/test_graph_arrays.py does); on a robot without numba that is what
    runs anyway, with the same results, slower.
 5. The cache is numba's, in __pycache__ beside this package's modules, keyed by the source
-   and the CPU: like a .pyc it is a build artefact, not firmware state. The key is the
-   kernel's own module: a kernel that calls another module's (tick_kernels -> draws,
-   exchange_kernels -> graph_kernels -> robust) keeps its compiled copy of the callee when
-   only the callee's module changes. An install or a clean checkout compiles afresh; after
-   editing a callee in place, delete agent/__pycache__.
+   and the CPU: like a .pyc it is a build artefact, not firmware state. numba keys each
+   kernel by its own module only, and a kernel that calls another module's (tick_kernels ->
+   draws, exchange_kernels -> graph_kernels -> robust) holds its own compiled copy of the
+   callee; so the cache also carries a digest of every kernel module's source
+   (KERNEL_DIGEST_FILE), and `compile_kernels` removes the kernels' cached forms when it
+   differs (a `git pull` that changed a callee alone, an edit in place), before any loads.
 6. A `native` is a primitive kernels call that numba cannot compile from Python (a call
    through a C function pointer, agent/draws.py): its Python form runs interpreted, and
    `compile_kernels` swaps in the compiled form its factory builds (numba imported there
@@ -34,9 +35,12 @@ Rules:
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import os
 import pickle
 import sys
+import tempfile
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -47,6 +51,9 @@ AVAILABLE: bool = importlib.util.find_spec("numba") is not None
 _KERNELS: list[Callable] = []
 _NATIVES: list[tuple[Callable, Callable[[], Callable]]] = []
 _compiled = False
+_cache_checked = False
+KERNEL_DIGEST_FILE = "dsa-kernels.sha256"
+"""Beside numba's cache files: the digest of the kernel modules' sources they were compiled from (rule 5)."""
 
 
 def kernel(fn: F) -> F:
@@ -66,9 +73,15 @@ def native(factory: Callable[[], Callable]) -> Callable[[F], F]:
 
 
 def _njit(fn: F) -> F:
+    global _cache_checked
     import numba
 
-    return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)  # type: ignore[return-value]
+    compiled = numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
+    if not _cache_checked:  # the first kernel made: before any is loaded from the cache (rule 5)
+        _cache_checked = True
+        if not getattr(numba.config, "DISABLE_JIT", False):
+            _drop_stale_cache(compiled)
+    return compiled  # type: ignore[return-value]
 
 
 def compile_kernels() -> bool:
@@ -88,6 +101,68 @@ def compile_kernels() -> bool:
             setattr(sys.modules[fn.__module__], fn.__name__, _njit(fn))
         _compiled = True
     return compiled()
+
+
+def _kernel_modules() -> list[tuple[str, bytes]]:
+    """(file name, source) of every module of this package that defines kernels, imported yet or not."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    out = []
+    for name in sorted(os.listdir(here)):
+        if name.endswith(".py"):
+            with open(os.path.join(here, name), "rb") as f:
+                src = f.read()
+            if b"\n@kernel" in src or b"\n@native" in src:
+                out.append((name, src))
+    return out
+
+
+def kernel_digest() -> str:
+    """The digest of the kernel modules' sources (rule 5)."""
+    return _digest(_kernel_modules())
+
+
+def _digest(modules: list[tuple[str, bytes]]) -> str:
+    h = hashlib.sha256()
+    for name, src in modules:
+        h.update(name.encode() + b"\0" + src + b"\0")
+    return h.hexdigest()
+
+
+def _drop_stale_cache(dispatcher: Callable) -> None:
+    """Remove this package's cached kernels when they were compiled from other sources (rule 5);
+    numba's cache layout is private: one it does not recognise is left alone."""
+    try:
+        path = dispatcher._cache._cache_path  # type: ignore[attr-defined]
+    except AttributeError:
+        return
+    stamp = os.path.join(path, KERNEL_DIGEST_FILE)
+    modules = _kernel_modules()
+    digest = _digest(modules)
+    try:
+        with open(stamp) as f:
+            if f.read().strip() == digest:
+                return
+    except OSError:
+        pass
+    try:
+        names = os.listdir(path)
+    except OSError:
+        names = []  # no cache yet: numba makes the directory when it writes
+    stems = tuple(name[:-3] + "." for name, _ in modules)  # numba's files: <module>.<kernel>-<line>.<python>...
+    for n in names:
+        if n.endswith((".nbi", ".nbc")) and n.startswith(stems):
+            try:
+                os.remove(os.path.join(path, n))
+            except OSError:
+                pass  # another process removed it first
+    try:  # written whole or not at all
+        os.makedirs(path, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path, prefix=KERNEL_DIGEST_FILE)
+        with os.fdopen(fd, "w") as f:
+            f.write(digest + "\n")
+        os.replace(tmp, stamp)
+    except OSError:
+        pass  # a read-only cache directory: numba does not cache there either
 
 
 def cache_cold(*kernels: Callable) -> bool:

@@ -179,3 +179,28 @@ def _alive(pid: int, wait: float) -> bool:
             return False
         time.sleep(0.1)
     return True
+
+
+_CACHED = ("from dsa.agent import jit; jit.compile_kernels(); from dsa.agent import draws as D; "
+           "print(jit.cache_cold(D.below)); import numpy as np; D.BoundedDraws(np.random.default_rng(0)).below(3)")
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed: nothing is cached")
+def test_a_changed_kernel_source_drops_the_cached_kernels(tmp_path) -> None:
+    """numba keys a kernel by its own module, not its callees' (agent/jit.py rule 5): the cache
+    carries the kernel modules' digest, and a process that finds another one drops the cached
+    kernels, so a `git pull` that changed only a callee's module cannot run stale code."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+
+    def cold() -> list[str]:
+        return subprocess.run([sys.executable, "-c", _CACHED], env=env, capture_output=True, text=True, timeout=300,
+                              check=True).stdout.split()
+
+    assert cold() == ["True"]  # an empty cache
+    assert cold() == ["False"]  # compiled from these sources, and kept
+    (stamp,) = tmp_path.rglob(jit.KERNEL_DIGEST_FILE)
+    assert stamp.read_text().strip() == jit.kernel_digest()
+    stamp.write_text("the digest of other sources\n")  # as after a pull that changed a kernel module
+    assert cold() == ["True"]  # its kernels were dropped, then compiled again
+    assert stamp.read_text().strip() == jit.kernel_digest()
+    assert cold() == ["False"]
