@@ -22,8 +22,9 @@ Rules:
    kernel by its own module only, and a kernel that calls another module's (tick_kernels ->
    draws, exchange_kernels -> graph_kernels -> robust) holds its own compiled copy of the
    callee; so the cache also carries a digest of every kernel module's source
-   (KERNEL_DIGEST_FILE), and `compile_kernels` removes the kernels' cached forms when it
-   differs (a `git pull` that changed a callee alone, an edit in place), before any loads.
+   (KERNEL_DIGEST_FILE), and a process's first kernel removes the kernels' cached forms
+   when it differs (a `git pull` that changed a callee alone, an edit in place), before any
+   is loaded (docs/decisions.md#d118).
 6. A `native` is a primitive kernels call that numba cannot compile from Python (a call
    through a C function pointer, agent/draws.py): its Python form runs interpreted, and
    `compile_kernels` swaps in the compiled form its factory builds (numba imported there
