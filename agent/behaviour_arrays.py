@@ -36,7 +36,7 @@ from dsa.protocol.batches import FrameBatch
 
 from . import tick_kernels as TK
 from .behaviours import DsaKE, DsaSF, RandomWalk
-from .firmware import _SPEED_SLACK, Firmware
+from .firmware import Firmware, checked_velocity
 from .firmware_params import FirmwareParams
 
 SF_STATES = ("walk", "converged", "in_shape")
@@ -45,20 +45,6 @@ _WALK, _CONVERGED, _IN_SHAPE = range(3)
 KE_STATES = ("walk", "converged", "search", "seek")
 """DsaKE's states, by the codes KnowledgeSeek keeps."""
 _SEARCH, _SEEK = 2, 3
-
-
-def checked_velocity(vx: float, vy: float, fw: Firmware, tick: int) -> tuple[float, float]:
-    """A behaviour's velocity (floats) as Firmware.step checks and scales it (its rule 4): the
-    same PluginError for a non-finite or an over-speed one."""
-    v_max = fw.p.v_max
-    speed = math.hypot(vx, vy)
-    if not speed <= v_max * _SPEED_SLACK:  # NaN fails this too
-        what = "a non-finite" if not math.isfinite(speed) else \
-            f"an over-speed (|v| = {speed:.6g} m/s > v_max {v_max:g})"
-        raise fw._behaviour_error(f"returned {what} velocity ({vx!r}, {vy!r})", tick)
-    if speed > v_max:
-        return vx * v_max / speed, vy * v_max / speed
-    return vx, vy
 
 
 class WalkArrays:

@@ -192,12 +192,8 @@ class Firmware:
             raise exc.at(self.id, frame.tick) from exc.__cause__
         except Exception as exc:  # rule 4: the plugin is named, the shell stops the run
             raise self._behaviour_error(f"raised {type(exc).__name__}: {exc}", frame.tick) from exc
-        if not speed <= p.v_max * _SPEED_SLACK:  # NaN fails this too
-            what = "a non-finite" if not math.isfinite(speed) else \
-                f"an over-speed (|v| = {speed:.6g} m/s > v_max {p.v_max:g})"
-            raise self._behaviour_error(f"returned {what} velocity ({vx!r}, {vy!r})", frame.tick)
-        if speed > p.v_max:
-            vx, vy = vx * p.v_max / speed, vy * p.v_max / speed
+        if not speed <= p.v_max:  # too fast, by rounding (scaled back) or not; or not finite (NaN fails this too)
+            vx, vy = checked_velocity(vx, vy, self, frame.tick)
 
         # Positional, in Telemetry's field order: twelve keywords cost as much as the frame itself.
         tel = Telemetry(p_robot, self._sigma, converged, len(self.met), self.t_met_half, g.flops,
@@ -288,3 +284,19 @@ class Firmware:
     def export_graph(self) -> dict:
         """This robot's local factor graph as JSON-able data (variables, factors, messages)."""
         return {"robot": self.id, **self.graph.export()}
+
+
+def checked_velocity(vx: float, vy: float, fw: Firmware, tick: int) -> tuple[float, float]:
+    """A behaviour's velocity (floats) checked and scaled (rule 4): over v_max by float rounding
+    (up to _SPEED_SLACK) it is scaled back to v_max; non-finite or faster, it is robot fw's
+    PluginError at this tick. Firmware.step and the batched step's behaviours
+    (agent/behaviour_arrays.py) both judge a velocity here."""
+    v_max = fw.p.v_max
+    speed = math.hypot(vx, vy)
+    if not speed <= v_max * _SPEED_SLACK:  # NaN fails this too
+        what = "a non-finite" if not math.isfinite(speed) else \
+            f"an over-speed (|v| = {speed:.6g} m/s > v_max {v_max:g})"
+        raise fw._behaviour_error(f"returned {what} velocity ({vx!r}, {vy!r})", tick)
+    if speed > v_max:
+        return vx * v_max / speed, vy * v_max / speed
+    return vx, vy

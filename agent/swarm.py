@@ -108,6 +108,8 @@ class Swarm:
         """The random walk by robot (agent/behaviour_arrays.py; the built-ins' RandomWalk fields)."""
         self._compiled_walk = p.behaviour == "rw"
         """DSA-RW is the walk on arrays (sync writes it back), not the behaviour objects."""
+        self._v_fast = np.full(n, p.v_fast)
+        """DSA-RW's speed, by index of a tick's batch (read only)."""
         built_ins = [fw.behaviour for fw in self._fw]
         self._behaviour: ShapeFormation | KnowledgeSeek | None = None
         """DSA-SF or DSA-KE on arrays, walking on self.walk (sync writes both back)."""
@@ -238,7 +240,7 @@ class Swarm:
         TK.estimate(rows, bt.st, bt.var_bel, self.odom_x, self.odom_y, t, self.t_start, self.t_met_half, p.beta,
                     p_xy[0], p_xy[1], sigma, converged)
         if self._compiled_walk:
-            cmd_vel = self.walk.steer(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws, np.full(n, p.v_fast))
+            cmd_vel = self.walk.steer(fb, rows, flags, events[2, :n_leg].tolist(), t, tick, fws, self._v_fast[:n])
             states = ["converged" if c else "walk" for c in converged.tolist()]
             self._walk_converged[rows] = converged
         else:  # DSA-SF, DSA-KE (supports: a built-in)
