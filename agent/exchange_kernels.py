@@ -6,8 +6,10 @@ its order, room made by agent/graph_arrays.py before a call, one robot per call)
 
 Rule 1: a response's items are read and written where the wire has them: `words`, the bytes
 after the header as little-endian u32 (protocol/wire.py: 16 bytes an item, u32 ts | flag then
-three float32), and the kernel's own float32 view of the same memory for the numbers; so an
-answer or an application is one kernel call, with no Python number per item. Both check the
+three float32; item i at words[4 i:4 i + 4]), and `vals`, the caller's float32 view of the
+same memory, for the numbers; so an answer or an application is one kernel call, with no
+Python number per item. The kernels make no view or reshape of their own: numba compiles
+those with their error messages' string formatting (docs/decisions.md#d119). Both check the
 items as the wire does (`_valid`) and say so: the caller raises the wire's error. Kernels
 of that module are called through it (`GK.fire`), so the compiled forms call each other
 (agent/jit.py rule 1); with the defence set, a remote message goes through agent/robust.py's
@@ -74,31 +76,30 @@ def outward_timesteps(st, fac_i, b, peer):
 
 
 @kernel
-def answer(var_ts, var_bel, st, fac_i, fac_f, b, src, timesteps, payload_words):
-    """The response to `src`'s request for `timesteps`, as the wire's items (rule 1), with
-    room for len(timesteps) + NFAC: its beliefs of those variables (ts | INVALID_FLAG where the
-    variable is gone), then the messages of our outward factors to `src`, each marked as
-    delivered. (The number of items written, whether the wire can carry them.)"""
-    words = payload_words.reshape(payload_words.shape[0] // 4, 4)
-    vals = words.view(np.float32)
+def answer(var_ts, var_bel, st, fac_i, fac_f, b, src, timesteps, words, vals):
+    """The response to `src`'s request for `timesteps`, as the wire's items (rule 1: the ts
+    words into `words`, the numbers into `vals`), with room for len(timesteps) + NFAC: its
+    beliefs of those variables (ts | INVALID_FLAG where the variable is gone), then the
+    messages of our outward factors to `src`, each marked as delivered. (The number of items
+    written, whether the wire can carry them.)"""
     n = GK._I(0)  # not a bare 0 (agent/jit.py rule 7)
     for i in range(timesteps.shape[0]):
         ts = timesteps[i]
         v = GK.find_variable(var_ts, st, b, ts)
         if v >= 0 and var_bel[b, v, 2] > 0:
-            words[n, 0] = ts
+            words[4 * n] = ts
             for c in range(3):
-                vals[n, 1 + c] = var_bel[b, v, c]
+                vals[4 * n + 1 + c] = var_bel[b, v, c]
         else:
-            words[n, 0] = ts | INVALID_FLAG
+            words[4 * n] = ts | INVALID_FLAG
             for c in range(3):
-                vals[n, 1 + c] = 0.0
+                vals[4 * n + 1 + c] = 0.0
         n += 1
     for k in range(st[b, NFAC]):
         if fac_i[b, k, KIND] == OBSERVATION and fac_i[b, k, PEER] == src and fac_i[b, k, HAS_RCOMP]:
-            words[n, 0] = fac_i[b, k, TS]
+            words[4 * n] = fac_i[b, k, TS]
             for c in range(3):
-                vals[n, 1 + c] = fac_f[b, k, RCOMP + c]
+                vals[4 * n + 1 + c] = fac_f[b, k, RCOMP + c]
                 fac_f[b, k, RDEL + c] = fac_f[b, k, RCOMP + c]
             fac_i[b, k, HAS_RDEL] = 1
             n += 1
@@ -111,8 +112,8 @@ def _valid(words, vals, n):
     valid item has ts <= MAX_TIMESTEP, finite numbers and 0 < lam; an invalid one (the flag
     set) carries zeros."""
     for i in range(n):
-        ex, ey, lam = vals[i, 1], vals[i, 2], vals[i, 3]
-        if words[i, 0] & INVALID_FLAG:
+        ex, ey, lam = vals[4 * i + 1], vals[4 * i + 2], vals[4 * i + 3]
+        if words[4 * i] & INVALID_FLAG:
             if ex != 0.0 or ey != 0.0 or lam != 0.0:
                 return False
         elif not (lam > 0.0 and math.isfinite(lam) and math.isfinite(ex) and math.isfinite(ey)):
@@ -188,33 +189,32 @@ def _robust_message(var_ts, var_bel, st, rem_n, rem_peer, rem_msg, prm64, prm32,
 
 @kernel
 def apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests, b, peer,
-          n_beliefs, payload_words, eager, check):
+          n_beliefs, words, vals, eager, check):
     """Store the peer's beliefs for our outward factors, fold its messages into our beliefs
     (agent/exchange.apply_payload): the response's items as the wire has them (rule 1). With
     `check`, False and nothing changed when the wire would refuse them (without: numbers
     from a test or tool, hostile ones too, meet the graph's own guards)."""
-    words = payload_words.reshape(payload_words.shape[0] // 4, 4)
-    vals = words.view(np.float32)
-    if check and not _valid(words, vals, words.shape[0]):
+    n_items = words.shape[0] // 4
+    if check and not _valid(words, vals, n_items):
         return False
     for i in range(n_beliefs):
-        tsf = np.int64(words[i, 0])
+        tsf = np.int64(words[4 * i])
         k = GK.find_outward(st, fac_i, b, peer, tsf & ~INVALID_FLAG)
         if k < 0:
             continue
         if tsf & INVALID_FLAG:  # the peer's variable is gone: the factor goes too
             GK.remove_factor(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, b, k)
             continue
-        GK._store(fac_i, fac_f, b, k, GK._I(RBEL), GK._I(HAS_RBEL), vals[i, 1], vals[i, 2], vals[i, 3])
+        GK._store(fac_i, fac_f, b, k, GK._I(RBEL), GK._I(HAS_RBEL), vals[4 * i + 1], vals[4 * i + 2],
+                  vals[4 * i + 3])
         if eager:
             GK.fire(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, b, k)
-    n_items = words.shape[0]
     touched = np.empty(n_items - n_beliefs, np.int64)
     n_touched = 0
     for i in range(n_beliefs, n_items):
-        tsf = np.int64(words[i, 0])
+        tsf = np.int64(words[4 * i])
         valid = (tsf & INVALID_FLAG) == 0
-        m0, m1, m2 = vals[i, 1], vals[i, 2], vals[i, 3]
+        m0, m1, m2 = vals[4 * i + 1], vals[4 * i + 2], vals[4 * i + 3]
         if valid and prm64[P_ROBUST] != 0.0:
             valid, m0, m1, m2 = _robust_message(var_ts, var_bel, st, rem_n, rem_peer, rem_msg, prm64, prm32,
                                                 sus_score, sus_tests, b, tsf & ~INVALID_FLAG, peer, m0, m1, m2)
@@ -241,12 +241,12 @@ _GBP_REQUEST, _GBP_RESPONSE = 1, 2  # protocol.wire.MessageType
 
 @kernel
 def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32, sus_score, sus_tests,
-           rows, ids, at, src, dst, off, size, words, eager):
+           rows, ids, at, src, dst, off, size, words, values, eager):
     """A tick's radio packets for many robots in one call (agent/radio_intake.py), as the
     radio's columns (protocol/packet_batch.py): packet k is for index at[k] of the batch (row
     rows[at[k]], robot ids[at[k]]), from src[k], its payload words[off[k] / 4:(off[k] +
-    size[k]) / 4] (rule 1: u32 words, header included); an index's packets are consecutive,
-    in arrival order.
+    size[k]) / 4] (rule 1: u32 words, header included, and `values` their float32 view); an
+    index's packets are consecutive, in arrival order.
 
     A GBP response that the wire and the firmware accept is applied (APPLIED); a GBP request
     they accept is answered (ANSWERED, header and items). Anything else (a payload that is not
@@ -293,21 +293,30 @@ def intake(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, p
             d, na, nb, seq = w1 & 0xFFFF, w1 >> 16, w2 & 0xFFFF, w2 >> 16
             if version == _VERSION and d == me[k] and s == src[k]:
                 if kind == _GBP_RESPONSE and e - a == 3 + 4 * (na + nb):
-                    room = rem_n[b].max() + nb <= rem_peer.shape[2] and (not robust or R.slot(sus_tests, b, s)[0] >= 0)
+                    most = 0  # the row's fullest variable's remote messages (no np.max to compile)
+                    for v in range(rem_n.shape[1]):
+                        most = max(most, rem_n[b, v])
+                    room = most + nb <= rem_peer.shape[2] and (not robust or R.slot(sus_tests, b, s)[0] >= 0)
                     if room and apply(var_ts, var_bel, st, fac_i, fac_f, rem_n, rem_peer, rem_msg, prm64, prm32,
-                                      sus_score, sus_tests, b, s, na, words[a + 3:e], eager, np.bool_(True)):
+                                      sus_score, sus_tests, b, s, na, words[a + 3:e], values[a + 3:e], eager,
+                                      np.bool_(True)):
                         status[k] = APPLIED
                 elif kind == _GBP_REQUEST and nb == 0 and e - a == 3 + na:
                     n_max = na + st[b, NFAC]
                     if o + 3 + 4 * n_max <= out_words.shape[0]:
-                        items = np.empty(4 * n_max, np.uint32)
-                        m, valid = answer(var_ts, var_bel, st, fac_i, fac_f, b, s,
-                                          words[a + 3:e].astype(np.int64), items)
+                        asked = np.empty(na, np.int64)
+                        for i in range(na):
+                            asked[i] = words[a + 3 + i]
+                        item_words, item_vals = np.empty(4 * n_max, np.uint32), np.empty(4 * n_max, np.float32)
+                        m, valid = answer(var_ts, var_bel, st, fac_i, fac_f, b, s, asked, item_words, item_vals)
                         if valid:  # else the robot's own answer raises the wire's error (marking again is idempotent)
                             out_words[o] = _GBP_RESPONSE | (_VERSION << 8) | (me[k] << 16)
                             out_words[o + 1] = s | (na << 16)
                             out_words[o + 2] = (m - na) | (seq << 16)
-                            out_words[o + 3:o + 3 + 4 * m] = items[:4 * m]
+                            for i in range(m):  # the items' words, their numbers' bits
+                                out_words[o + 3 + 4 * i] = item_words[4 * i]
+                                for c in range(1, 4):
+                                    out_words[o + 3 + 4 * i + c] = np.float32(item_vals[4 * i + c]).view(np.uint32)
                             o += 3 + 4 * m
                             status[k] = ANSWERED
         if status[k] == SLOW:

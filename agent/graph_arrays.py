@@ -259,8 +259,9 @@ class RowGraph:
         bt, b = self.batch, self.b
         n_max = len(timesteps) + int(bt.st[b, K.NFAC])
         buf = bytearray(wire.response_size(n_max))
+        words = _words(buf)
         n, valid = X.answer(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, b, src,
-                            np.asarray(timesteps, np.int64), _words(buf))
+                            np.asarray(timesteps, np.int64), words, words.view(_VALUE))
         # marking messages delivered changes no count and no belief: nothing to _sync
         return buf, n, valid
 
@@ -289,7 +290,7 @@ class RowGraph:
         bt.ensure_suspects(b, 1)
         done = X.apply(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg,
                        bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests, int(b), int(peer), int(n_beliefs), words,
-                       bool(eager), check)
+                       words.view(_VALUE), bool(eager), check)
         if done:
             self._sync()
         return bool(done)
@@ -489,7 +490,8 @@ def _warm_exchange(batched: bool) -> None:
         two = np.zeros(2, np.int64)
         X.intake(bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64,
                  bt.prm32, bt.sus_score, bt.sus_tests, np.zeros(1, np.int64), two[:1], two, two + 1, two,
-                 np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words, False)
+                 np.array([0, len(req)], np.int64), np.array([len(req), len(resp)], np.int64), words,
+                 words.view(_VALUE), False)
         one = np.zeros(1, np.int64)  # and its requests (agent/swarm.py `_ask`)
         X.requests(bt.st, bt.fac_i, one, one, one + 1, one, wire.MAX_ID)
     g.apply_payload(1, 0, g.answer_payload(0, 1, 0, (0,)), False)  # the wire's bytes, read-only

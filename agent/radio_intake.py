@@ -27,6 +27,7 @@ from .firmware import Firmware
 from .graph_arrays import GraphBatch
 
 _WORD = np.dtype("<u4")
+_VALUE = np.dtype("<f4")
 
 
 def intake(bt: GraphBatch, rx: Mapping[int, Sequence[Packet]], rows: np.ndarray, ids: np.ndarray, rl: list[int],
@@ -55,10 +56,11 @@ def intake(bt: GraphBatch, rx: Mapping[int, Sequence[Packet]], rows: np.ndarray,
     if bt.robust:  # a response per packet, each may test a new peer
         bt.ensure_suspects(rows[at], int(np.bincount(at).max()))
     data = pb.data + bytes(-len(pb.data) % 4)
+    words = np.frombuffer(data, _WORD)
     a_at, a_src, a_dst, a_off, a_size, out, slow = X.intake(
         bt.var_ts, bt.var_bel, bt.st, bt.fac_i, bt.fac_f, bt.rem_n, bt.rem_peer, bt.rem_msg, bt.prm64, bt.prm32,
-        bt.sus_score, bt.sus_tests, rows, ids, at, pb.src, pb.dst, pb.off, pb.size, np.frombuffer(data, _WORD),
-        bool(eager))
+        bt.sus_score, bt.sus_tests, rows, ids, at, pb.src, pb.dst, pb.off, pb.size, words,
+        words.view(_VALUE), bool(eager))
     answers = PacketBatch(a_at, a_src, a_dst, a_off, a_size, out.tobytes())
     if len(slow):
         for k, pkt in zip(slow.tolist(), pb.select(slow).packets() if given is None else [given[k] for k in slow.tolist()]):
