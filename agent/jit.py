@@ -32,6 +32,12 @@ Rules:
 7. A kernel passes another kernel a constant as `np.int64(c)` or `np.bool_(c)`, not bare:
    numba types a bare constant as its literal value (`Literal[int](6)`) and compiles the
    callee once more for every distinct value passed. The value, and every bit, is the same.
+8. A kernel makes no view or reshape of an array: numba compiles those with their error
+   messages' string formatting, in every process that compiles (about 2 s of a first
+   compile). The caller passes the views NumPy makes (a response's u32 words and their
+   float32 view, agent/exchange_kernels.py rule 1); a scalar's bit view
+   (`np.float32(x).view(np.uint32)`) compiles without a message (tests/test_warm.py,
+   docs/decisions.md#d119).
 """
 
 from __future__ import annotations

@@ -3,10 +3,12 @@ the helper always stopped; agent/jit.py's `cache_cold` tells a cold cache from a
 
 from __future__ import annotations
 
+import ast
 import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -204,3 +206,38 @@ def test_a_changed_kernel_source_drops_the_cached_kernels(tmp_path) -> None:
     assert cold() == ["True"]  # its kernels were dropped, then compiled again
     assert stamp.read_text().strip() == jit.kernel_digest()
     assert cold() == ["False"]
+
+
+_SCALARS = {"float32", "float64", "uint32", "int32", "int64", "uint64"}
+
+
+def _array_views(source: str) -> list[str]:
+    """The `.reshape(...)` and `.view(...)` calls in the @kernel functions of a module's source,
+    but a scalar's bit view (`np.float32(x).view(np.uint32)`), as 'function:line'."""
+    found = []
+    for fn in ast.walk(ast.parse(source)):
+        if not (isinstance(fn, ast.FunctionDef)
+                and any(isinstance(d, ast.Name) and d.id == "kernel" for d in fn.decorator_list)):
+            continue
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                    and node.func.attr in ("reshape", "view"):
+                of = node.func.value
+                scalar = isinstance(of, ast.Call) and isinstance(of.func, ast.Attribute) and of.func.attr in _SCALARS
+                if not scalar:
+                    found.append(f"{fn.name}:{node.lineno}")
+    return found
+
+
+def test_no_kernel_makes_an_array_view_or_reshape() -> None:
+    """numba compiles an array's view and reshape with their error messages' string formatting,
+    about 2 s of a first compile: the callers make the views (docs/decisions.md#d119)."""
+    modules = [p for p in Path(jit.__file__).parent.glob("*.py") if "\n@kernel" in p.read_text()]
+    assert {p.name for p in modules} >= {"exchange_kernels.py", "graph_kernels.py", "tick_kernels.py"}
+    assert {p.name: _array_views(p.read_text()) for p in modules} == {p.name: [] for p in modules}
+
+
+def test_the_view_rule_catches_one() -> None:
+    src = ("@kernel\ndef f(w, x):\n    v = w.view(np.float32)\n    return np.float32(x).view(np.uint32)\n\n"
+           "def g(w):\n    return w.reshape(2, 2)\n")
+    assert _array_views(src) == ["f:3"]
