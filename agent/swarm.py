@@ -128,10 +128,11 @@ class Swarm:
         per robot a tick."""
         self._has_carriers = p.n_carriers > 0
         streams = [stream(fw.rng) for fw in self._fw]
-        self._compiled_iteration = not self._has_carriers and p.comms_dwell <= 0 and None not in streams \
+        self._compiled_iteration = p.comms_dwell <= 0 and None not in streams \
             and len({s[0] for s in streams if s is not None}) <= 1
-        """Step 6 is one kernel call (TK.iterate, each robot's draws in it): no carriers (their
-        knowledge requests are each robot's own), no comms_dwell (each robot's last_request)."""
+        """Step 6 is one kernel call (TK.iterate, each robot's draws in it), without comms_dwell
+        (each robot's last_request); with carriers, a knowledge request rides with each GBP
+        request, from the robot's own table (`_iterate`)."""
         self._fn32 = streams[0][0] if self._compiled_iteration and streams and streams[0] else 0
         self._streams = np.array([s[1] if s else 0 for s in streams], np.int64)
         """Each row's PCG64 state address (agent/draws.py rule 1: its Firmware holds the Generator)."""
@@ -322,7 +323,8 @@ class Swarm:
 
     def _iterate(self, fb: FrameBatch, rows: np.ndarray, due: np.ndarray, t: float) -> PacketBatch | None:
         """Step 6 of Firmware.step for the due robots in one kernel call (TK.iterate: fires,
-        draws and picks), then their requests in another (`_ask`)."""
+        draws and picks), then their requests in another (`_ask`); with carriers, each asking
+        robot's knowledge request after its GBP request, as `Firmware._request` sends them."""
         bt, m = self.batch, len(due)
         bt.ensure_suspects(rows[due], 1)
         ask_i, ask_peer, ask_seq = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
@@ -330,7 +332,18 @@ class Swarm:
                        _c(fb.robot_start), _c(fb.robot_id), _c(fb.ids), self.seq, bt.var_ts, bt.var_bel, bt.st, bt.fac_i,
                        bt.fac_f, bt.rem_n, bt.rem_msg, bt.prm64, bt.prm32, bt.sus_score, bt.sus_tests,
                        ask_i, ask_peer, ask_seq)
-        return self._ask(ask_i[:n], rows[ask_i[:n]], fb.ids[ask_i[:n]], ask_peer[:n], ask_seq[:n]) if n else None
+        if not n:
+            return None
+        asked = self._ask(ask_i[:n], rows[ask_i[:n]], fb.ids[ask_i[:n]], ask_peer[:n], ask_seq[:n])
+        if not self._has_carriers:
+            return asked
+        knowledge: dict[int, list[Packet]] = {}
+        for i, r, peer, seq in zip(ask_i[:n].tolist(), rows[ask_i[:n]].tolist(), ask_peer[:n].tolist(),
+                                   ask_seq[:n].tolist()):
+            fw = self._fw[r]
+            kreq = wire.KnowledgeRequest(fw.id, peer, seq, fw.knowledge.times())
+            knowledge[i] = [Packet(fw.id, peer, wire.encode(kreq))]
+        return PacketBatch.join([asked, PacketBatch.of(knowledge)])  # by index: each GBP request, then its own
 
     def _ask(self, index: np.ndarray, rows: np.ndarray, src: np.ndarray, dst: np.ndarray,
              seq: np.ndarray) -> PacketBatch:

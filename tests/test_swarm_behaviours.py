@@ -135,6 +135,8 @@ def test_knowledge_enhancement_with_carriers_matches_firmware() -> None:
     """DSA-KE with carriers fast enough to be found gone from where they were seen ('search')."""
     s = make_settings(scenario="logistics", robots=7, arena=2.0, duration=30.0, seed=6, carriers=3, v_agg=0.1)
     assert s.firmware.behaviour == "ke" and s.firmware.n_carriers == 3
+    swarm = Swarm(list(range(7)), s.seed, s.firmware)
+    assert swarm._compiled_iteration and swarm._compiled_senses  # knowledge requests ride on the kernel's asks
     seen, _ = _same_as_firmware(s)
     assert seen["seek"] > 1000 and seen["walk"] > 0 and seen["search"] > 10 and seen["carrier table"] > 1000
 
