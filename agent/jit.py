@@ -38,6 +38,10 @@ Rules:
    float32 view, agent/exchange_kernels.py rule 1); a scalar's bit view
    (`np.float32(x).view(np.uint32)`) compiles without a message (tests/test_warm.py,
    docs/decisions.md#d119).
+9. A kernel is compiled without numba's C-callable wrapper (`no_cfunc_wrapper`), which only
+   a first-class function needs (one jitted function passed to another as a value): no kernel
+   is used so (a native is called through its own pointer, rule 6), and the wrapper costs
+   about a tenth of a first compile's CPU (docs/decisions.md#d121).
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ import pickle
 import sys
 import tempfile
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable)
 
@@ -59,6 +63,8 @@ _KERNELS: list[Callable] = []
 _NATIVES: list[tuple[Callable, Callable[[], Callable]]] = []
 _compiled = False
 _cache_checked = False
+_NJIT_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True, "no_cfunc_wrapper": True}
+"""numba's options for every kernel (rules 2, 3, 5, 9); no_cfunc_wrapper is one numba's stubs omit."""
 KERNEL_DIGEST_FILE = "dsa-kernels.sha256"
 """Beside numba's cache files: the digest of the kernel modules' sources they were compiled from (rule 5)."""
 
@@ -83,12 +89,12 @@ def _njit(fn: F) -> F:
     global _cache_checked
     import numba
 
-    compiled = numba.njit(cache=True, error_model="numpy", nogil=True)(fn)
+    compiled = numba.njit(**_NJIT_OPTIONS)(fn)
     if not _cache_checked:  # the first kernel made: before any is loaded from the cache (rule 5)
         _cache_checked = True
         if not getattr(numba.config, "DISABLE_JIT", False):
             _drop_stale_cache(compiled)
-    return compiled  # type: ignore[return-value]
+    return compiled
 
 
 def compile_kernels() -> bool:

@@ -25,3 +25,19 @@ def test_each_repeat_times_two_processes_on_its_own_cache_and_removes_it(monkeyp
     assert all(0 < s < 120 for s in r["firmware_s"] + r["batched_s"] + r["load_s"] + r["whole_s"])
     assert fc.main(["--repeats", "1"]) == 0
     assert "no compiler" in capsys.readouterr().out
+
+
+def test_alone_times_one_process_more_per_repeat(monkeypatch) -> None:
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
+    made: list[str] = []
+    real = tempfile.mkdtemp
+
+    def mkdtemp(**kw) -> str:
+        made.append(real(**kw))
+        return made[-1]
+
+    monkeypatch.setattr(fc.tempfile, "mkdtemp", mkdtemp)
+    r = fc.first_compile(1, alone=True)
+    assert len(made) == 3 and not any(os.path.exists(d) for d in made)
+    assert len(r["alone_s"]) == 1 and 0 < r["alone_s"][0] < 120 and r["alone_median_s"] == r["alone_s"][0]
+    assert "alone_s" not in fc.first_compile(1)

@@ -1,8 +1,8 @@
 """The firmware's kernels compiled before a run: on both cores when numba's cache is cold.
 
 Why: a first run on a machine (a fresh install, a clean checkout) compiles every kernel it
-will call before its clock starts (agent/jit.py rule 1), about 10 s for each robot's Firmware
-on one core and 16 s with the batched step's (docs/decisions.md#d119). The kernels fall in two
+will call before its clock starts (agent/jit.py rule 1), about 9 s for each robot's Firmware
+on one core and 13 s with the batched step's (docs/decisions.md#d121). The kernels fall in two
 halves that share few callees (agent/graph_arrays.py WARM_PARTS): here the graph's compile in
 this process (with the batched step's tick kernels, agent/swarm.py `warm_ticks`, for a batched
 run) while a helper process compiles the exchange's, and each loads what the other has already
