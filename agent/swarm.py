@@ -343,7 +343,7 @@ class Swarm:
             fw = self._fw[r]
             kreq = wire.KnowledgeRequest(fw.id, peer, seq, fw.knowledge.times())
             knowledge[i] = [Packet(fw.id, peer, wire.encode(kreq))]
-        return PacketBatch.join([asked, PacketBatch.of(knowledge)])  # by index: each GBP request, then its own
+        return PacketBatch.join([asked, PacketBatch.of(knowledge)])  # a robot's GBP request, then its knowledge one
 
     def _ask(self, index: np.ndarray, rows: np.ndarray, src: np.ndarray, dst: np.ndarray,
              seq: np.ndarray) -> PacketBatch:

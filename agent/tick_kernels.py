@@ -156,11 +156,11 @@ def iterate(due, rows, t, t_message, next_message, fn32, states, robot_start, ro
             st, fac_i, fac_f, rem_n, rem_msg, prm64, prm32, sus_score, sus_tests, ask_i, ask_peer, ask_seq):
     """Step 6 of Firmware.step for the due robots (indices `due` of the frame batch, rows
     `rows[due]`), with comms_dwell 0 (the carriers' knowledge requests follow in the Swarm,
-    agent/swarm.py `_iterate`): the next t_message of its phase, one
-    random factor fired (a draw below its factor count), then one random robot of those in
-    view but itself, taken in ascending id order (a draw below their count), asked with the
-    robot's next sequence number. The asks go to ask_i (frame index), ask_peer, ask_seq:
-    their count is returned. `states[r]` is row r's stream, `fn32` numpy's next_uint32."""
+    agent/swarm.py `_iterate`): the next t_message of its phase, one random factor fired (a
+    draw below its factor count), then one random robot of those in view but itself, taken
+    in ascending id order (a draw below their count), asked with the robot's next sequence
+    number. The asks go to ask_i (frame index), ask_peer, ask_seq: their count is returned.
+    `states[r]` is row r's stream, `fn32` numpy's next_uint32."""
     m = 0
     width = 0
     for j in range(due.shape[0]):
