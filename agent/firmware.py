@@ -250,8 +250,12 @@ class Firmware:
         req = exchange.make_request(self.graph, self.id, peer, seq)
         tx.append(Packet(self.id, peer, wire.encode(req)))
         if self._has_carriers:
-            kreq = wire.KnowledgeRequest(self.id, peer, seq, self.knowledge.times())
-            tx.append(Packet(self.id, peer, wire.encode(kreq)))
+            tx.append(self._knowledge_request(peer, seq))
+
+    def _knowledge_request(self, peer: int, seq: int) -> Packet:
+        """The knowledge request that goes with a GBP request to peer (same sequence number):
+        our table's times. The batched step sends it through this too."""
+        return Packet(self.id, peer, wire.encode(wire.KnowledgeRequest(self.id, peer, seq, self.knowledge.times())))
 
     def _receive(self, pkt: Packet, tx: list[Packet]) -> None:
         me = self.id

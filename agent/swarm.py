@@ -334,15 +334,12 @@ class Swarm:
                        ask_i, ask_peer, ask_seq)
         if not n:
             return None
-        asked = self._ask(ask_i[:n], rows[ask_i[:n]], fb.ids[ask_i[:n]], ask_peer[:n], ask_seq[:n])
+        index, asking, peers, seqs = ask_i[:n], rows[ask_i[:n]], ask_peer[:n], ask_seq[:n]
+        asked = self._ask(index, asking, fb.ids[index], peers, seqs)
         if not self._has_carriers:
             return asked
-        knowledge: dict[int, list[Packet]] = {}
-        for i, r, peer, seq in zip(ask_i[:n].tolist(), rows[ask_i[:n]].tolist(), ask_peer[:n].tolist(),
-                                   ask_seq[:n].tolist()):
-            fw = self._fw[r]
-            kreq = wire.KnowledgeRequest(fw.id, peer, seq, fw.knowledge.times())
-            knowledge[i] = [Packet(fw.id, peer, wire.encode(kreq))]
+        knowledge = {i: [self._fw[r]._knowledge_request(peer, seq)]
+                     for i, r, peer, seq in zip(index.tolist(), asking.tolist(), peers.tolist(), seqs.tolist())}
         return PacketBatch.join([asked, PacketBatch.of(knowledge)])  # a robot's GBP request, then its knowledge one
 
     def _ask(self, index: np.ndarray, rows: np.ndarray, src: np.ndarray, dst: np.ndarray,
